@@ -1,0 +1,53 @@
+"""The one hierarchy of errors that hioc raises.
+
+Every message names the bad value and says what to change. Catch :class:`HiocError` to catch them all.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConvergenceError",
+    "DivergenceError",
+    "HiocError",
+    "InvalidDemonstrationError",
+    "InvalidGraphError",
+    "InvalidParameterError",
+    "NoPathError",
+    "NotFittedError",
+]
+
+
+class HiocError(Exception):
+    """Base class of every error hioc raises on purpose."""
+
+
+class InvalidParameterError(HiocError, ValueError):
+    """A hyperparameter or argument is out of its domain (wrong type, shape or range)."""
+
+
+class InvalidGraphError(HiocError, ValueError):
+    """A graph's arrays are inconsistent: shapes, node ids out of range, non-finite features."""
+
+
+class InvalidDemonstrationError(HiocError, ValueError):
+    """A demonstration is not a valid path of its graph, or the list of demonstrations is unusable."""
+
+
+class NoPathError(HiocError):
+    """No path joins the requested nodes (for example the goal is unreachable from the start)."""
+
+
+class DivergenceError(HiocError, ArithmeticError):
+    """The MaxEnt partition function over paths is infinite for these costs.
+
+    The sum over all paths of ``exp(-cost)`` is finite only while the weighted adjacency ``exp(-cost)``
+    has spectral radius below one. Raise the costs or bound the path length with a ``horizon``.
+    """
+
+
+class ConvergenceError(HiocError, ArithmeticError):
+    """An iterative method stopped at its iteration limit before reaching its tolerance."""
+
+
+class NotFittedError(HiocError, AttributeError):
+    """An estimator was used before ``fit``."""

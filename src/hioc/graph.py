@@ -1,0 +1,533 @@
+"""Directed graphs with cost features, in compressed sparse row (CSR) form.
+
+A :class:`Graph` is validated once, when it is built, so that every algorithm downstream can assume a
+clean structure: edges sorted by tail and then by head, no parallel edges, node ids in range, finite
+features. Edge ``e`` runs from ``tails[e]`` to ``heads[e]``; the out-edges of node ``u`` are the slice
+``indptr[u]:indptr[u + 1]``.
+
+Features come in one of two kinds, and the cost of an edge is linear in them:
+
+* **edge features** ``(E, d)``: ``cost[e] = edge_features[e] @ w``;
+* **node features** ``(N, d)`` (dense or ``scipy.sparse``), the cost of *entering* a node:
+  ``cost[e] = node_features[heads[e]] @ w``. Papers 001 and 002 use state features only, and a
+  210,000-node, 4.3M-edge joint-space graph could not hold dense edge features.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from hioc.errors import InvalidDemonstrationError, InvalidGraphError, InvalidParameterError
+
+if TYPE_CHECKING:
+    import networkx as nx
+
+__all__ = ["Demonstration", "Graph"]
+
+_INDEX = np.int32  # node ids and edge heads; 2**31 nodes is far beyond any graph hioc targets
+
+
+class Graph:
+    """A directed graph in CSR form with linear cost features.
+
+    Build one with :meth:`from_edges`, :meth:`from_grid` or :meth:`from_networkx` rather than with the
+    constructor, which expects arrays already in canonical CSR order.
+
+    Parameters
+    ----------
+    indptr : array of int, shape (N + 1,)
+        Row pointers: the out-edges of node ``u`` are ``indptr[u]:indptr[u + 1]``.
+    heads : array of int, shape (E,)
+        Head node of every edge, sorted increasingly within each row.
+    edge_features : array of float, shape (E, d), optional
+        Cost features of every edge. Exactly one of ``edge_features`` and ``node_features`` is given.
+    node_features : array of float or sparse matrix, shape (N, d), optional
+        Cost features of entering every node.
+    positions : array of float, shape (N, p), optional
+        Coordinates of the nodes, used for plots and for geometric builders.
+    node_labels : sequence, optional
+        Original labels of the nodes (for graphs built from networkx).
+    """
+
+    def __init__(
+        self,
+        indptr: np.ndarray,
+        heads: np.ndarray,
+        *,
+        edge_features: np.ndarray | None = None,
+        node_features: np.ndarray | sp.spmatrix | sp.sparray | None = None,
+        positions: np.ndarray | None = None,
+        node_labels: Sequence[Hashable] | None = None,
+    ) -> None:
+        indptr = np.asarray(indptr)
+        heads = np.asarray(heads)
+        if indptr.ndim != 1 or indptr.size < 1 or not np.issubdtype(indptr.dtype, np.integer):
+            raise InvalidGraphError(
+                f"indptr must be a 1-D integer array of length n_nodes + 1; got shape {indptr.shape} "
+                f"and dtype {indptr.dtype}."
+            )
+        n_nodes = indptr.size - 1
+        if heads.ndim != 1 or (heads.size and not np.issubdtype(heads.dtype, np.integer)):
+            raise InvalidGraphError(
+                f"heads must be a 1-D integer array; got shape {heads.shape}, dtype {heads.dtype}."
+            )
+        n_edges = heads.size
+        if indptr[0] != 0 or indptr[-1] != n_edges or np.any(np.diff(indptr) < 0):
+            raise InvalidGraphError(
+                f"indptr must start at 0, be non-decreasing and end at the number of edges "
+                f"({n_edges}); got indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}."
+            )
+        _check_ids("heads", heads, n_nodes)
+        self.n_nodes: int = int(n_nodes)
+        self.indptr: np.ndarray = indptr.astype(np.int64, copy=False)
+        self.heads: np.ndarray = heads.astype(_INDEX, copy=False)
+        keys = self._keys_of(self.tails, self.heads)
+        if n_edges > 1:
+            steps = np.diff(keys)
+            if np.any(steps < 0):
+                raise InvalidGraphError(
+                    "heads must be sorted increasingly within each row; build the graph with "
+                    "Graph.from_edges, which sorts them."
+                )
+            dup = np.flatnonzero(steps == 0)
+            if dup.size:
+                e = int(dup[0])
+                raise InvalidGraphError(
+                    f"parallel edges are not supported: edges {e} and {e + 1} both run from node "
+                    f"{int(self.tails[e])} to node {int(self.heads[e])}. Merge them into one edge "
+                    "(for example keep the cheaper one)."
+                )
+        self._keys = keys
+
+        if (edge_features is None) == (node_features is None):
+            raise InvalidGraphError(
+                "give exactly one of edge_features (E, d) and node_features (N, d); got "
+                f"{'both' if edge_features is not None else 'neither'}."
+            )
+        if edge_features is not None:
+            self.feature_kind = "edge"
+            self.edge_features = _check_features("edge_features", edge_features, n_edges)
+            self.node_features = None
+            self.n_features = int(self.edge_features.shape[1])
+        else:
+            self.feature_kind = "node"
+            self.edge_features = None
+            self.node_features = _check_features("node_features", node_features, n_nodes)
+            self.n_features = int(self.node_features.shape[1])
+
+        if positions is not None:
+            positions = np.asarray(positions, dtype=np.float64)
+            if positions.ndim == 1:
+                positions = positions[:, None]
+            if positions.shape[0] != n_nodes or not np.all(np.isfinite(positions)):
+                raise InvalidGraphError(
+                    f"positions must be a finite (n_nodes, p) array with n_nodes={n_nodes}; got "
+                    f"shape {positions.shape}."
+                )
+        self.positions: np.ndarray | None = positions
+        if node_labels is not None and len(node_labels) != n_nodes:
+            raise InvalidGraphError(
+                f"node_labels has {len(node_labels)} entries for {n_nodes} nodes."
+            )
+        self.node_labels = None if node_labels is None else list(node_labels)
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def from_edges(
+        cls,
+        n_nodes: int,
+        tails: Any,
+        heads: Any,
+        features: Any = None,
+        *,
+        node_features: Any = None,
+        positions: Any = None,
+    ) -> Graph:
+        """Build a graph from an edge list.
+
+        Parameters
+        ----------
+        n_nodes : int
+            Number of nodes N; node ids are ``0 .. N-1``.
+        tails, heads : array of int, shape (E,)
+            Edge ``i`` runs from ``tails[i]`` to ``heads[i]``. Any order; the graph sorts them, so
+            look up an edge's new position with :meth:`edge_ids`.
+        features : array of float, shape (E, d), optional
+            Edge features in the order of ``tails``/``heads``.
+        node_features : array of float or sparse matrix, shape (N, d), optional
+            Features of entering each node (give this or ``features``).
+        positions : array of float, shape (N, p), optional
+            Node coordinates.
+        """
+        if not isinstance(n_nodes, (int, np.integer)) or isinstance(n_nodes, bool) or n_nodes < 1:
+            raise InvalidGraphError(f"n_nodes must be a positive int; got {n_nodes!r}.")
+        tails = np.asarray(tails)
+        heads = np.asarray(heads)
+        if tails.shape != heads.shape or tails.ndim != 1:
+            raise InvalidGraphError(
+                f"tails and heads must be 1-D arrays of the same length; got shapes {tails.shape} "
+                f"and {heads.shape}."
+            )
+        for name, ids in (("tails", tails), ("heads", heads)):
+            if ids.size and not np.issubdtype(ids.dtype, np.integer):
+                raise InvalidGraphError(f"{name} must hold integer node ids; got dtype {ids.dtype}.")
+            _check_ids(name, ids, n_nodes)
+        order = np.lexsort((heads, tails))
+        indptr = np.zeros(n_nodes + 1, dtype=np.int64)
+        np.cumsum(np.bincount(tails, minlength=n_nodes), out=indptr[1:])
+        if features is not None:
+            features = np.asarray(features, dtype=np.float64)
+            if features.ndim == 1:
+                features = features[:, None]
+            if features.shape[0] != tails.size:
+                raise InvalidGraphError(
+                    f"features must have one row per edge: expected {tails.size} rows, got "
+                    f"{features.shape[0]}."
+                )
+            features = features[order]
+        return cls(
+            indptr,
+            heads[order],
+            edge_features=features,
+            node_features=node_features,
+            positions=positions,
+        )
+
+    @classmethod
+    def from_grid(
+        cls,
+        shape: tuple[int, int],
+        cell_features: Any,
+        *,
+        connectivity: int = 8,
+        blocked: Any = None,
+        scale_by_length: bool = True,
+    ) -> Graph:
+        """Build a 2-D grid world: one node per cell, edges to the free neighbouring cells.
+
+        Node ``r * width + c`` is the cell in row ``r`` and column ``c``; blocked cells stay nodes
+        without edges, so node-indexed arrays reshape to ``shape`` for plotting.
+
+        Parameters
+        ----------
+        shape : (height, width)
+        cell_features : array of float, shape (height, width, d) or (height * width, d)
+            Features of entering each cell.
+        connectivity : {4, 8}
+            4-connected (axis moves) or 8-connected (axis and diagonal moves).
+        blocked : array of bool, shape (height, width), optional
+            Obstacle cells: no edge enters or leaves them.
+        scale_by_length : bool
+            If True, an edge's features are the entered cell's features times the step length
+            (1 or sqrt(2)), so that costs measure distance travelled; the graph then stores edge
+            features. If False, it stores the cell features as node features.
+        """
+        if (
+            not isinstance(shape, Sequence)
+            or len(shape) != 2
+            or not all(isinstance(s, (int, np.integer)) and s >= 1 for s in shape)
+        ):
+            raise InvalidParameterError(f"shape must be (height, width) of positive ints; got {shape!r}.")
+        if connectivity not in (4, 8):
+            raise InvalidParameterError(f"connectivity must be 4 or 8; got {connectivity!r}.")
+        h, w = int(shape[0]), int(shape[1])
+        n = h * w
+        cell_features = np.asarray(cell_features, dtype=np.float64)
+        if cell_features.ndim == 2 and cell_features.shape[:2] == (h, w):
+            cell_features = cell_features[..., None]
+        if cell_features.ndim == 3:
+            cell_features = cell_features.reshape(n, -1)
+        if cell_features.ndim != 2 or cell_features.shape[0] != n:
+            raise InvalidGraphError(
+                f"cell_features must have shape ({h}, {w}, d) or ({n}, d); got {cell_features.shape}."
+            )
+        free = np.ones((h, w), dtype=bool)
+        if blocked is not None:
+            blocked = np.asarray(blocked, dtype=bool)
+            if blocked.shape != (h, w):
+                raise InvalidGraphError(f"blocked must have shape ({h}, {w}); got {blocked.shape}.")
+            free = ~blocked
+        moves = [(-1, 0), (1, 0), (0, -1), (0, 1)]
+        if connectivity == 8:
+            moves += [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+        rows, cols = np.mgrid[0:h, 0:w]
+        tails, heads, lengths = [], [], []
+        for dr, dc in moves:
+            r2, c2 = rows + dr, cols + dc
+            ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+            ok[ok] &= free[rows[ok], cols[ok]] & free[r2[ok], c2[ok]]
+            tails.append((rows * w + cols)[ok])
+            heads.append((r2 * w + c2)[ok])
+            lengths.append(np.full(int(ok.sum()), np.hypot(dr, dc)))
+        tails_a = np.concatenate(tails)
+        heads_a = np.concatenate(heads)
+        positions = np.column_stack([rows.ravel(), cols.ravel()]).astype(np.float64)
+        if scale_by_length:
+            feats = cell_features[heads_a] * np.concatenate(lengths)[:, None]
+            return cls.from_edges(n, tails_a, heads_a, feats, positions=positions)
+        return cls.from_edges(n, tails_a, heads_a, node_features=cell_features, positions=positions)
+
+    @classmethod
+    def from_networkx(
+        cls,
+        G: nx.Graph,
+        feature_attrs: Sequence[str] | None = None,
+        *,
+        node_feature_attrs: Sequence[str] | None = None,
+    ) -> Graph:
+        """Build a graph from a networkx graph (an undirected one gives both directions).
+
+        Node ``i`` of the result is ``list(G.nodes)[i]``; the labels are kept in ``node_labels``.
+
+        Parameters
+        ----------
+        G : networkx.Graph or networkx.DiGraph
+            Multigraphs are refused: merge parallel edges first.
+        feature_attrs : sequence of str, optional
+            Edge attributes that form the edge features, in order.
+        node_feature_attrs : sequence of str, optional
+            Node attributes that form the node features (give this or ``feature_attrs``).
+        """
+        if G.is_multigraph():
+            raise InvalidGraphError(
+                "multigraphs are not supported; merge parallel edges first, e.g. nx.DiGraph(G)."
+            )
+        if (feature_attrs is None) == (node_feature_attrs is None):
+            raise InvalidGraphError("give exactly one of feature_attrs and node_feature_attrs.")
+        labels = list(G.nodes)
+        index = {label: i for i, label in enumerate(labels)}
+        edges = list(G.edges(data=True))
+        if not G.is_directed():
+            edges = edges + [(v, u, d) for u, v, d in edges if u != v]
+        tails = np.array([index[u] for u, _, _ in edges], dtype=np.int64)
+        heads = np.array([index[v] for _, v, _ in edges], dtype=np.int64)
+        features = node_features = None
+        if feature_attrs is not None:
+            features = np.empty((len(edges), len(feature_attrs)))
+            for i, (u, v, data) in enumerate(edges):
+                for j, attr in enumerate(feature_attrs):
+                    if attr not in data:
+                        raise InvalidGraphError(
+                            f"edge ({u!r}, {v!r}) has no attribute {attr!r}; every edge needs all "
+                            f"of {list(feature_attrs)}."
+                        )
+                    features[i, j] = data[attr]
+        else:
+            node_features = np.empty((len(labels), len(node_feature_attrs)))
+            for i, label in enumerate(labels):
+                data = G.nodes[label]
+                for j, attr in enumerate(node_feature_attrs):
+                    if attr not in data:
+                        raise InvalidGraphError(
+                            f"node {label!r} has no attribute {attr!r}; every node needs all of "
+                            f"{list(node_feature_attrs)}."
+                        )
+                    node_features[i, j] = data[attr]
+        graph = cls.from_edges(len(labels), tails, heads, features, node_features=node_features)
+        graph.node_labels = labels
+        return graph
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def n_edges(self) -> int:
+        """Number of directed edges E."""
+        return int(self.heads.size)
+
+    @cached_property
+    def tails(self) -> np.ndarray:
+        """Tail node of every edge, shape (E,)."""
+        return np.repeat(np.arange(self.n_nodes, dtype=_INDEX), np.diff(self.indptr))
+
+    @cached_property
+    def out_degree(self) -> np.ndarray:
+        """Number of out-edges of every node, shape (N,)."""
+        return np.diff(self.indptr)
+
+    @cached_property
+    def reverse(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """In-edges in CSR form: ``(rev_indptr (N+1,), rev_edges (E,), rev_tails (E,))``.
+
+        The in-edges of node ``v`` are the edge ids ``rev_edges[rev_indptr[v]:rev_indptr[v+1]]``,
+        whose tails are ``rev_tails`` over the same slice.
+        """
+        order = np.argsort(self.heads, kind="stable").astype(np.int64)
+        rev_indptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        np.cumsum(np.bincount(self.heads, minlength=self.n_nodes), out=rev_indptr[1:])
+        return rev_indptr, order, self.tails[order]
+
+    def _keys_of(self, tails: np.ndarray, heads: np.ndarray) -> np.ndarray:
+        return tails.astype(np.int64) * self.n_nodes + heads.astype(np.int64)
+
+    def edge_ids(self, tails: Any, heads: Any) -> np.ndarray:
+        """Edge id of every ``(tails[i], heads[i])`` pair, -1 where there is no such edge."""
+        tails = np.asarray(tails, dtype=np.int64)
+        heads = np.asarray(heads, dtype=np.int64)
+        keys = self._keys_of(tails, heads)
+        pos = np.searchsorted(self._keys, keys)
+        pos_c = np.minimum(pos, max(self.n_edges - 1, 0))
+        found = (pos < self.n_edges) & (self._keys[pos_c] == keys) if self.n_edges else pos < 0
+        return np.where(found, pos_c, -1)
+
+    def successors(self, node: int) -> np.ndarray:
+        """Heads of the out-edges of ``node``."""
+        return self.heads[self.indptr[node] : self.indptr[node + 1]]
+
+    # ------------------------------------------------------------------ costs and features
+    def edge_costs(self, weights: Any) -> np.ndarray:
+        """Linear edge costs ``c = features @ w``, shape (E,)."""
+        w = self._check_weights(weights)
+        if self.feature_kind == "edge":
+            return self.edge_features @ w
+        return np.asarray(self.node_features @ w).ravel()[self.heads]
+
+    def feature_counts(self, edge_visits: Any) -> np.ndarray:
+        """Feature counts ``sum_e visits[e] * f_e``, shape (d,), for edge visit counts (E,)."""
+        visits = np.asarray(edge_visits, dtype=np.float64)
+        if visits.shape != (self.n_edges,):
+            raise InvalidParameterError(
+                f"edge_visits must have shape ({self.n_edges},); got {visits.shape}."
+            )
+        if self.feature_kind == "edge":
+            return visits @ self.edge_features
+        node_visits = np.bincount(self.heads, weights=visits, minlength=self.n_nodes)
+        return np.asarray(self.node_features.T @ node_visits).ravel()
+
+    def with_features(self, edge_features: Any = None, *, node_features: Any = None) -> Graph:
+        """The same structure with other features (shares the structure arrays)."""
+        return Graph(
+            self.indptr,
+            self.heads,
+            edge_features=edge_features,
+            node_features=node_features,
+            positions=self.positions,
+            node_labels=self.node_labels,
+        )
+
+    def _check_weights(self, weights: Any) -> np.ndarray:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (self.n_features,) or not np.all(np.isfinite(w)):
+            raise InvalidParameterError(
+                f"weights must be a finite array of shape ({self.n_features},) to match the "
+                f"graph's {self.n_features} features; got shape {w.shape}"
+                + ("" if w.shape != (self.n_features,) else " with non-finite entries")
+                + "."
+            )
+        return w
+
+    def __repr__(self) -> str:
+        return (
+            f"Graph(n_nodes={self.n_nodes}, n_edges={self.n_edges}, "
+            f"n_features={self.n_features}, feature_kind={self.feature_kind!r})"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """A demonstrated path: a node sequence of a graph that ends at its goal.
+
+    Parameters
+    ----------
+    graph : Graph
+    nodes : array of int, shape (T + 1,)
+        The visited nodes, ``nodes[0]`` the start and ``nodes[-1]`` the goal. Consecutive nodes must be
+        joined by an edge, and the path must not pass through the goal before its end (the goal is
+        absorbing in the MaxEnt path distribution).
+
+    Attributes
+    ----------
+    edges : array of int, shape (T,)
+        Edge ids along the path.
+    """
+
+    graph: Graph
+    nodes: np.ndarray
+    edges: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.graph, Graph):
+            raise InvalidDemonstrationError(
+                f"a Demonstration needs a hioc.Graph; got {type(self.graph).__name__}."
+            )
+        nodes = np.asarray(self.nodes)
+        if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
+            raise InvalidDemonstrationError(
+                f"a demonstration's nodes must be a 1-D integer array of at least 2 nodes; got "
+                f"shape {nodes.shape} and dtype {nodes.dtype}."
+            )
+        bad = np.flatnonzero((nodes < 0) | (nodes >= self.graph.n_nodes))
+        if bad.size:
+            raise InvalidDemonstrationError(
+                f"node {int(nodes[bad[0]])} at position {int(bad[0])} is not a node of the graph "
+                f"(ids 0..{self.graph.n_nodes - 1})."
+            )
+        edges = self.graph.edge_ids(nodes[:-1], nodes[1:])
+        missing = np.flatnonzero(edges < 0)
+        if missing.size:
+            i = int(missing[0])
+            raise InvalidDemonstrationError(
+                f"demonstration step {i} goes from node {int(nodes[i])} to node {int(nodes[i + 1])}, "
+                "but the graph has no such edge. Project continuous demonstrations onto the graph "
+                "first, or fix the node sequence."
+            )
+        early = np.flatnonzero(nodes[:-1] == nodes[-1])
+        if early.size:
+            raise InvalidDemonstrationError(
+                f"the demonstration reaches its goal node {int(nodes[-1])} at step {int(early[0])}, "
+                "before its end; the goal is absorbing, so cut the path at its first arrival."
+            )
+        object.__setattr__(self, "nodes", nodes.astype(np.int64))
+        object.__setattr__(self, "edges", edges)
+
+    @property
+    def start(self) -> int:
+        """First node."""
+        return int(self.nodes[0])
+
+    @property
+    def goal(self) -> int:
+        """Last node."""
+        return int(self.nodes[-1])
+
+    def feature_counts(self) -> np.ndarray:
+        """Summed cost features along the path, shape (d,)."""
+        visits = np.bincount(self.edges, minlength=self.graph.n_edges).astype(np.float64)
+        return self.graph.feature_counts(visits)
+
+    def cost(self, costs: np.ndarray) -> float:
+        """Total cost of the path under edge costs (E,)."""
+        return float(np.sum(np.asarray(costs)[self.edges]))
+
+
+def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
+    if ids.size == 0:
+        return
+    lo, hi = int(ids.min()), int(ids.max())
+    if lo < 0 or hi >= n_nodes:
+        bad = lo if lo < 0 else hi
+        raise InvalidGraphError(
+            f"{name} holds node id {bad}, outside 0..{n_nodes - 1}; node ids must be in range."
+        )
+
+
+def _check_features(name: str, features: Any, n_rows: int) -> np.ndarray | sp.csr_matrix:
+    if sp.issparse(features):
+        features = sp.csr_matrix(features, dtype=np.float64)
+        values = features.data
+    else:
+        features = np.asarray(features, dtype=np.float64)
+        if features.ndim == 1:
+            features = features[:, None]
+        values = features
+    if features.ndim != 2 or features.shape[0] != n_rows or features.shape[1] < 1:
+        raise InvalidGraphError(
+            f"{name} must have shape ({n_rows}, d) with d >= 1; got {features.shape}."
+        )
+    if not np.all(np.isfinite(values)):
+        raise InvalidGraphError(f"{name} holds non-finite values (NaN or inf); features must be finite.")
+    return features
