@@ -1,0 +1,217 @@
+"""Optimisers shared by every estimator: exponentiated gradient (paper 000, Algorithm 1) and L-BFGS.
+
+Both minimise ``fun(w) -> (loss, grad)`` and keep the same per-iteration history, a list of dicts with
+keys ``iteration``, ``loss``, ``grad_norm``, ``step`` and ``seconds`` (wall time since the start).
+
+An objective may be infinite where a parameter leaves its domain (the MaxEnt partition function
+diverges, so the negative log-likelihood is +inf there): ``fun`` may return ``inf`` or raise
+:class:`hioc.DivergenceError`, and both optimisers then back off the step instead of failing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from hioc._progress import progress_bar
+from hioc.errors import DivergenceError, InvalidParameterError
+
+__all__ = ["OptimizeResult", "exponentiated_gradient", "lbfgs"]
+
+Objective = Callable[[np.ndarray], tuple[float, np.ndarray]]
+
+
+@dataclass
+class OptimizeResult:
+    """Outcome of an optimisation.
+
+    Attributes
+    ----------
+    x : array, shape (d,)
+        The best parameters found.
+    loss : float
+        The objective at ``x``.
+    converged : bool
+        Whether the stopping tolerance was met (rather than the iteration limit).
+    message : str
+    history : list of dict
+        One record per accepted iteration (see the module docstring).
+    """
+
+    x: np.ndarray
+    loss: float
+    converged: bool
+    message: str
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _safe(fun: Objective, w: np.ndarray) -> tuple[float, np.ndarray]:
+    """Evaluate ``fun``, mapping divergence and non-finite values to ``(inf, nan gradient)``."""
+    try:
+        loss, grad = fun(w)
+    except DivergenceError:
+        return np.inf, np.full_like(w, np.nan)
+    loss = float(loss)
+    grad = np.asarray(grad, dtype=np.float64)
+    if not np.isfinite(loss) or not np.all(np.isfinite(grad)):
+        return np.inf, np.full_like(w, np.nan)
+    return loss, grad
+
+
+def exponentiated_gradient(
+    fun: Objective,
+    w0: Any,
+    *,
+    step: float = 0.1,
+    max_iter: int = 200,
+    tol: float = 1e-7,
+    positive: Any = None,
+    max_backtracks: int = 40,
+    progress: bool = False,
+    desc: str = "exponentiated gradient",
+) -> OptimizeResult:
+    """Minimise ``fun`` by exponentiated gradient descent (paper 000, Algorithm 1).
+
+    Positive coordinates are updated multiplicatively, ``w <- w * exp(-step * g)``, i.e. gradient
+    steps on ``log w``-parameters with the gradient taken in ``w`` as in Algorithm 1; they stay strictly
+    positive, so costs built from positive features stay positive and Dijkstra stays valid.
+    Coordinates marked ``False`` in ``positive`` (for example value-feature weights that may be
+    negative) take plain gradient steps ``w <- w - step * g``.
+
+    The step adapts: a step that raises the loss, or leaves the objective's domain (infinite loss,
+    divergence), is halved and retried; an accepted step grows the next one by 1.2.
+
+    Parameters
+    ----------
+    fun : callable ``w -> (loss, grad)``
+    w0 : array, shape (d,)
+        Start; its positive coordinates must be > 0.
+    step : float
+        Initial step size alpha.
+    max_iter : int
+        Maximum number of accepted iterations.
+    tol : float
+        Stop when the relative decrease of the loss falls below ``tol``.
+    positive : array of bool, shape (d,), optional
+        Which coordinates are kept positive (default: all).
+    """
+    w = np.array(w0, dtype=np.float64)
+    if w.ndim != 1:
+        raise InvalidParameterError(f"w0 must be a 1-D array; got shape {w.shape}.")
+    pos = np.ones(w.size, dtype=bool) if positive is None else np.asarray(positive, dtype=bool)
+    if pos.shape != w.shape:
+        raise InvalidParameterError(f"positive must have shape {w.shape}; got {pos.shape}.")
+    if np.any(w[pos] <= 0):
+        raise InvalidParameterError(
+            "exponentiated gradient needs strictly positive starting weights where positive=True; "
+            f"got min {w[pos].min():.3g}. Start from ones or a positive L-BFGS solution."
+        )
+    t0 = time.perf_counter()
+    loss, grad = _safe(fun, w)
+    if not np.isfinite(loss):
+        raise DivergenceError(
+            "the objective is infinite at the starting weights; start from larger cost weights "
+            "or use a finite horizon."
+        )
+    history = [_record(0, loss, grad, 0.0, t0)]
+    converged, message = False, "iteration limit reached"
+    bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
+    for it in range(1, max_iter + 1):
+        for _ in range(max_backtracks):
+            trial = np.where(pos, w * np.exp(-np.clip(step * grad, -50, 50)), w - step * grad)
+            new_loss, new_grad = _safe(fun, trial)
+            if new_loss <= loss:
+                break
+            step *= 0.5
+        else:
+            converged, message = True, "no step decreases the loss (step underflow)"
+            break
+        decrease = loss - new_loss
+        w, loss, grad = trial, new_loss, new_grad
+        history.append(_record(it, loss, grad, step, t0))
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss:.6g}")
+        step *= 1.2
+        if decrease <= tol * max(1.0, abs(loss)):
+            converged, message = True, "relative decrease below tol"
+            break
+    bar.close()
+    return OptimizeResult(w, loss, converged, message, history)
+
+
+def lbfgs(
+    fun: Objective,
+    w0: Any,
+    *,
+    bounds: Any = None,
+    max_iter: int = 200,
+    tol: float = 1e-7,
+    progress: bool = False,
+    desc: str = "L-BFGS",
+) -> OptimizeResult:
+    """Minimise ``fun`` with scipy's L-BFGS-B.
+
+    Parameters
+    ----------
+    fun : callable ``w -> (loss, grad)``
+        May return ``inf`` (or raise DivergenceError) outside its domain; the line search backs off.
+    w0 : array, shape (d,)
+    bounds : sequence of (low, high) pairs, optional
+        Box constraints, e.g. ``[(1e-6, None)] * d`` to keep weights positive.
+    max_iter : int
+    tol : float
+        Relative tolerance on the loss (scipy's ``ftol``); the gradient tolerance is ``tol`` too.
+    """
+    w0 = np.array(w0, dtype=np.float64)
+    t0 = time.perf_counter()
+    history: list[dict[str, Any]] = []
+    best = {"x": w0, "loss": np.inf, "grad": np.full_like(w0, np.nan)}
+
+    def wrapped(w: np.ndarray) -> tuple[float, np.ndarray]:
+        loss, grad = _safe(fun, w)
+        if loss < best["loss"]:
+            best.update(x=w.copy(), loss=loss, grad=grad)
+        if not np.isfinite(loss):
+            return np.inf, np.zeros_like(w)
+        return loss, grad
+
+    bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
+    initial, g0 = wrapped(w0)
+    if not np.isfinite(initial):
+        raise DivergenceError(
+            "the objective is infinite at the starting weights; start from larger cost weights "
+            "or use a finite horizon."
+        )
+    history.append(_record(0, initial, g0, 0.0, t0))
+
+    def callback(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
+        history.append(_record(len(history), intermediate_result.fun, best["grad"], np.nan, t0))
+        bar.update(1)
+        bar.set_postfix(loss=f"{best['loss']:.6g}")
+
+    res = minimize(
+        wrapped,
+        w0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        callback=callback,
+        options={"maxiter": max_iter, "ftol": tol, "gtol": tol},
+    )
+    bar.close()
+    return OptimizeResult(best["x"], float(best["loss"]), bool(res.success), str(res.message), history)
+
+
+def _record(it: int, loss: float, grad: np.ndarray, step: float, t0: float) -> dict[str, Any]:
+    return {
+        "iteration": it,
+        "loss": float(loss),
+        "grad_norm": float(np.linalg.norm(grad)),
+        "step": float(step),
+        "seconds": time.perf_counter() - t0,
+    }
