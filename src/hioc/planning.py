@@ -28,14 +28,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from hioc.errors import InvalidParameterError, NoPathError
+from hioc import _kernels as K
+from hioc.errors import ConvergenceError, DivergenceError, InvalidParameterError, NoPathError
 from hioc.graph import Graph
 
-__all__ = ["CostToGo", "check_costs", "check_node", "cost_to_go"]
+__all__ = [
+    "CostToGo",
+    "SoftCostToGo",
+    "check_costs",
+    "check_node",
+    "cost_to_go",
+    "expected_edge_visits",
+    "most_likely_path",
+    "path_log_probability",
+    "sample_paths",
+    "soft_cost_to_go",
+    "soft_policy",
+]
 
 
 def check_costs(graph: Graph, costs: Any) -> np.ndarray:
@@ -182,3 +196,424 @@ def _tree_depth(next_node: np.ndarray, order: np.ndarray) -> np.ndarray:
         depth[pending[ready]] = succ_depth[ready] + 1
         pending = pending[~ready]
     return depth
+
+
+# ---------------------------------------------------------------------------------------- soft values
+@dataclass(frozen=True, eq=False)
+class SoftCostToGo:
+    """The soft cost-to-go ``V(s) = -log Z(s)`` to one goal, with how it was reached.
+
+    Attributes
+    ----------
+    values : array of float, shape (N,)
+        ``V`` for the full horizon (``inf`` where the goal is unreachable within it).
+    goal : int
+    horizon : int or None
+        The path-length bound, or None for all paths.
+    by_horizon : array of float, shape (horizon + 1, N), or None
+        ``V_h`` for every remaining budget ``h = 0..horizon`` (finite horizon only); the forward pass
+        and the sampler need them.
+    sweeps : int
+        Bellman sweeps performed.
+    residual : float
+        Largest change in the last sweep (infinite horizon; 0 for a finite horizon, which is exact).
+    error_bound : float
+        Estimated max distance to the fixed point: ``residual * r / (1 - r)`` with ``r`` the observed
+        contraction rate of the last sweeps; below the requested ``tol`` on return.
+    hard : CostToGo
+        The Dijkstra solution used as the warm start.
+    """
+
+    values: np.ndarray
+    goal: int
+    horizon: int | None
+    by_horizon: np.ndarray | None
+    sweeps: int
+    residual: float
+    error_bound: float
+    hard: CostToGo
+
+    def at(self, remaining: int) -> np.ndarray:
+        """``V_h`` for ``remaining`` steps left (the full values for an infinite horizon)."""
+        if self.by_horizon is None:
+            return self.values
+        return self.by_horizon[remaining]
+
+
+def _check_horizon(horizon: Any) -> int | None:
+    if horizon is None:
+        return None
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise InvalidParameterError(
+            f"horizon must be a positive int (the most edges a path may have) or None for no bound; "
+            f"got {horizon!r}."
+        )
+    return int(horizon)
+
+
+def soft_cost_to_go(
+    graph: Graph,
+    costs: Any,
+    goal: int,
+    horizon: int | None = None,
+    *,
+    tol: float = 1e-8,
+    max_sweeps: int = 10_000,
+    parallel: bool = True,
+) -> SoftCostToGo:
+    """Soft cost-to-go ``V(s) = -log sum_{paths s -> goal} exp(-C(path))``.
+
+    Solves the soft Bellman equation ``V(s) = softmin_{e=(s,t)} (c_e + V(t))``, ``V(goal) = 0``, in log
+    space (Ziebart et al. 2008, Algorithm 1 in log form; paper 002 Eq. 4).
+
+    * ``horizon=None``: fixed-point iteration warm-started from the Dijkstra cost-to-go ``J >= V``,
+      with Gauss-Seidel sweeps over the nodes in increasing ``J`` (downhill information crosses the
+      whole graph in one sweep), asynchronous over threads when ``parallel``. Stops when the estimated
+      distance to the fixed point is below ``tol``. If the partition function is infinite, the values
+      fall without bound and :class:`hioc.DivergenceError` is raised.
+    * ``horizon=T``: exactly ``T`` synchronous sweeps from ``V_0 = 0`` at the goal, ``inf`` elsewhere,
+      counting paths of at most ``T`` edges. Always finite; no tolerance involved.
+
+    Parameters
+    ----------
+    graph : Graph
+    costs : array of float, shape (E,)
+        Non-negative edge costs.
+    goal : int
+    horizon : int or None
+    tol : float
+        Target max error of ``V`` (infinite horizon).
+    max_sweeps : int
+        Sweep budget (infinite horizon); :class:`hioc.ConvergenceError` past it.
+    parallel : bool
+        Use all numba threads.
+
+    Returns
+    -------
+    SoftCostToGo
+    """
+    c = check_costs(graph, costs)
+    goal = check_node(graph, goal, "goal")
+    horizon = _check_horizon(horizon)
+    hard = cost_to_go(graph, c, goal)
+    if horizon is not None:
+        return _soft_finite(graph, c, goal, horizon, hard)
+    if not (isinstance(tol, (float, int)) and tol > 0):
+        raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
+    values = hard.values.copy()
+    order = hard.order.astype(np.int64)
+    deltas: list[float] = []
+    error = np.inf
+    for sweep in range(1, max_sweeps + 1):
+        if parallel and numba.get_num_threads() > 1:
+            delta = float(
+                K.soft_sweep_parallel(
+                    graph.indptr, graph.heads, c, order, goal, values, 256, numba.get_num_threads()
+                )
+            )
+        else:
+            delta = float(K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values))
+        deltas.append(delta)
+        if not np.isfinite(delta):
+            _raise_divergence(sweep, deltas)
+        if delta == 0.0:
+            error = 0.0
+            break
+        if len(deltas) >= 2:
+            rate = deltas[-1] / deltas[-2] if deltas[-2] > 0 else 0.0
+            if rate < 1.0:
+                error = delta * rate / (1.0 - rate)
+                if error <= tol and delta <= tol:
+                    break
+        if sweep >= 20:
+            # Contraction rate over the last 10 sweeps. At or above 1 the values fall without bound;
+            # just below 1 the sweep budget cannot reach tol: both mean Z is infinite or nearly so.
+            rate10 = (delta / deltas[-11]) ** 0.1 if deltas[-11] > 0 else 0.0
+            if rate10 >= 1.0:
+                _raise_divergence(sweep, deltas)
+            if rate10 > 0.0 and np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep:
+                _raise_divergence(sweep, deltas, rate10)
+    else:
+        raise ConvergenceError(
+            f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
+            f"{deltas[-1]:.3g}, contraction rate {deltas[-1] / deltas[-2]:.6f}); the partition "
+            "function is close to diverging. Raise the costs, pass a horizon, or raise max_sweeps."
+        )
+    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], float(error), hard)
+
+
+def _raise_divergence(sweep: int, deltas: list[float], rate: float | None = None) -> None:
+    how = (
+        "still fall"
+        if rate is None
+        else f"converge too slowly to reach tol within max_sweeps (contraction rate {rate:.6f})"
+    )
+    raise DivergenceError(
+        f"the MaxEnt partition function diverges for these costs: after {sweep} soft Bellman sweeps "
+        f"the soft values {how}, changing by {deltas[-1]:.3g} per sweep, so the weighted adjacency "
+        "exp(-cost) has spectral radius >= 1 or very close to it (paths that loop keep adding "
+        "probability). Raise the costs (larger weights or a larger constant feature) or pass "
+        "horizon=T to bound the path length."
+    )
+
+
+def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int, hard: CostToGo) -> SoftCostToGo:
+    by_h = np.empty((horizon + 1, graph.n_nodes))
+    by_h[0] = np.inf
+    by_h[0, goal] = 0.0
+    for h in range(1, horizon + 1):
+        K.soft_sweep_jacobi(graph.indptr, graph.heads, c, goal, by_h[h - 1], by_h[h])
+    return SoftCostToGo(by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, hard)
+
+
+def _soft(graph: Graph, costs: Any, goal: int, horizon: int | None, values: SoftCostToGo | None):
+    """Return validated costs and soft values, reusing ``values`` if it matches."""
+    c = check_costs(graph, costs)
+    goal = check_node(graph, goal, "goal")
+    horizon = _check_horizon(horizon)
+    if values is None:
+        return c, soft_cost_to_go(graph, c, goal, horizon)
+    if horizon is None and isinstance(values, SoftCostToGo):
+        horizon = values.horizon  # the precomputed values say which distribution is meant
+    if not isinstance(values, SoftCostToGo) or values.goal != goal or values.horizon != horizon:
+        raise InvalidParameterError(
+            "values must be the SoftCostToGo of the same goal and horizon "
+            f"(goal={goal}, horizon={horizon}); got one for goal={getattr(values, 'goal', None)}, "
+            f"horizon={getattr(values, 'horizon', None)}."
+        )
+    return c, values
+
+
+def soft_policy(
+    graph: Graph,
+    costs: Any,
+    goal: int,
+    horizon: int | None = None,
+    *,
+    remaining: int | None = None,
+    values: SoftCostToGo | None = None,
+) -> np.ndarray:
+    """Probability of every edge given its tail under the MaxEnt path distribution, shape (E,).
+
+    ``pi(e = (s, t) | s) = exp(V(s) - c_e - V(t))``, computed as ``exp(-(c_e + V(t)))`` normalised over
+    the out-edges of ``s`` (equal at the fixed point, and exactly stochastic where ``V`` is converged
+    only to a tolerance). With a horizon, the policy depends on the steps
+    left: ``remaining`` (default: the full horizon) uses ``V_remaining`` and ``V_{remaining - 1}``.
+    Rows of the goal and of nodes that cannot reach it are zero; every other row sums to one.
+    """
+    c, soft = _soft(graph, costs, goal, horizon, values)
+    if soft.horizon is None:
+        v_head = soft.values
+    else:
+        h = soft.horizon if remaining is None else int(remaining)
+        if not 1 <= h <= soft.horizon:
+            raise InvalidParameterError(f"remaining must be in 1..{soft.horizon}; got {remaining!r}.")
+        v_head = soft.by_horizon[h - 1]
+    out = np.empty(graph.n_edges)
+    K.edge_policy(graph.indptr, graph.heads, c, soft.goal, v_head, out)
+    return out
+
+
+# -------------------------------------------------------------------------------------- visitation
+def _start_mass(graph: Graph, start: Any) -> np.ndarray:
+    if isinstance(start, (int, np.integer)) and not isinstance(start, bool):
+        p0 = np.zeros(graph.n_nodes)
+        p0[check_node(graph, start, "start")] = 1.0
+        return p0
+    p0 = np.asarray(start, dtype=np.float64)
+    if p0.shape != (graph.n_nodes,) or not np.all(np.isfinite(p0)) or np.any(p0 < 0) or p0.sum() <= 0:
+        raise InvalidParameterError(
+            "start must be a node id or a start distribution: a finite, non-negative (N,) array with "
+            f"positive total, N={graph.n_nodes}; got "
+            + (f"shape {p0.shape}." if p0.shape != (graph.n_nodes,) else "invalid entries.")
+        )
+    return p0
+
+
+def _check_reachable(soft: SoftCostToGo, p0: np.ndarray) -> None:
+    v = soft.values
+    bad = np.flatnonzero((p0 > 0) & ~np.isfinite(v))
+    if bad.size:
+        within = "" if soft.horizon is None else f" within {soft.horizon} edges"
+        raise NoPathError(
+            f"the goal {soft.goal} cannot be reached{within} from start node {int(bad[0])}; choose a "
+            "start connected to the goal"
+            + ("" if soft.horizon is None else " or a longer horizon")
+            + "."
+        )
+
+
+def expected_edge_visits(
+    graph: Graph,
+    costs: Any,
+    start: Any,
+    goal: int,
+    horizon: int | None = None,
+    *,
+    values: SoftCostToGo | None = None,
+    tol: float = 1e-10,
+    max_sweeps: int = 10_000,
+) -> np.ndarray:
+    """Expected number of traversals of every edge under the MaxEnt path distribution, shape (E,).
+
+    ``start`` is a node or a start mass (N,) (e.g. the number of demonstrations starting at every
+    node; the result is linear in it). The occupancy ``D`` solves ``D(v) = p0(v) + sum_{e=(u,v),
+    u != goal} D(u) pi_e``; the visits of ``e = (u, v)`` are ``D(u) pi_e`` (Ziebart et al. 2008's
+    forward pass). Infinite horizon: Gauss-Seidel passes in decreasing ``J`` order (mass flows
+    downhill), until the mass absorbed at the goal matches the start mass to ``tol`` relative and the
+    occupancy has settled. Finite horizon: exactly ``horizon`` steps of the time-varying policy.
+
+    Pass ``values`` (the :func:`soft_cost_to_go` result for the same goal and horizon) to skip
+    recomputing it.
+    """
+    c, soft = _soft(graph, costs, goal, horizon, values)
+    p0 = _start_mass(graph, start)
+    _check_reachable(soft, p0)
+    mass = p0.sum()
+    rev_indptr, rev_edges, rev_tails = graph.reverse
+    if soft.horizon is not None:
+        occ = p0.copy()
+        occ[soft.goal] = 0.0
+        nxt = np.empty_like(occ)
+        visits = np.zeros(graph.n_edges)
+        for h in range(soft.horizon, 0, -1):
+            K.visit_step(
+                rev_indptr, rev_edges, rev_tails, c, soft.goal,
+                soft.by_horizon[h], soft.by_horizon[h - 1], occ, nxt, visits,
+            )  # fmt: skip
+            nxt[soft.goal] = 0.0
+            occ, nxt = nxt, occ
+        return visits
+    pi = np.empty(graph.n_edges)
+    K.edge_policy(graph.indptr, graph.heads, c, soft.goal, soft.values, pi)
+    rev_pi = pi[rev_edges]
+    order = soft.hard.order[::-1].copy()
+    occ = np.zeros(graph.n_nodes)
+    deltas: list[float] = []
+    for _ in range(max_sweeps):
+        delta = K.visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, occ)
+        deltas.append(delta)
+        absorbed = occ[soft.goal]
+        rate = deltas[-1] / deltas[-2] if len(deltas) >= 2 and deltas[-2] > 0 else 1.0
+        # Settled: the last change is small, and so is the geometric tail still to come.
+        settled = delta <= tol * mass and (rate >= 1.0 or delta * rate / (1.0 - rate) <= tol * mass)
+        if settled and abs(absorbed - mass) <= tol * mass:
+            break
+    else:
+        raise ConvergenceError(
+            f"expected visits did not settle in {max_sweeps} passes (absorbed {absorbed:.6g} of "
+            f"mass {mass:.6g}); the paths loop a lot: raise the costs or pass a horizon."
+        )
+    return occ[graph.tails] * pi
+
+
+# ------------------------------------------------------------------------------- paths and sampling
+def sample_paths(
+    graph: Graph,
+    costs: Any,
+    start: int,
+    goal: int,
+    n: int,
+    rng: np.random.Generator,
+    horizon: int | None = None,
+    *,
+    values: SoftCostToGo | None = None,
+    max_length: int | None = None,
+) -> list[np.ndarray]:
+    """Draw ``n`` independent paths from the MaxEnt path distribution (exact, by its soft policy).
+
+    Returns a list of node arrays, each from ``start`` to ``goal``. With an infinite horizon a walk
+    longer than ``max_length`` (default ``100 * N``) raises :class:`hioc.ConvergenceError`.
+    """
+    c, soft = _soft(graph, costs, goal, horizon, values)
+    start = check_node(graph, start, "start")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InvalidParameterError(f"n must be a positive int; got {n!r}.")
+    if not isinstance(rng, np.random.Generator):
+        raise InvalidParameterError(
+            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got {rng!r}."
+        )
+    p0 = np.zeros(graph.n_nodes)
+    p0[start] = 1.0
+    _check_reachable(soft, p0)
+    limit = soft.horizon if soft.horizon is not None else (max_length or 100 * graph.n_nodes)
+    trails = [[start] for _ in range(n)]
+    if start == soft.goal:
+        return [np.asarray(t, dtype=np.int64) for t in trails]
+    active = np.arange(n)
+    nodes = np.full(n, start, dtype=np.int64)
+    chosen = np.empty(n, dtype=np.int64)
+    for step in range(limit):
+        v_head = soft.values if soft.horizon is None else soft.by_horizon[soft.horizon - step - 1]
+        u = rng.random(active.size)
+        K.sample_step(graph.indptr, graph.heads, c, v_head, nodes, u, chosen[: active.size])
+        nxt = graph.heads[chosen[: active.size]].astype(np.int64)
+        for i, walker in enumerate(active):
+            trails[walker].append(int(nxt[i]))
+        keep = nxt != soft.goal
+        active, nodes = active[keep], nxt[keep]
+        if active.size == 0:
+            break
+    else:
+        raise ConvergenceError(
+            f"{active.size} sampled walks had not reached the goal after {limit} steps; raise "
+            "max_length or the costs, or pass a horizon."
+        )
+    return [np.asarray(t, dtype=np.int64) for t in trails]
+
+
+def most_likely_path(
+    graph: Graph, costs: Any, start: int, goal: int, horizon: int | None = None
+) -> np.ndarray:
+    """The single most probable path: the cheapest one (of at most ``horizon`` edges if given).
+
+    Under ``P(path) ~ exp(-C(path))`` the mode is the minimum-cost path: Dijkstra for an infinite
+    horizon, ``horizon`` min-plus (Bellman-Ford) sweeps otherwise. Returns its nodes.
+    """
+    c = check_costs(graph, costs)
+    goal = check_node(graph, goal, "goal")
+    start = check_node(graph, start, "start")
+    horizon = _check_horizon(horizon)
+    if horizon is None:
+        return cost_to_go(graph, c, goal).path(start)
+    cur = np.full(graph.n_nodes, np.inf)
+    cur[goal] = 0.0
+    choices = np.empty((horizon + 1, graph.n_nodes), dtype=np.int64)
+    nxt = np.empty_like(cur)
+    for h in range(1, horizon + 1):
+        K.hard_sweep_jacobi(graph.indptr, graph.heads, c, goal, cur, nxt, choices[h])
+        cur, nxt = nxt, cur
+    if not np.isfinite(cur[start]):
+        raise NoPathError(
+            f"the goal {goal} cannot be reached from node {start} within {horizon} edges; choose a "
+            "longer horizon."
+        )
+    nodes = [start]
+    h = horizon
+    while nodes[-1] != goal:
+        nodes.append(int(graph.heads[choices[h, nodes[-1]]]))
+        h -= 1
+    return np.asarray(nodes, dtype=np.int64)
+
+
+def path_log_probability(
+    graph: Graph,
+    costs: Any,
+    nodes: Any,
+    horizon: int | None = None,
+    *,
+    values: SoftCostToGo | None = None,
+) -> float:
+    """Log-probability ``-C(path) + V(start)`` of a path under the MaxEnt distribution to its last node.
+
+    The path must be a valid path of ``graph`` that reaches its goal (last node) only at its end
+    (:class:`hioc.InvalidDemonstrationError` otherwise). A path longer than ``horizon`` has
+    probability zero: returns ``-inf``.
+    """
+    from hioc.graph import Demonstration  # local: a Demonstration validates the path
+
+    demo = Demonstration(graph, np.asarray(nodes))
+    c, soft = _soft(graph, costs, demo.goal, horizon, values)
+    if soft.horizon is not None and demo.edges.size > soft.horizon:
+        return -np.inf
+    return float(-c[demo.edges].sum() + soft.values[demo.start])

@@ -1,0 +1,216 @@
+"""Compiled kernels of the inference engine (numba). Private: inputs are trusted, already validated.
+
+Conventions: ``indptr`` (N+1,) int64 and ``heads`` (E,) int32 are the forward CSR; ``rev_indptr``,
+``rev_edges``, ``rev_tails`` the reverse CSR (see :attr:`hioc.Graph.reverse`). Values are float64,
+``inf`` marks nodes that cannot reach the goal. Every soft minimum is shifted by the hard minimum of its
+terms, so no ``exp`` ever sees a positive argument.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+_INF = np.inf
+
+
+@njit(cache=True, inline="always")
+def _softmin_out(indptr, heads, costs, values, s):
+    """softmin over the out-edges e = (s, t) of c_e + values[t] (numba-inlined helper)."""
+    lo = indptr[s]
+    hi = indptr[s + 1]
+    m = _INF
+    for e in range(lo, hi):
+        x = costs[e] + values[heads[e]]
+        if x < m:
+            m = x
+    if m == _INF:
+        return _INF
+    acc = 0.0
+    for e in range(lo, hi):
+        acc += np.exp(m - (costs[e] + values[heads[e]]))
+    return m - np.log(acc)
+
+
+@njit(cache=True)
+def soft_sweep_serial(indptr, heads, costs, order, goal, values):
+    """One Gauss-Seidel soft Bellman sweep over ``order`` in place; returns max |change|."""
+    delta = 0.0
+    for i in range(order.size):
+        s = order[i]
+        if s == goal:
+            continue
+        new = _softmin_out(indptr, heads, costs, values, s)
+        old = values[s]
+        if new != old:
+            d = abs(new - old)
+            if d > delta:
+                delta = d
+        values[s] = new
+    return delta
+
+
+@njit(cache=True, parallel=True)
+def soft_sweep_parallel(indptr, heads, costs, order, goal, values, block, n_threads):
+    """Asynchronous Gauss-Seidel sweep: threads take interleaved blocks of ``order``.
+
+    Each thread updates its nodes in place and reads the freshest values others have written
+    (chaotic relaxation). The soft Bellman operator is monotone, so this converges to the same fixed
+    point as the serial sweep; all threads advance through ``order`` at the same pace, which keeps
+    nearly the serial sweep's propagation per sweep. Returns max |change|.
+    """
+    n = order.size
+    n_blocks = (n + block - 1) // block
+    deltas = np.zeros(n_threads)
+    for t in prange(n_threads):
+        d_t = 0.0
+        for b in range(t, n_blocks, n_threads):
+            end = min(n, (b + 1) * block)
+            for i in range(b * block, end):
+                s = order[i]
+                if s == goal:
+                    continue
+                new = _softmin_out(indptr, heads, costs, values, s)
+                old = values[s]
+                if new != old:
+                    d = abs(new - old)
+                    if d > d_t:
+                        d_t = d
+                values[s] = new
+        deltas[t] = d_t
+    return deltas.max()
+
+
+@njit(cache=True, parallel=True)
+def soft_sweep_jacobi(indptr, heads, costs, goal, src, dst):
+    """Synchronous sweep ``dst = B(src)`` over all nodes (the finite-horizon recursion)."""
+    n = indptr.size - 1
+    for s in prange(n):
+        if s == goal:
+            dst[s] = 0.0
+        else:
+            dst[s] = _softmin_out(indptr, heads, costs, src, s)
+
+
+@njit(cache=True, parallel=True)
+def hard_sweep_jacobi(indptr, heads, costs, goal, src, dst, choice):
+    """Min-plus sweep ``dst(s) = min_e c_e + src(t)`` with the argmin edge in ``choice`` (-1: none)."""
+    n = indptr.size - 1
+    for s in prange(n):
+        if s == goal:
+            dst[s] = 0.0
+            choice[s] = -1
+            continue
+        best = _INF
+        arg = -1
+        for e in range(indptr[s], indptr[s + 1]):
+            x = costs[e] + src[heads[e]]
+            if x < best:
+                best = x
+                arg = e
+        dst[s] = best
+        choice[s] = arg
+
+
+@njit(cache=True, parallel=True)
+def edge_policy(indptr, heads, costs, goal, v_head, out):
+    """``out[e] = exp(-(c_e + v_head[t])) / sum_{e'=(s,t')} exp(-(c_e' + v_head[t']))``, e = (s, t).
+
+    The probability of edge e given its tail s, normalised per row (so that rows sum to one even
+    where ``v_head`` is converged only to a tolerance). Zero rows for the goal and for nodes that
+    cannot reach it.
+    """
+    n = indptr.size - 1
+    for s in prange(n):
+        lo = indptr[s]
+        hi = indptr[s + 1]
+        m = _INF
+        for e in range(lo, hi):
+            x = costs[e] + v_head[heads[e]]
+            if x < m:
+                m = x
+        if s == goal or m == _INF:
+            for e in range(lo, hi):
+                out[e] = 0.0
+            continue
+        acc = 0.0
+        for e in range(lo, hi):
+            p = np.exp(m - (costs[e] + v_head[heads[e]]))
+            out[e] = p
+            acc += p
+        for e in range(lo, hi):
+            out[e] /= acc
+
+
+@njit(cache=True)
+def visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, visits):
+    """One Gauss-Seidel pass of ``D(v) = p0(v) + sum_{e=(u,v)} D(u) pi_e`` over ``order`` in place.
+
+    ``rev_pi`` holds the edge policy in reverse-CSR order. Returns max |change|.
+    """
+    delta = 0.0
+    for i in range(order.size):
+        v = order[i]
+        acc = p0[v]
+        for j in range(rev_indptr[v], rev_indptr[v + 1]):
+            acc += visits[rev_tails[j]] * rev_pi[j]
+        d = abs(acc - visits[v])
+        if d > delta:
+            delta = d
+        visits[v] = acc
+    return delta
+
+
+@njit(cache=True, parallel=True)
+def visit_step(rev_indptr, rev_edges, rev_tails, costs, goal, v_tail, v_head, occ, nxt, edge_visits):
+    """One step of the finite-horizon forward pass.
+
+    From occupancy ``occ`` (N,) with ``v_tail`` = V_h and ``v_head`` = V_{h-1}, writes the next
+    occupancy into ``nxt`` and adds every edge's flow to ``edge_visits``. The goal never sends mass.
+    """
+    n = rev_indptr.size - 1
+    for v in prange(n):
+        acc = 0.0
+        vh = v_head[v]
+        if vh != _INF:
+            for j in range(rev_indptr[v], rev_indptr[v + 1]):
+                u = rev_tails[j]
+                du = occ[u]
+                if du != 0.0 and u != goal:
+                    e = rev_edges[j]
+                    p = du * np.exp(v_tail[u] - costs[e] - vh)
+                    edge_visits[e] += p
+                    acc += p
+        nxt[v] = acc
+
+
+@njit(cache=True)
+def sample_step(indptr, heads, costs, v_head, nodes, uniforms, out_edges):
+    """Draw the next edge of every walker at ``nodes`` by inverse CDF over its out-edges.
+
+    The probability of e = (s, t) is proportional to ``exp(-(c_e + v_head[t]))`` (normalised per row).
+    """
+    for i in range(nodes.size):
+        s = nodes[i]
+        lo = indptr[s]
+        hi = indptr[s + 1]
+        m = _INF
+        for e in range(lo, hi):
+            x = costs[e] + v_head[heads[e]]
+            if x < m:
+                m = x
+        total = 0.0
+        for e in range(lo, hi):
+            total += np.exp(m - (costs[e] + v_head[heads[e]]))
+        r = uniforms[i] * total
+        acc = 0.0
+        chosen = -1
+        for e in range(lo, hi):
+            x = costs[e] + v_head[heads[e]]
+            if x == _INF:
+                continue
+            acc += np.exp(m - x)
+            chosen = e
+            if r < acc:
+                break
+        out_edges[i] = chosen

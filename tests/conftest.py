@@ -1,0 +1,87 @@
+"""Shared test helpers: small random graphs and independent reference implementations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+
+import hioc
+
+
+def random_graph(rng: np.random.Generator, n: int, p: float, d: int = 2) -> hioc.Graph:
+    """A random directed graph on ``n`` nodes (edge probability ``p``, no self-loops), ``d`` features."""
+    mask = rng.random((n, n)) < p
+    np.fill_diagonal(mask, False)
+    tails, heads = np.nonzero(mask)
+    feats = rng.uniform(0.1, 1.0, size=(tails.size, d))
+    if tails.size == 0:  # keep at least one edge so the graph is usable
+        tails, heads, feats = np.array([0]), np.array([n - 1]), np.ones((1, d))
+    return hioc.Graph.from_edges(n, tails, heads, feats)
+
+
+@st.composite
+def small_graphs(draw, max_nodes: int = 6, d: int = 2):
+    """Hypothesis strategy: (graph, seed) for a small random digraph."""
+    seed = draw(st.integers(0, 2**31 - 1))
+    n = draw(st.integers(2, max_nodes))
+    p = draw(st.floats(0.3, 0.9))
+    rng = np.random.default_rng(seed)
+    return random_graph(rng, n, p, d), seed
+
+
+def enumerate_paths(graph: hioc.Graph, start: int, goal: int, max_edges: int):
+    """Every path start -> goal of at most ``max_edges`` edges that meets goal only at its end.
+
+    Yields edge-id arrays (brute force; exponential, for tiny graphs only).
+    """
+    if start == goal:
+        yield np.empty(0, dtype=np.int64)
+        return
+    stack = [(start, [])]
+    while stack:
+        node, edges = stack.pop()
+        if len(edges) == max_edges:
+            continue
+        for e in range(graph.indptr[node], graph.indptr[node + 1]):
+            t = int(graph.heads[e])
+            path = [*edges, e]
+            if t == goal:
+                yield np.asarray(path, dtype=np.int64)
+            else:
+                stack.append((t, path))
+
+
+def linear_partition(graph: hioc.Graph, costs: np.ndarray, goal: int):
+    """Exact infinite-horizon partition functions by linear algebra (independent of the engine).
+
+    Restricted to the nodes R that can reach the goal (the others have Z = 0). Returns
+    ``(Z, G, rho)``: ``Z(s)`` (N,), the fundamental matrix ``G = (I - A)^-1`` (N, N, zero outside R)
+    with ``A[s, t] = sum_{e=(s,t), s != goal} exp(-c_e)``, and the spectral radius of ``A`` on R.
+    Z is finite exactly when ``rho < 1``.
+    """
+    n = graph.n_nodes
+    A = np.zeros((n, n))
+    for e in range(graph.n_edges):
+        s, t = int(graph.tails[e]), int(graph.heads[e])
+        if s != goal:
+            A[s, t] += np.exp(-costs[e])
+    # R: nodes with a path to the goal (transitive closure of the adjacency, reversed).
+    reach = np.zeros(n, dtype=bool)
+    reach[goal] = True
+    for _ in range(n):
+        reach |= (A[:, reach] > 0).any(axis=1)
+    idx = np.flatnonzero(reach)
+    sub = A[np.ix_(idx, idx)]
+    rho = float(np.max(np.abs(np.linalg.eigvals(sub))))
+    G = np.zeros((n, n))
+    Z = np.zeros(n)
+    if rho < 1.0:
+        G[np.ix_(idx, idx)] = np.linalg.inv(np.eye(idx.size) - sub)
+        Z = G[:, goal].copy()
+    return Z, G, rho
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
