@@ -1,0 +1,572 @@
+"""Serial arms described by Denavit-Hartenberg tables: batched forward kinematics, Jacobians and IK.
+
+An :class:`Arm` is a frozen record of everything the arm world needs to know about a robot: its DH
+table in either convention, its joint limits, a fixed flange row, a tool transform, where its base
+sits in the world, and a sphere model of its links (see :mod:`hioc.worlds.arm.robots` for the WAM
+and the Panda).
+
+Conventions
+-----------
+Every row of a DH table is ``(a, alpha, d, theta_offset)`` in metres and radians; joint ``i`` adds
+``q[i]`` to ``theta_offset``.
+
+* ``"standard"`` (Spong, Barrett's libbarrett): ``T_i = Rz(theta) Tz(d) Tx(a) Rx(alpha)``; joint
+  ``i`` turns about the z axis of frame ``i - 1``.
+* ``"modified"`` (Craig, Franka's documentation): ``T_i = Rx(alpha) Tx(a) Rz(theta) Tz(d)``, with
+  ``a`` and ``alpha`` those of the previous link; joint ``i`` turns about the z axis of frame ``i``.
+
+Frames
+------
+:func:`forward_kinematics` returns ``n + 1`` world poses for ``n`` joints: the frames of links
+``1..n`` and the end-effector frame ``base @ T_1 ... T_n @ T_flange @ tool``. The base frame itself
+(``arm.base``) does not move and is not repeated. In the sphere model, frame index 0 is the base
+and index ``k`` (1-based) is entry ``k - 1`` of the returned array.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from hioc.errors import ConvergenceError, InvalidParameterError
+
+__all__ = [
+    "Arm",
+    "IKResult",
+    "dh_transforms",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "jacobian",
+    "sphere_centers",
+]
+
+Convention = Literal["standard", "modified"]
+
+
+def _as_matrix(value: object, shape: tuple[int, ...], what: str, owner: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != shape:
+        raise InvalidParameterError(
+            f"The '{what}' of {owner} must have shape {shape}; got shape {arr.shape}. "
+            f"Give {what} as an array of that shape."
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(
+            f"The '{what}' of {owner} holds NaN or inf; give finite numbers."
+        )
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Arm:
+    """A serial arm: DH table, joint limits, tool and a sphere model of its links.
+
+    Parameters
+    ----------
+    name : str
+        Name used in messages and reports.
+    dh : array of float, shape (n, 4)
+        One row ``(a, alpha, d, theta_offset)`` per revolute joint (metres, radians).
+    convention : {"standard", "modified"}
+        DH convention of ``dh`` and ``flange`` (see the module docstring).
+    lower, upper : array of float, shape (n,)
+        Joint limits in radians, ``lower < upper``.
+    sphere_frames : array of int, shape (S,)
+        Frame each collision sphere rides on: 0 is the base, ``k`` in ``1..n`` is link ``k`` and
+        ``n + 1`` the end-effector frame.
+    sphere_centers : array of float, shape (S, 3)
+        Sphere centres in their frame (metres).
+    sphere_radii : array of float, shape (S,)
+        Sphere radii (metres, > 0).
+    flange : array of float, shape (4,)
+        A fixed DH row from the last link to the flange, in the same convention (zeros: none).
+    tool : array of float, shape (4, 4)
+        Rigid transform from the flange to the end-effector (tool centre point) frame.
+    base : array of float, shape (4, 4)
+        Pose of the arm's base frame in the world.
+    sphere_groups : array of int, shape (S,), optional
+        Self-collision groups: spheres ``i`` and ``j`` are checked against each other only when
+        ``|group_i - group_j| >= 2``. Defaults to ``sphere_frames`` (non-adjacent links).
+    ee_spheres_from : int, optional
+        Spheres on frames ``>= ee_spheres_from`` form the end-effector (hand); defaults to ``n``.
+    elbow_frame : int
+        Frame (1-based link index) whose origin is the elbow, for the elbow-clearance feature.
+    tool_axis : array of float, shape (3,)
+        Unit vector in the end-effector frame that the tasks want vertical (the "normal").
+    source : str
+        Where the numbers come from (shown in reports).
+    """
+
+    name: str
+    dh: np.ndarray
+    convention: Convention
+    lower: np.ndarray
+    upper: np.ndarray
+    sphere_frames: np.ndarray
+    sphere_centers: np.ndarray
+    sphere_radii: np.ndarray
+    flange: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    tool: np.ndarray = field(default_factory=lambda: np.eye(4))
+    base: np.ndarray = field(default_factory=lambda: np.eye(4))
+    sphere_groups: np.ndarray | None = None
+    ee_spheres_from: int | None = None
+    elbow_frame: int = 3
+    tool_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        owner = f"Arm {self.name!r}"
+        if self.convention not in ("standard", "modified"):
+            raise InvalidParameterError(
+                f"The 'convention' parameter of {owner} must be one of 'standard', 'modified'. "
+                f"Got {self.convention!r} instead."
+            )
+        dh = np.asarray(self.dh, dtype=np.float64)
+        if dh.ndim != 2 or dh.shape[1] != 4 or dh.shape[0] < 2:
+            raise InvalidParameterError(
+                f"The 'dh' table of {owner} must have shape (n_joints, 4) with n_joints >= 2, one "
+                f"row (a, alpha, d, theta_offset) per joint; got shape {dh.shape}. "
+                "Give one row per revolute joint."
+            )
+        if not np.all(np.isfinite(dh)):
+            raise InvalidParameterError(f"The 'dh' table of {owner} holds NaN or inf.")
+        n = dh.shape[0]
+        lower = _as_matrix(self.lower, (n,), "lower", owner)
+        upper = _as_matrix(self.upper, (n,), "upper", owner)
+        bad = np.flatnonzero(lower >= upper)
+        if bad.size:
+            j = int(bad[0])
+            raise InvalidParameterError(
+                f"Joint {j} of {owner} has lower limit {lower[j]} >= upper limit {upper[j]}; "
+                "each lower limit must be below its upper limit."
+            )
+        frames = np.asarray(self.sphere_frames)
+        if frames.ndim != 1 or frames.size < 1 or not np.issubdtype(frames.dtype, np.integer):
+            raise InvalidParameterError(
+                f"The 'sphere_frames' of {owner} must be a non-empty 1-D integer array; got shape "
+                f"{frames.shape} and dtype {frames.dtype}."
+            )
+        if frames.min() < 0 or frames.max() > n + 1:
+            raise InvalidParameterError(
+                f"The 'sphere_frames' of {owner} must lie in 0..{n + 1} (0 base, 1..{n} links, "
+                f"{n + 1} end-effector); got values in {int(frames.min())}..{int(frames.max())}."
+            )
+        s = frames.size
+        centers = _as_matrix(self.sphere_centers, (s, 3), "sphere_centers", owner)
+        radii = _as_matrix(self.sphere_radii, (s,), "sphere_radii", owner)
+        if np.any(radii <= 0):
+            raise InvalidParameterError(f"Every sphere radius of {owner} must be > 0.")
+        groups = frames if self.sphere_groups is None else np.asarray(self.sphere_groups)
+        if groups.shape != (s,) or not np.issubdtype(groups.dtype, np.integer):
+            raise InvalidParameterError(
+                f"The 'sphere_groups' of {owner} must be an integer array of shape ({s},); got "
+                f"shape {groups.shape}."
+            )
+        ee_from = n if self.ee_spheres_from is None else int(self.ee_spheres_from)
+        if not np.any(frames >= ee_from):
+            raise InvalidParameterError(
+                f"{owner} has no sphere on frames >= ee_spheres_from={ee_from}; the end-effector "
+                "needs at least one sphere."
+            )
+        if not 1 <= int(self.elbow_frame) <= n:
+            raise InvalidParameterError(
+                f"The 'elbow_frame' of {owner} must be a link index in 1..{n}; "
+                f"got {self.elbow_frame}."
+            )
+        axis = _as_matrix(self.tool_axis, (3,), "tool_axis", owner)
+        if not np.isclose(np.linalg.norm(axis), 1.0, atol=1e-9):
+            raise InvalidParameterError(
+                f"The 'tool_axis' of {owner} must be a unit vector; got {axis}."
+            )
+        values = {
+            "dh": dh,
+            "lower": lower,
+            "upper": upper,
+            "sphere_frames": frames.astype(np.int64),
+            "sphere_centers": centers,
+            "sphere_radii": radii,
+            "flange": _as_matrix(self.flange, (4,), "flange", owner),
+            "tool": _check_rigid(self.tool, "tool", owner),
+            "base": _check_rigid(self.base, "base", owner),
+            "sphere_groups": groups.astype(np.int64),
+            "ee_spheres_from": ee_from,
+            "elbow_frame": int(self.elbow_frame),
+            "tool_axis": axis,
+        }
+        for key, value in values.items():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, key, value)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of revolute joints ``n``."""
+        return int(self.dh.shape[0])
+
+    @property
+    def n_spheres(self) -> int:
+        """Number of collision spheres ``S``."""
+        return int(self.sphere_radii.size)
+
+    @property
+    def ee_mask(self) -> np.ndarray:
+        """Boolean mask (S,) of the end-effector's spheres."""
+        return self.sphere_frames >= self.ee_spheres_from
+
+    @property
+    def self_pairs(self) -> np.ndarray:
+        """Sphere index pairs (P, 2) checked for self-collision (groups at least 2 apart)."""
+        i, j = np.triu_indices(self.n_spheres, k=1)
+        keep = np.abs(self.sphere_groups[i] - self.sphere_groups[j]) >= 2
+        return np.stack([i[keep], j[keep]], axis=1)
+
+    def check_configurations(self, q: object, name: str = "q") -> np.ndarray:
+        """Return ``q`` as a float array (B, n), raising if its shape, values or limits are wrong.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (B, n)
+            Joint configurations in radians.
+        name : str
+            What ``q`` is called in the message (``"start"``, ``"trajectory"``...).
+
+        Returns
+        -------
+        array of float, shape (B, n)
+
+        Raises
+        ------
+        InvalidParameterError
+            Wrong shape, NaN/inf, or a joint outside ``[lower, upper]`` (by more than 1e-9).
+        """
+        arr = _check_q(q, self.n_joints, name, self.name)
+        tol = 1e-9
+        out = (arr < self.lower - tol) | (arr > self.upper + tol)
+        if np.any(out):
+            b, j = (int(v) for v in np.argwhere(out)[0])
+            raise InvalidParameterError(
+                f"{name} of arm {self.name!r}: joint {j} of configuration {b} is "
+                f"{arr[b, j]:.4f} rad, "
+                f"outside its limits [{self.lower[j]:.4f}, {self.upper[j]:.4f}]. Clip it into the "
+                "limits or choose another configuration."
+            )
+        return arr
+
+    def __repr__(self) -> str:
+        n, s = self.n_joints, self.n_spheres
+        return f"Arm({self.name!r}, {n} joints, {self.convention} DH, {s} spheres)"
+
+
+def _check_rigid(value: object, what: str, owner: str) -> np.ndarray:
+    arr = _as_matrix(value, (4, 4), what, owner)
+    rot = arr[:3, :3]
+    if not (np.allclose(rot.T @ rot, np.eye(3), atol=1e-8) and np.allclose(arr[3], [0, 0, 0, 1])):
+        raise InvalidParameterError(
+            f"The '{what}' of {owner} must be a rigid 4x4 transform (orthonormal rotation, "
+            "last row 0 0 0 1)."
+        )
+    return arr
+
+
+def _check_q(q: object, n: int, name: str, arm_name: str) -> np.ndarray:
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != n:
+        raise InvalidParameterError(
+            f"{name} for arm {arm_name!r} must have shape ({n},) or (B, {n}); got shape "
+            f"{np.shape(q)}. Give one joint angle per joint."
+        )
+    if not np.all(np.isfinite(arr)):
+        b = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise InvalidParameterError(
+            f"{name} for arm {arm_name!r} holds NaN or inf (first in configuration {b}); give "
+            "finite joint angles."
+        )
+    return arr
+
+
+def dh_transforms(rows: np.ndarray, theta: np.ndarray, convention: Convention) -> np.ndarray:
+    """Homogeneous transforms of DH rows for a batch of joint angles.
+
+    Parameters
+    ----------
+    rows : array of float, shape (n, 4)
+        ``(a, alpha, d, theta_offset)`` per row.
+    theta : array of float, shape (B, n)
+        Joint angles added to ``theta_offset``.
+    convention : {"standard", "modified"}
+
+    Returns
+    -------
+    array of float, shape (B, n, 4, 4)
+        ``Rz Tz Tx Rx`` (standard) or ``Rx Tx Rz Tz`` (modified) for every row and batch entry.
+    """
+    a, alpha, d, offset = (rows[:, k] for k in range(4))
+    th = theta + offset
+    ct, st = np.cos(th), np.sin(th)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ca = np.broadcast_to(ca, th.shape)
+    sa = np.broadcast_to(sa, th.shape)
+    out = np.zeros((*th.shape, 4, 4))
+    out[..., 3, 3] = 1.0
+    if convention == "standard":
+        # Rz(theta) Tz(d) Tx(a) Rx(alpha)
+        out[..., 0, 0], out[..., 0, 1], out[..., 0, 2], out[..., 0, 3] = (
+            ct,
+            -st * ca,
+            st * sa,
+            a * ct,
+        )
+        out[..., 1, 0], out[..., 1, 1], out[..., 1, 2], out[..., 1, 3] = (
+            st,
+            ct * ca,
+            -ct * sa,
+            a * st,
+        )
+        out[..., 2, 1], out[..., 2, 2], out[..., 2, 3] = sa, ca, d
+    else:
+        # Rx(alpha) Tx(a) Rz(theta) Tz(d)
+        out[..., 0, 0], out[..., 0, 1], out[..., 0, 3] = ct, -st, a
+        out[..., 1, 0], out[..., 1, 1], out[..., 1, 2], out[..., 1, 3] = (
+            st * ca,
+            ct * ca,
+            -sa,
+            -sa * d,
+        )
+        out[..., 2, 0], out[..., 2, 1], out[..., 2, 2], out[..., 2, 3] = (
+            st * sa,
+            ct * sa,
+            ca,
+            ca * d,
+        )
+    return out
+
+
+def _chain(arm: Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World frames (B, n + 1, 4, 4) and joint-axis frames (B, n, 4, 4) of clean q (B, n)."""
+    b, n = q.shape
+    local = dh_transforms(arm.dh, q, arm.convention)
+    flange = dh_transforms(arm.flange[None, :], np.zeros((1, 1)), arm.convention)[0, 0]
+    frames = np.empty((b, n + 1, 4, 4))
+    axes = np.empty((b, n, 4, 4))
+    current = np.broadcast_to(arm.base, (b, 4, 4))
+    for i in range(n):
+        if arm.convention == "standard":
+            axes[:, i] = current  # joint i turns about z of the frame before its transform
+        current = current @ local[:, i]
+        if arm.convention == "modified":
+            axes[:, i] = current  # joint i turns about z of its own frame
+        frames[:, i] = current
+    frames[:, n] = current @ (flange @ arm.tool)
+    return frames, axes
+
+
+def forward_kinematics(arm: Arm, q: object) -> np.ndarray:
+    """World poses of every link frame and of the end-effector.
+
+    Parameters
+    ----------
+    arm : Arm
+    q : array_like, shape (n,) or (B, n)
+        Joint angles (radians). Limits are not enforced here; see :meth:`Arm.check_configurations`.
+
+    Returns
+    -------
+    array of float, shape (B, n + 1, 4, 4)
+        Frames of links ``1..n`` followed by the end-effector frame (flange then tool).
+    """
+    qq = _check_q(q, arm.n_joints, "q", arm.name)
+    return _chain(arm, qq)[0]
+
+
+def sphere_centers(arm: Arm, frames: np.ndarray) -> np.ndarray:
+    """World centres of the collision spheres.
+
+    Parameters
+    ----------
+    arm : Arm
+    frames : array of float, shape (B, n + 1, 4, 4)
+        Output of :func:`forward_kinematics`.
+
+    Returns
+    -------
+    array of float, shape (B, S, 3)
+    """
+    b = frames.shape[0]
+    full = np.empty((b, arm.n_joints + 2, 4, 4))
+    full[:, 0] = arm.base
+    full[:, 1:] = frames
+    sel = full[:, arm.sphere_frames]  # (B, S, 4, 4)
+    return np.einsum("bsij,sj->bsi", sel[..., :3, :3], arm.sphere_centers) + sel[..., :3, 3]
+
+
+def jacobian(arm: Arm, q: object) -> tuple[np.ndarray, np.ndarray]:
+    """Geometric Jacobian of the end-effector (linear rows first, then angular).
+
+    For a revolute joint with unit axis ``z_i`` through the point ``o_i``, the end-effector at ``p``
+    moves with ``z_i x (p - o_i)`` and turns with ``z_i`` per radian.
+
+    Parameters
+    ----------
+    arm : Arm
+    q : array_like, shape (n,) or (B, n)
+
+    Returns
+    -------
+    J : array of float, shape (B, 6, n)
+    frames : array of float, shape (B, n + 1, 4, 4)
+        The frames of :func:`forward_kinematics` at ``q``.
+    """
+    qq = _check_q(q, arm.n_joints, "q", arm.name)
+    frames, axes = _chain(arm, qq)
+    z = axes[..., :3, 2]  # (B, n, 3)
+    o = axes[..., :3, 3]
+    p = frames[:, -1, :3, 3]
+    jv = np.cross(z, p[:, None, :] - o)
+    return np.concatenate([jv, z], axis=2).transpose(0, 2, 1), frames
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Result of :func:`inverse_kinematics`.
+
+    Attributes
+    ----------
+    q : array of float, shape (B, n)
+        Best configuration found for every target (inside the joint limits).
+    success : array of bool, shape (B,)
+        Whether the position error is below ``tol`` and the axis error below ``axis_tol``.
+    position_error : array of float, shape (B,)
+        Distance from the end-effector to its target (metres).
+    axis_error : array of float, shape (B,)
+        Angle between the tool axis and its target direction (radians; 0 if none asked).
+    """
+
+    q: np.ndarray
+    success: np.ndarray
+    position_error: np.ndarray
+    axis_error: np.ndarray
+
+
+def inverse_kinematics(
+    arm: Arm,
+    positions: object,
+    *,
+    axes: object | None = None,
+    q0: object | None = None,
+    rng: np.random.Generator | None = None,
+    n_restarts: int = 8,
+    max_iter: int = 200,
+    damping: float = 0.05,
+    tol: float = 1e-4,
+    axis_tol: float = 1e-3,
+    max_step: float = 0.3,
+    raise_on_failure: bool = False,
+) -> IKResult:
+    """Batched damped-least-squares IK for end-effector positions and, optionally, tool axes.
+
+    Each iteration solves ``dq = J^T (J J^T + lambda^2 I)^{-1} e`` (Wampler's damped least squares)
+    for the stacked error ``e = [p* - p, a x a*]`` (position, then the rotation vector that turns
+    the current tool axis ``a`` towards the target axis ``a*``; the angular rows of J are used when
+    ``axes`` is given), scales the step to at most ``max_step`` radians, and clips into the limits.
+    Targets that have not converged restart from uniformly random configurations.
+
+    Parameters
+    ----------
+    arm : Arm
+    positions : array_like, shape (3,) or (B, 3)
+        World positions of the end-effector frame origin.
+    axes : array_like, shape (3,) or (B, 3), optional
+        World directions the arm's ``tool_axis`` should point along (normalised here).
+    q0 : array_like, shape (n,) or (B, n), optional
+        Initial guess; defaults to the middle of the joint limits.
+    rng : numpy.random.Generator, optional
+        Source of the restarts; ``numpy.random.default_rng(0)`` when omitted.
+    n_restarts : int
+        Random restarts for targets not yet reached.
+    max_iter : int
+        Iterations per attempt.
+    damping : float
+        ``lambda`` of the damped least squares (metres / radians).
+    tol, axis_tol : float
+        Convergence thresholds on position (metres) and axis angle (radians).
+    max_step : float
+        Largest joint step per iteration (radians, infinity norm).
+    raise_on_failure : bool
+        Raise :class:`~hioc.errors.ConvergenceError` if any target is not reached.
+
+    Returns
+    -------
+    IKResult
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    pos = pos[None, :] if pos.ndim == 1 else pos
+    if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
+        raise InvalidParameterError(
+            "positions must be a finite array of shape (3,) or (B, 3); got shape "
+            f"{np.shape(positions)}."
+        )
+    b = pos.shape[0]
+    want_axis = axes is not None
+    if want_axis:
+        ax = np.asarray(axes, dtype=np.float64)
+        ax = np.broadcast_to(ax[None, :] if ax.ndim == 1 else ax, (b, 3)).copy()
+        norms = np.linalg.norm(ax, axis=1)
+        if not np.all(np.isfinite(norms)) or np.any(norms < 1e-12):
+            raise InvalidParameterError("axes must be finite, non-zero 3-vectors, one per target.")
+        ax /= norms[:, None]
+    else:
+        ax = np.zeros((b, 3))
+    n = arm.n_joints
+    mid = 0.5 * (arm.lower + arm.upper)
+    if q0 is None:
+        q = np.broadcast_to(mid, (b, n)).copy()
+    else:
+        q = np.broadcast_to(_check_q(q0, n, "q0", arm.name), (b, n)).copy()
+    q = np.clip(q, arm.lower, arm.upper)
+    rng = np.random.default_rng(0) if rng is None else rng
+    best_q = q.copy()
+    best_pe = np.full(b, np.inf)
+    best_ae = np.full(b, np.inf)
+    done = np.zeros(b, dtype=bool)
+    rows = slice(0, 6) if want_axis else slice(0, 3)
+    m = 6 if want_axis else 3
+    eye = np.eye(m) * damping**2
+    for attempt in range(n_restarts + 1):
+        todo = np.flatnonzero(~done)
+        if todo.size == 0:
+            break
+        qa = q[todo] if attempt == 0 else rng.uniform(arm.lower, arm.upper, size=(todo.size, n))
+        for _ in range(max_iter):
+            jac, frames = jacobian(arm, qa)
+            p = frames[:, -1, :3, 3]
+            cur_axis = frames[:, -1, :3, :3] @ arm.tool_axis
+            err = np.concatenate([pos[todo] - p, np.cross(cur_axis, ax[todo])], axis=1)[:, rows]
+            jr = jac[:, rows]
+            jjt = jr @ jr.transpose(0, 2, 1) + eye
+            dq = (jr.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0]
+            scale = np.maximum(1.0, np.abs(dq).max(axis=1) / max_step)
+            qa = np.clip(qa + dq / scale[:, None], arm.lower, arm.upper)
+        frames = _chain(arm, qa)[0]
+        pe = np.linalg.norm(pos[todo] - frames[:, -1, :3, 3], axis=1)
+        if want_axis:
+            cur_axis = frames[:, -1, :3, :3] @ arm.tool_axis
+            ae = np.arccos(np.clip(np.sum(cur_axis * ax[todo], axis=1), -1.0, 1.0))
+        else:
+            ae = np.zeros(todo.size)
+        better = (pe + ae) < (best_pe[todo] + best_ae[todo])
+        idx = todo[better]
+        best_q[idx], best_pe[idx], best_ae[idx] = qa[better], pe[better], ae[better]
+        done[todo] = (best_pe[todo] <= tol) & (best_ae[todo] <= axis_tol)
+    if raise_on_failure and not np.all(done):
+        k = int(np.flatnonzero(~done)[0])
+        raise ConvergenceError(
+            f"inverse kinematics of arm {arm.name!r} did not reach target {k} at {pos[k]} (best "
+            f"position error {best_pe[k]:.3g} m, axis error {best_ae[k]:.3g} rad) after "
+            f"{n_restarts} restarts; the target may be out of reach: move it closer to the base, "
+            "or raise n_restarts / max_iter."
+        )
+    return IKResult(q=best_q, success=done, position_error=best_pe, axis_error=best_ae)
