@@ -311,43 +311,71 @@ def knn_csr(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     lengths : array of float64, shape (E,)
         Euclidean length of every edge.
     """
+    nbr, dist = knn_query(points, k)
+    return symmetric_csr(nbr, dist)
+
+
+def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest other points of every point, by a KD-tree on all cores.
+
+    Parameters
+    ----------
+    points : array of float, shape (N, D)
+    k : int
+        Fewer than N.
+
+    Returns
+    -------
+    nbr : array of int, shape (N, k)
+        Neighbour ids, nearest first; a point is never its own neighbour.
+    dist : array of float, shape (N, k)
+        Their Euclidean distances.
+    """
     n = points.shape[0]
-    tree = cKDTree(points)
-    # Query in the tree's own leaf order: neighbouring queries then walk the same leaves (cache).
+    # leafsize 32 and a sliding-midpoint tree measured fastest for 7-D roadmaps (bench_roadmap.py).
+    tree = cKDTree(points, leafsize=32, balanced_tree=False)
+    # Query in the tree's own leaf order: consecutive queries then walk the same leaves (cache).
     order = tree.indices
     dist, nbr = tree.query(points[order], k=k + 1, workers=-1)
     inv = np.empty(n, dtype=np.int64)
     inv[order] = np.arange(n)
     dist, nbr = dist[inv], nbr[inv]
-    # Drop each point itself from its own list (column 0 except with exact duplicates).
+    # Drop each point from its own list: column 0, unless exact duplicates tie with it.
     rows = np.arange(n)
     is_self = nbr == rows[:, None]
     drop = np.where(is_self.any(axis=1), is_self.argmax(axis=1), k)
     keep = np.ones_like(is_self)
     keep[rows, drop] = False
-    nbr = nbr[keep].reshape(n, k)
-    dist = dist[keep].reshape(n, k)
-    return _symmetric_csr(nbr, dist)
+    return nbr[keep].reshape(n, k), dist[keep].reshape(n, k)
 
 
-def _symmetric_csr(nbr: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def symmetric_csr(nbr: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR arrays of the union of the edges ``u -> nbr[u, i]`` and their reverses.
+
+    Parameters
+    ----------
+    nbr : array of int, shape (N, k)
+        Out-neighbours of every node (no self loops, no repeats within a row).
+    dist : array of float, shape (N, k)
+        Length of every such edge (equal both ways).
+
+    Returns
+    -------
+    indptr (N + 1,), heads (E,) sorted within rows, lengths (E,), as in :func:`knn_csr`.
+    """
     n, k = nbr.shape
-    tails = np.repeat(np.arange(n, dtype=np.int64), k)
-    heads = nbr.ravel().astype(np.int64)
-    # Both directions of every k-NN pair, as sortable keys tail * n + head; a pair that is mutual
-    # appears twice and is kept once.
-    keys = np.concatenate([tails * n + heads, heads * n + tails])
-    lengths = np.concatenate([dist.ravel(), dist.ravel()])
-    order = np.argsort(keys, kind="stable")
-    keys = keys[order]
-    first = np.ones(keys.size, dtype=bool)
-    first[1:] = keys[1:] != keys[:-1]
-    keys = keys[first]
-    lengths = lengths[order][first]
-    tails_s = keys // n
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(tails_s, minlength=n), out=indptr[1:])
-    return indptr, (keys - tails_s * n).astype(np.int32), lengths
+    # Rows sorted by head make a canonical CSR matrix A; A.T by scipy's counting-sort transpose,
+    # and the elementwise maximum of the two merges their sorted rows in linear time. The stored
+    # value is 1 + the flat k-NN slot of the edge (never 0, so no entry is pruned), from which the
+    # length is read back exactly; a mutual pair keeps one of its two equal-length slots.
+    by_head = np.argsort(nbr, axis=1, kind="stable")
+    heads = np.take_along_axis(nbr, by_head, axis=1).ravel().astype(np.int32)
+    slots = (by_head + (np.arange(n, dtype=np.int64) * k)[:, None]).ravel() + 1
+    a = csr_matrix((slots, heads, np.arange(0, n * k + 1, k, dtype=np.int64)), shape=(n, n))
+    a.has_sorted_indices = True
+    both = a.maximum(a.T.tocsr())
+    lengths = dist.ravel()[both.data - 1]
+    return both.indptr.astype(np.int64), both.indices.astype(np.int32), lengths
 
 
 def sample_roadmap(
