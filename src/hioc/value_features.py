@@ -1,0 +1,328 @@
+"""Value features ``f_v(o, a)`` for inverse optimal heuristic control (paper 000, Eq. 2).
+
+Value features are behavioural-cloning features of an observation and a candidate action. The
+observation is a :class:`hioc.gibbs.Decision`: the graph, the goal, the current node, the candidate
+actions (edge paths), and the ``history`` of the trip so far (and a free ``info`` dict), so a
+feature can depend on where the agent has been, which an MDP state of one node cannot.
+
+Write one in a few lines, either as a function::
+
+    from hioc.value_features import FunctionValueFeatures
+
+    def is_diagonal(decision):
+        # one row per candidate action, one column per feature
+        rc = decision.graph.positions
+        step = rc[decision.ends] - rc[decision.node]
+        return (np.abs(step).sum(axis=1) == 2).astype(float)[:, None]
+
+    vf = FunctionValueFeatures(is_diagonal, n_features=1, names=("diagonal",))
+
+or by subclassing :class:`ValueFeatures` and implementing ``__call__(decision) -> (n_actions, k)``.
+
+Worked examples from the paper:
+
+* :class:`RevisitedSegment` and :class:`RevisitedIntersection`, the two road features of Sec. 5.2;
+* :class:`AngleHistory`, the angle-history (momentum) features of Sec. 5.3.
+
+Combine several with :class:`StackedValueFeatures`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hioc.errors import InvalidParameterError
+
+if TYPE_CHECKING:
+    from hioc.gibbs import Decision
+
+__all__ = [
+    "AngleHistory",
+    "FunctionValueFeatures",
+    "RevisitedIntersection",
+    "RevisitedSegment",
+    "StackedValueFeatures",
+    "ValueFeatures",
+    "value_features_from_config",
+]
+
+
+class ValueFeatures(ABC):
+    """The interface: ``n_features``, ``names``, ``__call__(decision) -> (n_actions, n_features)``.
+
+    Subclasses that can be rebuilt from JSON return ``{"name": ..., "params": {...}}`` from
+    :meth:`get_config` (so that a saved model reloads them); the default returns ``None``.
+    """
+
+    n_features: int
+    names: tuple[str, ...]
+
+    @abstractmethod
+    def __call__(self, decision: Decision) -> np.ndarray:
+        """Value features of every candidate action, shape (n_actions, n_features)."""
+
+    def get_config(self) -> dict[str, Any] | None:
+        """JSON-serialisable description, or ``None`` when the features cannot be saved."""
+        return None
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n_features={self.n_features})"
+
+
+class FunctionValueFeatures(ValueFeatures):
+    """Value features from a plain function ``fn(decision) -> (n_actions, n_features)``.
+
+    Parameters
+    ----------
+    fn : callable
+    n_features : int
+    names : sequence of str, optional
+    """
+
+    def __init__(
+        self,
+        fn: Callable[[Decision], Any],
+        n_features: int,
+        names: Sequence[str] | None = None,
+    ) -> None:
+        if not callable(fn):
+            raise InvalidParameterError(f"fn must be callable; got {fn!r}.")
+        self.fn = fn
+        self.n_features = _check_count("n_features", n_features)
+        self.names = _names(names, self.n_features, getattr(fn, "__name__", "f"))
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        return np.asarray(self.fn(decision), dtype=np.float64)
+
+
+class StackedValueFeatures(ValueFeatures):
+    """Several value features side by side (their columns concatenated in order)."""
+
+    def __init__(self, *parts: ValueFeatures) -> None:
+        if not parts or not all(isinstance(p, ValueFeatures) for p in parts):
+            raise InvalidParameterError(
+                f"StackedValueFeatures needs one or more ValueFeatures; got {parts!r}."
+            )
+        self.parts = tuple(parts)
+        self.n_features = sum(p.n_features for p in parts)
+        self.names = tuple(n for p in parts for n in p.names)
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        cols = []
+        for p in self.parts:
+            f = np.asarray(p(decision), dtype=np.float64)
+            if f.shape != (decision.n_actions, p.n_features):
+                raise InvalidParameterError(
+                    f"{p!r} returned shape {f.shape}; expected ({decision.n_actions}, "
+                    f"{p.n_features})."
+                )
+            cols.append(f)
+        return np.concatenate(cols, axis=1)
+
+    def get_config(self) -> dict[str, Any] | None:
+        configs = [p.get_config() for p in self.parts]
+        if any(c is None for c in configs):
+            return None
+        return {"name": "StackedValueFeatures", "params": {"parts": configs}}
+
+
+class RevisitedSegment(ValueFeatures):
+    """Sec. 5.2: "Has the driver previously driven on this road segment on this trip?"
+
+    One feature per action: 1 if the action drives on a segment already driven on this trip (from
+    the decision's ``history``), else 0.
+
+    Parameters
+    ----------
+    segment_of_node : array of int, shape (N,), optional
+        For graphs whose nodes are road segments (the taxi MDP's state is the last segment driven),
+        the segment id of every node; an action drives on the segments of the nodes it enters, and
+        the trip has driven the segments of its history nodes. If ``None``, road segments are the
+        graph's edges (nodes are intersections): an action drives on its edges, and the trip has
+        driven the edges between consecutive history nodes.
+    """
+
+    def __init__(self, segment_of_node: Any = None) -> None:
+        self.segment_of_node = None if segment_of_node is None else _int_map(segment_of_node)
+        self.n_features = 1
+        self.names = ("revisited_segment",)
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        g = decision.graph
+        hist = decision.history
+        out = np.zeros((decision.n_actions, 1))
+        if self.segment_of_node is None:
+            driven = g.edge_ids(hist[:-1], hist[1:])
+            driven = driven[driven >= 0]
+            if driven.size == 0:
+                return out
+            for i, a in enumerate(decision.actions):
+                out[i, 0] = float(np.any(np.isin(a, driven)))
+            return out
+        seg = _lookup(self.segment_of_node, g.n_nodes, "segment_of_node")
+        driven = seg[hist]
+        for i, a in enumerate(decision.actions):
+            out[i, 0] = float(np.any(np.isin(seg[g.heads[a]], driven)))
+        return out
+
+    def get_config(self) -> dict[str, Any]:
+        m = self.segment_of_node
+        return {
+            "name": "RevisitedSegment",
+            "params": {"segment_of_node": None if m is None else m.tolist()},
+        }
+
+
+class RevisitedIntersection(ValueFeatures):
+    """Sec. 5.2: "Does this road segment lead to an intersection met before on this trip?"
+
+    One feature per action: 1 if the intersection that the action leads to (that of its end node)
+    is the intersection of a node already on the trip's history, else 0.
+
+    Parameters
+    ----------
+    intersection_of : array of int, shape (N,), optional
+        The intersection every node sits at or leads to (for segment nodes: the intersection at the
+        segment's end). ``None`` means nodes are intersections (identity map).
+    """
+
+    def __init__(self, intersection_of: Any = None) -> None:
+        self.intersection_of = None if intersection_of is None else _int_map(intersection_of)
+        self.n_features = 1
+        self.names = ("revisited_intersection",)
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        g = decision.graph
+        if self.intersection_of is None:
+            met, reached = decision.history, decision.ends
+        else:
+            inter = _lookup(self.intersection_of, g.n_nodes, "intersection_of")
+            met, reached = inter[decision.history], inter[decision.ends]
+        return np.isin(reached, met).astype(np.float64)[:, None]
+
+    def get_config(self) -> dict[str, Any]:
+        m = self.intersection_of
+        return {
+            "name": "RevisitedIntersection",
+            "params": {"intersection_of": None if m is None else m.tolist()},
+        }
+
+
+class AngleHistory(ValueFeatures):
+    """Angles between an action's displacement and the previous displacements (Sec. 5.3).
+
+    For the action's displacement ``d_a = x(T(o, a)) - x(s_t)`` and the trip's last ``n_lags``
+    displacements ``d_j = x(h_{-j}) - x(h_{-j-1})`` (``h`` the history), feature ``j`` is the
+    unsigned turning angle ``angle(d_a, d_j)`` in ``[0, pi]`` (0 where the history is too short or a
+    displacement has zero length). With a positive weight these features ask for smooth motion, a
+    momentum a one-node MDP state cannot hold.
+
+    Parameters
+    ----------
+    n_lags : int
+        Number of previous displacements.
+    positions : array of float, shape (N, p), optional
+        Node coordinates (default: ``graph.positions``).
+    squared : bool
+        Use ``angle ** 2`` instead of the angle.
+    """
+
+    def __init__(self, n_lags: int = 2, *, positions: Any = None, squared: bool = False) -> None:
+        self.n_lags = _check_count("n_lags", n_lags)
+        self.positions = None if positions is None else np.asarray(positions, dtype=np.float64)
+        self.squared = bool(squared)
+        self.n_features = self.n_lags
+        self.names = tuple(f"angle_lag{j + 1}" for j in range(self.n_lags))
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        x = decision.graph.positions if self.positions is None else self.positions
+        if x is None or x.shape[0] != decision.graph.n_nodes:
+            raise InvalidParameterError(
+                "AngleHistory needs node positions: build the graph with positions or pass "
+                f"positions of shape ({decision.graph.n_nodes}, p)."
+            )
+        hist = decision.history
+        d_a = x[decision.ends] - x[decision.node]  # (n_actions, p)
+        out = np.zeros((decision.n_actions, self.n_lags))
+        for j in range(min(self.n_lags, hist.size - 1)):
+            d_j = x[hist[-1 - j]] - x[hist[-2 - j]]
+            out[:, j] = _angle(d_a, d_j)
+        return out**2 if self.squared else out
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "name": "AngleHistory",
+            "params": {
+                "n_lags": self.n_lags,
+                "positions": None if self.positions is None else self.positions.tolist(),
+                "squared": self.squared,
+            },
+        }
+
+
+def _angle(d_a: np.ndarray, d_j: np.ndarray) -> np.ndarray:
+    na = np.linalg.norm(d_a, axis=1)
+    nj = float(np.linalg.norm(d_j))
+    ok = (na > 0) & (nj > 0)
+    cos = np.zeros(d_a.shape[0])
+    cos[ok] = (d_a[ok] @ d_j) / (na[ok] * nj)
+    return np.where(ok, np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
+
+
+_REGISTRY: dict[str, Callable[..., ValueFeatures]] = {
+    "RevisitedSegment": RevisitedSegment,
+    "RevisitedIntersection": RevisitedIntersection,
+    "AngleHistory": AngleHistory,
+}
+
+
+def value_features_from_config(config: dict[str, Any]) -> ValueFeatures:
+    """Rebuild value features from :meth:`ValueFeatures.get_config` output."""
+    name = config.get("name") if isinstance(config, dict) else None
+    if name == "StackedValueFeatures":
+        return StackedValueFeatures(
+            *(value_features_from_config(c) for c in config["params"]["parts"])
+        )
+    if name not in _REGISTRY:
+        raise InvalidParameterError(
+            f"unknown value-feature config {config!r}; known: {sorted(_REGISTRY)} and "
+            "StackedValueFeatures. Pass user-defined value features explicitly."
+        )
+    return _REGISTRY[name](**config["params"])
+
+
+def _check_count(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InvalidParameterError(f"{name} must be a positive int; got {value!r}.")
+    return int(value)
+
+
+def _names(names: Sequence[str] | None, k: int, stem: str) -> tuple[str, ...]:
+    if names is None:
+        return tuple(f"{stem}_{j}" for j in range(k)) if k > 1 else (stem,)
+    names = tuple(str(n) for n in names)
+    if len(names) != k:
+        raise InvalidParameterError(f"names has {len(names)} entries for {k} features.")
+    return names
+
+
+def _int_map(values: Any) -> np.ndarray:
+    m = np.asarray(values)
+    if m.ndim != 1 or (m.size and not np.issubdtype(m.dtype, np.integer)):
+        raise InvalidParameterError(
+            f"a node map must be a 1-D integer array with one entry per node; got shape {m.shape} "
+            f"and dtype {m.dtype}."
+        )
+    return m.astype(np.int64)
+
+
+def _lookup(m: np.ndarray, n_nodes: int, name: str) -> np.ndarray:
+    if m.size != n_nodes:
+        raise InvalidParameterError(
+            f"{name} has {m.size} entries but the graph has {n_nodes} nodes; give one per node."
+        )
+    return m
