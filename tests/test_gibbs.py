@@ -1,0 +1,467 @@
+"""Gibbs IOC / IOHC (paper 000): the paper's bounds, convexity, gradients and bad input."""
+
+from __future__ import annotations
+
+import itertools
+import re
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import hioc
+from hioc.errors import (
+    InvalidDemonstrationError,
+    InvalidParameterError,
+    NoPathError,
+    NotFittedError,
+)
+from hioc.gibbs import (
+    Decision,
+    DecisionSet,
+    GibbsIOC,
+    decisions_from_path,
+    expert_augmentation_loss,
+    gibbs_nll,
+    gibbs_policy,
+    optimal_feature_counts,
+    perceptron_loss,
+    soft_backup_loss,
+)
+from hioc.planning import cost_to_go
+from hioc.value_features import (
+    AngleHistory,
+    FunctionValueFeatures,
+    RevisitedIntersection,
+    RevisitedSegment,
+    StackedValueFeatures,
+)
+
+SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+LOSSES = [gibbs_nll, perceptron_loss, expert_augmentation_loss, soft_backup_loss]
+VALUE_FEATURES = StackedValueFeatures(AngleHistory(2), RevisitedIntersection(), RevisitedSegment())
+
+
+# ---------------------------------------------------------------------------- random instances
+def _instance(seed: int, d: int = 3, node_features: bool = False, n_trips: int = 3):
+    """A random 8-connected grid with random positive features and random trips to one goal.
+
+    Trips are biased random walks (each step the shortest-path move with prob. 0.6, else a random
+    out-edge), so they wander, revisit nodes and disagree with the shortest path.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(3, 6)), int(rng.integers(3, 6))
+    cells = rng.uniform(0.1, 1.0, (h, w, d))
+    graph = hioc.Graph.from_grid((h, w), cells, scale_by_length=not node_features)
+    goal = int(rng.integers(0, h * w))
+    tree = cost_to_go(graph, graph.edge_costs(np.ones(d)), goal)
+    demos = []
+    for _ in range(n_trips):
+        start = int(rng.integers(0, h * w))
+        if start == goal:
+            start = (goal + 1) % (h * w)
+        path = [start]
+        while path[-1] != goal and len(path) < 40:
+            u = path[-1]
+            succ = graph.successors(u)
+            succ = succ[succ != goal] if rng.random() >= 0.6 and succ.size > 1 else succ
+            nxt = int(tree.next_node[u]) if rng.random() < 0.6 else int(rng.choice(succ))
+            path.append(nxt)
+        while path[-1] != goal:  # finish along the shortest path
+            path.append(int(tree.next_node[path[-1]]))
+        demos.append(hioc.Demonstration(graph, np.asarray(path)))
+    return graph, demos, rng
+
+
+def _weights(data: DecisionSet, rng: np.random.Generator, value: bool = True) -> np.ndarray:
+    wv = rng.normal(size=data.n_value_features) if value else np.zeros(data.n_value_features)
+    return np.concatenate([wv, rng.uniform(0.2, 3.0, data.n_cost_features)])
+
+
+def _finite_difference(fun, data, w, eps=1e-6):
+    return np.array(
+        [
+            (fun(data, w + eps * e)[0] - fun(data, w - eps * e)[0]) / (2 * eps)
+            for e in np.eye(w.size)
+        ]
+    )
+
+
+seeds = st.integers(0, 2**31 - 1)
+
+
+# ---------------------------------------------------------------------------------- the policy
+@SETTINGS
+@given(seeds, st.booleans())
+def test_policy_sums_to_one_and_matches_brute_force(seed, node_features):
+    graph, demos, rng = _instance(seed, node_features=node_features)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    w = _weights(data, rng)
+    wv, wc = data.split_weights(w)
+    costs = graph.edge_costs(wc)
+    for dec, p in zip(data.decisions, gibbs_policy(data, w), strict=True):
+        assert np.isclose(p.sum(), 1.0) and np.all(p > 0)
+        # Eq. 2 by hand: energies from F* (brute force below) and the value features.
+        fstar = optimal_feature_counts(graph, costs, dec.goal, dec.actions)
+        energy = VALUE_FEATURES(dec) @ wv + fstar @ wc
+        q = np.exp(-(energy - energy.min()))
+        np.testing.assert_allclose(p, q / q.sum(), rtol=1e-9)
+
+
+@SETTINGS
+@given(seeds, st.booleans())
+def test_fstar_from_one_tree_equals_dijkstra_per_action(seed, node_features):
+    graph, _, rng = _instance(seed, node_features=node_features)
+    wc = rng.uniform(0.1, 2.0, graph.n_features)
+    costs = graph.edge_costs(wc)
+    goal = int(rng.integers(0, graph.n_nodes))
+    G = nx.DiGraph()
+    for e in range(graph.n_edges):
+        G.add_edge(int(graph.tails[e]), int(graph.heads[e]), weight=costs[e], e=e)
+    feats = (
+        graph.edge_features if graph.feature_kind == "edge" else graph.node_features[graph.heads]
+    )
+    # Actions: every edge, and every two-edge path, from a random node.
+    node = int(rng.integers(0, graph.n_nodes))
+    actions = [np.array([e]) for e in range(graph.indptr[node], graph.indptr[node + 1])]
+    for e in range(graph.indptr[node], graph.indptr[node + 1]):
+        v = int(graph.heads[e])
+        actions += [np.array([e, f]) for f in range(graph.indptr[v], graph.indptr[v + 1])]
+    fstar = optimal_feature_counts(graph, costs, goal, actions)
+    for a, f in zip(actions, fstar, strict=True):
+        end = int(graph.heads[a[-1]])
+        path = nx.dijkstra_path(G, end, goal)  # one Dijkstra per action (the reference)
+        edges = [G.edges[u, v]["e"] for u, v in itertools.pairwise(path)]
+        ref = feats[a].sum(axis=0) + feats[edges].sum(axis=0)
+        # w_c . F*(o, a) = C(o, a) + J(T(o, a))
+        assert np.isclose(f @ wc, costs[a].sum() + nx.dijkstra_path_length(G, end, goal))
+        np.testing.assert_allclose(f, ref, rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------ the bounds
+@SETTINGS
+@given(seeds)
+def test_theorem_3_2_almost_convexity(seed):
+    """h(w) <= l(w) <= h(w) + sum_t log|A_t| <= h(w) + |xi| log n, per trajectory (w_v = 0)."""
+    graph, demos, rng = _instance(seed)
+    n = int(graph.out_degree.max())
+    for demo in demos:
+        data = DecisionSet([demo])
+        w = _weights(data, rng)
+        h = perceptron_loss(data, w)[0]
+        l = gibbs_nll(data, w)[0]
+        assert h >= -1e-9
+        assert h - 1e-9 <= l <= h + data.log_n_actions.sum() + 1e-9
+        assert h + data.log_n_actions.sum() <= h + data.n_decisions * np.log(n) + 1e-9
+
+
+@SETTINGS
+@given(seeds)
+def test_eq_9_soft_backup_sandwich(seed):
+    """h <= l~ <= l <= h + |xi| log|A| with w_v = 0 (the order that holds; see test below)."""
+    _graph, demos, rng = _instance(seed)
+    data = DecisionSet(demos)
+    w = _weights(data, rng)
+    h, l, lt = perceptron_loss(data, w)[0], gibbs_nll(data, w)[0], soft_backup_loss(data, w)[0]
+    assert h - 1e-9 <= lt <= l + 1e-9 <= h + data.log_n_actions.sum() + 2e-9
+
+
+def test_eq_9_as_printed_fails_soft_backup_is_below_the_nll():
+    """The paper prints l <= l~; on a two-step trip the soft backup is strictly below l."""
+    # Chain 0 -> 1 -> 2 (goal) with detours 0 -> 3 -> 2 and 1 -> 3.
+    graph = hioc.Graph.from_edges(4, [0, 0, 1, 1, 3], [1, 3, 2, 3, 2], np.ones((5, 1)))
+    data = DecisionSet([hioc.Demonstration(graph, np.array([0, 1, 2]))])
+    w = np.array([1.0])
+    l, lt = gibbs_nll(data, w)[0], soft_backup_loss(data, w)[0]
+    assert lt < l - 1e-3
+    # And by hand: J(1) = 1, J(3) = 1; softmin at 1 over {1, 2} = -log(e^-1 + e^-2).
+    s1 = -np.log(np.exp(-1) + np.exp(-2))
+    j_tilde_0 = -np.log(np.exp(-2) + np.exp(-(1 + s1)))
+    assert np.isclose(lt, 2.0 - j_tilde_0)
+
+
+@SETTINGS
+@given(seeds, st.booleans())
+def test_expert_augmentation_upper_bounds_the_nll(seed, with_values):
+    _graph, demos, rng = _instance(seed)
+    data = DecisionSet(demos, VALUE_FEATURES if with_values else None)
+    w = _weights(data, rng)
+    assert expert_augmentation_loss(data, w)[0] >= gibbs_nll(data, w)[0] - 1e-9
+
+
+# ------------------------------------------------------------------------------------- convexity
+def _convex_along(fun, data, a, b, n=9):
+    ts = np.linspace(0.0, 1.0, n)
+    vals = np.array([fun(data, (1 - t) * a + t * b)[0] for t in ts])
+    second = vals[:-2] - 2 * vals[1:-1] + vals[2:]
+    scale = 1e-9 * max(1.0, np.abs(vals).max())
+    return bool(np.all(second >= -scale))
+
+
+@SETTINGS
+@given(seeds)
+def test_nll_convex_in_value_weights_with_cost_weights_fixed(seed):
+    _graph, demos, rng = _instance(seed)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    wc = rng.uniform(0.2, 3.0, data.n_cost_features)
+    k = data.n_value_features
+    for _ in range(3):
+        a = np.concatenate([rng.normal(scale=3, size=k), wc])
+        b = np.concatenate([rng.normal(scale=3, size=k), wc])
+        assert _convex_along(gibbs_nll, data, a, b)
+
+
+@SETTINGS
+@given(seeds)
+def test_surrogates_convex_along_random_lines(seed):
+    _graph, demos, rng = _instance(seed)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    for fun in (perceptron_loss, expert_augmentation_loss, soft_backup_loss):
+        a, b = _weights(data, rng), _weights(data, rng)
+        assert _convex_along(fun, data, a, b), fun.__name__
+
+
+def test_nll_is_not_convex_in_cost_weights_somewhere():
+    """The NLL itself is only almost-convex in w_c (Sec. 3): a line where convexity fails exists."""
+    found = False
+    for seed in range(40):
+        _graph, demos, rng = _instance(seed)
+        data = DecisionSet(demos)
+        a, b = _weights(data, rng), _weights(data, rng)
+        if not _convex_along(gibbs_nll, data, a, b, n=41):
+            found = True
+            break
+    assert found
+
+
+# ------------------------------------------------------------------------------------- gradients
+@SETTINGS
+@given(seeds, st.booleans(), st.sampled_from(LOSSES))
+def test_gradients_match_finite_differences(seed, node_features, fun):
+    _graph, demos, rng = _instance(seed, node_features=node_features)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    w = _weights(data, rng)
+    _, grad = fun(data, w)
+    np.testing.assert_allclose(grad, _finite_difference(fun, data, w), rtol=1e-5, atol=1e-5)
+
+
+def test_nll_gradient_with_l2_and_the_explicit_formula(rng):
+    graph, demos, rng = _instance(7)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    w = _weights(data, rng)
+    loss, grad = gibbs_nll(data, w, l2=0.7)
+    loss0, grad0 = gibbs_nll(data, w)
+    assert np.isclose(loss, loss0 + 0.35 * w @ w)
+    np.testing.assert_allclose(grad, grad0 + 0.7 * w)
+    # Sec. 2.3: sum_t G(o_t, a_t) - E_p[G] with G = (f_v; F*) built explicitly.
+    _wv, wc = data.split_weights(w)
+    costs = graph.edge_costs(wc)
+    ref = np.zeros_like(w)
+    for dec, p in zip(data.decisions, gibbs_policy(data, w), strict=True):
+        G = np.hstack(
+            [VALUE_FEATURES(dec), optimal_feature_counts(graph, costs, dec.goal, dec.actions)]
+        )
+        ref += G[dec.chosen] - p @ G
+    np.testing.assert_allclose(grad0, ref, rtol=1e-9, atol=1e-10)
+
+
+def test_generalised_actions_short_trajectories():
+    """Actions as two-edge paths (Sec. 2.2): policy sums to one, gradient matches FD."""
+    graph, _, rng = _instance(3)
+    goal = graph.n_nodes - 1
+    decisions = []
+    for node in range(graph.n_nodes - 1):
+        paths = []
+        for e in range(graph.indptr[node], graph.indptr[node + 1]):
+            v = int(graph.heads[e])
+            if v == goal:
+                paths.append([node, v])
+                continue
+            paths += [[node, v, int(t)] for t in graph.successors(v)]
+        decisions.append(
+            Decision.from_node_paths(graph, goal, paths, int(rng.integers(len(paths))))
+        )
+    data = DecisionSet(decisions, AngleHistory(1))
+    w = _weights(data, rng)
+    assert all(np.isclose(p.sum(), 1) for p in gibbs_policy(data, w))
+    np.testing.assert_allclose(
+        gibbs_nll(data, w)[1], _finite_difference(gibbs_nll, data, w), rtol=1e-5, atol=1e-5
+    )
+
+
+# ------------------------------------------------------------------------------------- estimator
+def test_fit_three_stages_and_history():
+    graph, demos, _ = _instance(11, n_trips=5)
+    model = GibbsIOC(value_features=VALUE_FEATURES, max_iter=40, q_feature=True).fit(demos)
+    stages = [h["stage"] for h in model.history_]
+    assert stages[0] == "stage1" and "stage2" in stages and stages[-1] == "stage3"
+    r = model.stage_results_
+    # Stage 2 starts from stage 1's model (q weight 1, w_v = 0) and can only improve on it, and
+    # stage 3 on stage 2.
+    assert np.isclose(r["stage2"].history[0]["loss"], r["stage1"].loss)
+    assert r["stage3"].loss <= r["stage2"].loss + 1e-9 <= r["stage1"].loss + 2e-9
+    assert np.isclose(model.loss_, r["stage3"].loss)
+    assert model.weights_.shape == (VALUE_FEATURES.n_features + graph.n_features,)
+    assert np.all(model.cost_weights_ > 0)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    assert np.isclose(model.loss_, gibbs_nll(data, model.weights_)[0])
+
+
+@pytest.mark.parametrize("init", ["perceptron", "expert_augmentation", "soft_backup"])
+@pytest.mark.parametrize("optimizer", ["eg", "lbfgs"])
+def test_fit_from_each_surrogate_and_optimizer(init, optimizer):
+    _, demos, _ = _instance(5)
+    model = GibbsIOC(init=init, optimizer=optimizer, max_iter=25).fit(demos)
+    # Stage 1 starts where the surrogate stopped and only improves the NLL from there.
+    x0 = model.stage_results_[f"init:{init}"].x
+    at_init = gibbs_nll(DecisionSet(demos), np.maximum(x0, 1e-12))[0]
+    assert model.loss_ <= at_init + 1e-9
+    if init != "perceptron":  # the perceptron's minimiser is degenerate (w_c -> 0, footnote 2)
+        assert model.loss_ < GibbsIOC(max_iter=0).fit(demos).loss_
+    assert np.all(model.cost_weights_ >= 0)
+
+
+def test_predict_score_save_load(tmp_path):
+    _, demos, _ = _instance(2)
+    model = GibbsIOC(value_features=VALUE_FEATURES, max_iter=15).fit(demos)
+    path = model.save(tmp_path / "model")
+    assert path.suffix == ".npz"
+    again = GibbsIOC.load(path)
+    for p, q in zip(model.predict_proba(demos), again.predict_proba(demos), strict=True):
+        np.testing.assert_allclose(p, q)
+    np.testing.assert_array_equal(model.predict(demos), again.predict(demos))
+    assert np.isclose(model.score(demos), np.mean(model.log_likelihood(demos)))
+    assert again.history_ == model.history_
+    # User-defined value features cannot be saved: load needs them again.
+    fn = FunctionValueFeatures(lambda d: np.zeros((d.n_actions, 1)), 1)
+    custom = GibbsIOC(value_features=fn, max_iter=3).fit(demos)
+    p2 = custom.save(tmp_path / "custom.npz")
+    with pytest.raises(InvalidParameterError, match="pass them again"):
+        GibbsIOC.load(p2)
+    assert GibbsIOC.load(p2, value_features=fn).value_features is fn
+
+
+# ------------------------------------------------------------------------------------- bad input
+def _line_graph():
+    # 0 -> 1 -> 2 (goal), 0 -> 3 (a sink that cannot reach the goal)
+    return hioc.Graph.from_edges(4, [0, 1, 0], [1, 2, 3], np.ones((3, 1)))
+
+
+def test_empty_action_set():
+    g = _line_graph()
+    with pytest.raises(InvalidDemonstrationError, match="action set at node 0 is empty"):
+        Decision(g, 2, 0, (), 0)
+    with pytest.raises(InvalidDemonstrationError, match="action set is empty"):
+        Decision.from_node_paths(g, 2, [], [0, 1])
+
+
+def test_demonstrated_action_not_in_action_set():
+    g = _line_graph()
+    e01 = int(g.edge_ids([0], [1])[0])
+    with pytest.raises(
+        InvalidDemonstrationError, match=r"index 3 at node 0 is not in the action set"
+    ):
+        Decision(g, 2, 0, (e01,), 3)
+    with pytest.raises(InvalidDemonstrationError, match=r"\[0, 3\] is not in the action set"):
+        Decision.from_node_paths(g, 2, [[0, 1]], [0, 3])
+    with pytest.raises(InvalidDemonstrationError, match="not in the action set"):
+        decisions_from_path(g, [0, 2])
+
+
+def test_bad_actions():
+    g = _line_graph()
+    e12 = int(g.edge_ids([1], [2])[0])
+    with pytest.raises(InvalidDemonstrationError, match="not from the current node 0"):
+        Decision(g, 2, 0, (e12,), 0)
+    with pytest.raises(InvalidDemonstrationError, match="edge id outside"):
+        Decision(g, 2, 0, (99,), 0)
+    with pytest.raises(InvalidDemonstrationError, match="nothing to decide"):
+        Decision(g, 2, 2, (e12,), 0)
+    with pytest.raises(InvalidDemonstrationError, match="ending with the current node"):
+        Decision(g, 2, 1, (e12,), 0, history=np.array([0]))
+
+
+def test_goal_unreachable_from_an_action_end():
+    g = _line_graph()
+    with pytest.raises(NoPathError, match="cannot be reached from node 3"):
+        DecisionSet([decisions_from_path(g, [0, 1, 2])])
+    with pytest.raises(NoPathError, match="cannot be reached from node 3"):
+        optimal_feature_counts(g, np.ones(3), 2, [int(g.edge_ids([0], [3])[0])])
+
+
+@pytest.mark.parametrize(
+    ("fn", "match"),
+    [
+        (lambda d: np.zeros((d.n_actions, 2)), r"have shape \(\d+, 2\); expected"),
+        (lambda d: np.zeros(d.n_actions), r"have shape \(\d+,\); expected"),
+        (lambda d: np.full((d.n_actions, 1), np.nan), "non-finite"),
+        (lambda d: np.full((d.n_actions, 1), np.inf), "non-finite"),
+    ],
+)
+def test_bad_value_features(fn, match):
+    _, demos, _ = _instance(1)
+    with pytest.raises(InvalidParameterError, match=match):
+        DecisionSet(demos, FunctionValueFeatures(fn, 1))
+
+
+def test_surrogates_need_chains_and_weights_need_shape():
+    graph, demos, _ = _instance(4)
+    decs = decisions_from_path(graph, demos[0].nodes)
+    broken = DecisionSet([decs[:1] + decs[2:]])  # a gap
+    single = DecisionSet(decs[:1])  # ends before the goal
+    w = np.ones(graph.n_features)
+    for data in (broken, single):
+        for fun in (perceptron_loss, expert_augmentation_loss, soft_backup_loss):
+            with pytest.raises(InvalidDemonstrationError, match="chain of decisions"):
+                fun(data, w)
+        gibbs_nll(data, w)  # the NLL treats decisions independently
+    with pytest.raises(InvalidParameterError, match=r"w must be a finite array of shape \(3,\)"):
+        gibbs_nll(single, np.ones(4))
+    with pytest.raises(InvalidParameterError, match="non-finite"):
+        gibbs_nll(single, np.array([1.0, np.nan, 1.0]))
+    with pytest.raises(InvalidDemonstrationError, match="no demonstrations"):
+        DecisionSet([])
+    with pytest.raises(InvalidDemonstrationError, match="trajectory 0 is a str"):
+        DecisionSet(["abc"])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"l2": -1}, r"The 'l2' parameter of GibbsIOC must be a float in \[0, inf\). Got -1"),
+        ({"optimizer": "sgd"}, "The 'optimizer' parameter of GibbsIOC must be one of"),
+        ({"init": "magic"}, "The 'init' parameter of GibbsIOC must be one of"),
+        ({"max_iter": 1.5}, "The 'max_iter' parameter of GibbsIOC must be an int"),
+        ({"step": 0}, "The 'step' parameter of GibbsIOC must be a float in"),
+        ({"value_features": "x"}, "The 'value_features' parameter of GibbsIOC"),
+    ],
+)
+def test_hyperparameters_validated_at_fit(kwargs, match):
+    _, demos, _ = _instance(0)
+    model = GibbsIOC(**kwargs)  # __init__ only stores
+    with pytest.raises(InvalidParameterError, match=match):
+        model.fit(demos)
+
+
+def test_negative_cost_features_and_not_fitted(tmp_path):
+    graph = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.array([[1.0], [-0.5]]))
+    with pytest.raises(InvalidParameterError, match="cost features must be non-negative"):
+        GibbsIOC().fit([hioc.Demonstration(graph, np.array([0, 1, 2]))])
+    with pytest.raises(NotFittedError, match="not fitted yet"):
+        GibbsIOC().predict_proba([])
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(InvalidParameterError, match="cannot read a GibbsIOC model"):
+        GibbsIOC.load(bad)
+
+
+# ------------------------------------------------------------------------------------- the docs
+def test_docs_example_runs():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "gibbs.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "docs/gibbs.md has no python example"
+    for block in blocks:
+        exec(compile(block, "docs/gibbs.md", "exec"), {})
