@@ -1,0 +1,53 @@
+"""Road networks from OpenStreetMap, driver simulation and history features (paper 000, Sec. 5.2).
+
+* :class:`RoadNetwork`: a graph whose nodes are directed road segments and whose edges are turns,
+  with the Basic and Full cost features; built from plain node/way tables, from undirected segments,
+  from an ``.osm.pbf`` file (:func:`read_osm`, needs the ``roads`` extra) or generated
+  (:func:`grid_city`).
+* :func:`simulate_trips`: random-utility drivers (not one of hioc's models) and their oracle.
+* :func:`count_history_states`: Table 1, the size of an MDP whose state is the last K segments.
+* :func:`trip_steps`: every decision of a set of trips, flattened, for scoring predictions.
+"""
+
+from hioc.worlds.roads.generate import grid_city
+from hioc.worlds.roads.history import (
+    TripSteps,
+    count_history_states,
+    trip_steps,
+)
+from hioc.worlds.roads.network import (
+    BASIC_FEATURES,
+    ROAD_CLASSES,
+    TURN_TYPES,
+    RoadNetwork,
+)
+from hioc.worlds.roads.osm import helsinki_path, read_osm
+from hioc.worlds.roads.simulate import (
+    DEFAULT_DRIVERS,
+    DriverType,
+    Trip,
+    oracle_turn_probabilities,
+    perceived_costs,
+    route,
+    simulate_trips,
+)
+
+__all__ = [
+    "BASIC_FEATURES",
+    "DEFAULT_DRIVERS",
+    "ROAD_CLASSES",
+    "TURN_TYPES",
+    "DriverType",
+    "RoadNetwork",
+    "Trip",
+    "TripSteps",
+    "count_history_states",
+    "grid_city",
+    "helsinki_path",
+    "oracle_turn_probabilities",
+    "perceived_costs",
+    "read_osm",
+    "route",
+    "simulate_trips",
+    "trip_steps",
+]
