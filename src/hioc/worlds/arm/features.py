@@ -45,6 +45,7 @@ __all__ = [
     "QUANTITIES",
     "ArmFeatures",
     "HistogramGroup",
+    "angle_deg",
     "arm_features",
     "arm_quantities",
     "bin_quantities",
@@ -274,7 +275,6 @@ def _quantities(
     p = ee[:, :3, 3]
     geo = scene_distances(scene, frames)
     axis = ee[:, :3, :3] @ arm.tool_axis
-    cosang = np.clip(axis @ up, -1.0, 1.0)
     t = scene.target_box.center
     return {
         "min_obstacle_distance": geo[:, 0],
@@ -283,7 +283,7 @@ def _quantities(
         "links_mean_obstacle_distance": geo[:, 3],
         "self_collision_distance": geo[:, 4],
         "elbow_clearance": frames[:, arm.elbow_frame - 1, 2, 3] - scene.table.top,
-        "normal_deviation": np.degrees(np.arccos(cosang)),
+        "normal_deviation": angle_deg(axis, up),
         "joint6_change": np.abs(q[:, -2] - ref[-2]),
         "joint7_change": np.abs(q[:, -1] - ref[-1]),
         "target_dx": p[:, 0] - t[0],
@@ -294,6 +294,16 @@ def _quantities(
         "above_other": geo[:, 6],
         "constant": np.ones(b),
     }
+
+
+def angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Angle in degrees between the rows of ``u`` (B, 3) and ``v`` (3,) or (B, 3), via atan2.
+
+    ``atan2(|u x v|, u . v)`` stays accurate near 0 and 180 degrees, where ``arccos`` of a rounded
+    cosine loses half its digits.
+    """
+    cross = np.linalg.norm(np.cross(u, v), axis=-1)
+    return np.degrees(np.arctan2(cross, np.sum(u * v, axis=-1)))
 
 
 def bin_quantities(

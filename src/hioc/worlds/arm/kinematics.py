@@ -91,8 +91,9 @@ class Arm:
         ``|group_i - group_j| >= 2``. Defaults to ``sphere_frames`` (non-adjacent links).
     ee_spheres_from : int, optional
         Spheres on frames ``>= ee_spheres_from`` form the end-effector (hand); defaults to ``n``.
-    elbow_frame : int
-        Frame (1-based link index) whose origin is the elbow, for the elbow-clearance feature.
+    elbow_frame : int, optional
+        Frame (1-based link index) whose origin is the elbow, for the elbow-clearance feature;
+        defaults to ``(n + 1) // 2``.
     tool_axis : array of float, shape (3,)
         Unit vector in the end-effector frame that the tasks want vertical (the "normal").
     source : str
@@ -112,7 +113,7 @@ class Arm:
     base: np.ndarray = field(default_factory=lambda: np.eye(4))
     sphere_groups: np.ndarray | None = None
     ee_spheres_from: int | None = None
-    elbow_frame: int = 3
+    elbow_frame: int | None = None
     tool_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     source: str = ""
 
@@ -170,10 +171,10 @@ class Arm:
                 f"{owner} has no sphere on frames >= ee_spheres_from={ee_from}; the end-effector "
                 "needs at least one sphere."
             )
-        if not 1 <= int(self.elbow_frame) <= n:
+        elbow = (n + 1) // 2 if self.elbow_frame is None else self.elbow_frame
+        if not isinstance(elbow, int | np.integer) or not 1 <= elbow <= n:
             raise InvalidParameterError(
-                f"The 'elbow_frame' of {owner} must be a link index in 1..{n}; "
-                f"got {self.elbow_frame}."
+                f"The 'elbow_frame' of {owner} must be a link index in 1..{n}; got {elbow!r}."
             )
         axis = _as_matrix(self.tool_axis, (3,), "tool_axis", owner)
         if not np.isclose(np.linalg.norm(axis), 1.0, atol=1e-9):
@@ -192,7 +193,7 @@ class Arm:
             "base": _check_rigid(self.base, "base", owner),
             "sphere_groups": groups.astype(np.int64),
             "ee_spheres_from": ee_from,
-            "elbow_frame": int(self.elbow_frame),
+            "elbow_frame": int(elbow),
             "tool_axis": axis,
         }
         for key, value in values.items():
