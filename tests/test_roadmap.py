@@ -84,7 +84,7 @@ def problems(draw):
     lower = np.array([draw(st.floats(-4.0, 0.0)) for _ in range(d)]) - 0.5
     upper = np.array([draw(st.floats(0.0, 8.0)) for _ in range(d)]) + 0.5
     u = np.array([[draw(st.floats(0.0, 1.0)) for _ in range(d)] for _ in range(2)])
-    start, goal = lower + u[0] * (upper - lower), lower + u[1] * (upper - lower)
+    start, goal = (np.clip(lower + v * (upper - lower), lower, upper) for v in u)
     n_nodes = draw(st.integers(40, 400))
     k = draw(st.integers(4, 8))
     m = draw(st.integers(2, 25))
