@@ -1,0 +1,58 @@
+"""`hioc reproduce nav2d` (paper 000, Sec. 5.1): the quick config runs and writes its outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from hioc.experiments import nav2d
+from hioc.experiments._base import ExperimentResult
+
+
+def test_quick_run_writes_results_and_four_panels(tmp_path):
+    config = nav2d.Config.quick()
+    result = nav2d.run(config, progress=False)
+    assert isinstance(result, ExperimentResult)
+    paths = result.write(tmp_path)
+    names = {p.name for p in paths}
+    assert {"results.json", "results.md"} <= names
+    panels = {
+        "fig2_examples.png",
+        "fig2_cost_direct.png",
+        "fig2_cost_soft_backup.png",
+        "fig2_nll.png",
+    }
+    assert panels <= names
+    for p in paths:
+        assert p.stat().st_size > 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert set(data["runs"]) == set(nav2d.METHODS)
+    md = (tmp_path / "results.md").read_text()
+    assert "paper's claim" in md and "soft backup" in md
+    # Mathematical facts the run must show whatever the numbers: the direct NLL only decreases
+    # (EG backtracks on it), and the bound order h <= l~ <= l <= replacement held at every iterate.
+    direct = np.asarray(data["runs"]["direct"]["nll"])
+    assert np.all(np.diff(direct) <= 1e-9) and direct[-1] < direct[0]
+    assert data["summary"]["order_h_le_softbackup_le_nll_le_replacement"] is True
+    for m in nav2d.METHODS:
+        assert data["summary"]["methods"][m]["nll_min"] >= direct.min() - 1e-6 or m == "direct"
+
+
+def test_world_matches_the_paper_setup():
+    config = nav2d.Config.quick()
+    world = nav2d.build_world(config)
+    assert len(world.examples) == 10
+    assert world.cell_features.shape[-1] == 14 + 1
+    assert np.all(world.cell_features[..., -1] == 1.0)  # the constant feature
+    # One start and one goal, several distinct routes, each a valid path ending at the goal.
+    assert {int(p[0]) for p in world.examples} == {world.start}
+    assert {int(p[-1]) for p in world.examples} == {world.goal}
+    assert len({tuple(p.tolist()) for p in world.examples}) >= 5
+    # Routes pass on both sides of the obstacle.
+    n = config.size
+    sides = set()
+    for p in world.examples:
+        rc = world.graph.positions[p]
+        sides.add(bool(np.any(rc[:, 0] + rc[:, 1] < n - 1 - n * 0.25)))
+    assert sides == {True, False}
