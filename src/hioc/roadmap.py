@@ -386,6 +386,40 @@ def symmetric_csr(nbr: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.nda
     return both.indptr.astype(np.int64), both.indices.astype(np.int32), lengths
 
 
+def _sample_nodes(
+    start: np.ndarray,
+    goal: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_nodes: int,
+    n_waypoints: int,
+    sigma: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, ...]:
+    """The node configurations of Algorithm 1 (validated inputs).
+
+    Returns ``positions (M, D)`` (start first, goal last, samples grouped by waypoint),
+    ``waypoint_index (M,)``, ``waypoints (m, D)``, ``variances (D,)``, ``scales (m,)`` and
+    ``counts (m,)``.
+    """
+    # Algorithm 1: waypoints on the straight line, their covariances and their shares of samples.
+    t = np.linspace(0.0, 1.0, n_waypoints)[:, None]
+    waypoints = (1.0 - t) * start + t * goal
+    variances = joint_variances(lower, upper)
+    scales = waypoint_scales(n_waypoints, sigma)
+    counts = waypoint_counts(n_nodes - 2, scales)
+    samples = [start[None]]
+    labels = [np.zeros(1, dtype=np.int64)]
+    for i in range(n_waypoints):
+        std = np.sqrt(scales[i] * variances)  # Sigma_i = s_i Sigma
+        samples.append(_sample_inside(waypoints[i], std, int(counts[i]), lower, upper, rng))
+        labels.append(np.full(int(counts[i]), i, dtype=np.int64))
+    samples.append(goal[None])
+    labels.append(np.full(1, n_waypoints - 1, dtype=np.int64))
+    positions = np.concatenate(samples, axis=0)
+    return positions, np.concatenate(labels), waypoints, variances, scales, counts
+
+
 def sample_roadmap(
     start: Any,
     goal: Any,
@@ -444,24 +478,9 @@ def sample_roadmap(
     start, goal, lower, upper = _check_limits(start, goal, lower, upper)
     k, n_waypoints, n_nodes = int(k), int(n_waypoints), int(n_nodes)
 
-    # Algorithm 1: waypoints on the straight line, their covariances and their shares of samples.
-    t = np.linspace(0.0, 1.0, n_waypoints)[:, None]
-    waypoints = (1.0 - t) * start + t * goal
-    variances = joint_variances(lower, upper)
-    scales = waypoint_scales(n_waypoints, sigma)
-    counts = waypoint_counts(n_nodes - 2, scales)
-
-    samples = [start[None]]
-    labels = [np.zeros(1, dtype=np.int64)]
-    for i in range(n_waypoints):
-        std = np.sqrt(scales[i] * variances)
-        samples.append(_sample_inside(waypoints[i], std, int(counts[i]), lower, upper, rng))
-        labels.append(np.full(int(counts[i]), i, dtype=np.int64))
-    samples.append(goal[None])
-    labels.append(np.full(1, n_waypoints - 1, dtype=np.int64))
-    positions = np.concatenate(samples, axis=0)
-    waypoint_index = np.concatenate(labels)
-
+    positions, waypoint_index, waypoints, variances, scales, counts = _sample_nodes(
+        start, goal, lower, upper, n_nodes, n_waypoints, sigma, rng
+    )
     indptr, heads, lengths = knn_csr(positions, k)
     graph = Graph(indptr, heads, node_features=np.ones((n_nodes, 1)), positions=positions)
     start_node, goal_node = 0, n_nodes - 1
