@@ -28,26 +28,44 @@ from hioc.worlds.arm.kinematics import (
 )
 from hioc.worlds.arm.robots import get_arm, panda, wam
 from hioc.worlds.arm.scene import Box, Scene, default_table
+from hioc.worlds.arm.tasks import (
+    TASKS,
+    Task,
+    TaskScene,
+    TrajectoryMetrics,
+    evaluate_trajectory,
+    interpolate,
+    make_task_scene,
+    summarize,
+)
 
 __all__ = [
     "DEFAULT_GROUPS",
+    "TASKS",
     "Arm",
     "ArmFeatures",
     "Box",
     "HistogramGroup",
     "IKResult",
     "Scene",
+    "Task",
+    "TaskScene",
+    "TrajectoryMetrics",
     "arm_features",
     "arm_quantities",
     "default_table",
+    "evaluate_trajectory",
     "forward_kinematics",
     "get_arm",
+    "interpolate",
     "inverse_kinematics",
     "jacobian",
+    "make_task_scene",
     "panda",
     "scene_distances",
     "self_distances",
     "sphere_box_distances",
     "sphere_centers",
+    "summarize",
     "wam",
 ]

@@ -30,13 +30,14 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
 
-from hioc._validation import check_param
+from hioc._validation import check_choice, check_param
 from hioc.errors import InvalidParameterError
-from hioc.worlds.arm.distance import scene_distances
+from hioc.worlds.arm.distance import scene_distances, scene_distances_numpy
 from hioc.worlds.arm.kinematics import _chain, _check_q
 from hioc.worlds.arm.scene import Scene
 
@@ -228,12 +229,35 @@ class ArmFeatures:
         return w[self.columns].sum(axis=1)
 
 
+Backend = Literal["numba", "numpy"]
+
+
+def _prepare(
+    scene: Scene, q: object, start: object | None, upright: object, backend: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated configurations (B, n), start (n,) and upright direction (3,)."""
+    if not isinstance(scene, Scene):
+        raise InvalidParameterError(f"Arm features need a Scene; got {type(scene).__name__}.")
+    check_choice("arm_features", "backend", backend, ("numba", "numpy"))
+    arm = scene.arm
+    qq = _check_q(q, arm.n_joints, "q", arm.name)
+    if start is None:
+        ref = np.zeros(arm.n_joints)
+    else:
+        ref = _check_q(start, arm.n_joints, "start", arm.name)[0]
+    up = np.asarray(upright, dtype=np.float64)
+    if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
+        raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")
+    return qq, ref, up
+
+
 def arm_quantities(
     scene: Scene,
     q: object,
     *,
     start: object | None = None,
     upright: object = DOWN,
+    backend: Backend = "numba",
 ) -> dict[str, np.ndarray]:
     """The continuous quantities behind the features, for a batch of configurations.
 
@@ -246,34 +270,27 @@ def arm_quantities(
         Reference for the joint-change quantities (the start of the task); zeros when omitted.
     upright : array_like, shape (3,)
         World direction the tool axis should keep (default straight down).
+    backend : {"numba", "numpy"}
+        Compiled distance kernel, or its plain-numpy twin (slower, same numbers).
 
     Returns
     -------
     dict of str to array of float, shape (B,)
         One entry per name in :data:`QUANTITIES`.
     """
-    arm = scene.arm
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
-    ref = (
-        np.zeros(arm.n_joints)
-        if start is None
-        else _check_q(start, arm.n_joints, "start", arm.name)[0]
-    )
-    up = np.asarray(upright, dtype=np.float64)
-    if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
-        raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")
-    return _quantities(scene, qq, ref, up)
+    qq, ref, up = _prepare(scene, q, start, upright, backend)
+    return _quantities(scene, qq, ref, up, backend)
 
 
 def _quantities(
-    scene: Scene, q: np.ndarray, ref: np.ndarray, up: np.ndarray
+    scene: Scene, q: np.ndarray, ref: np.ndarray, up: np.ndarray, backend: str = "numba"
 ) -> dict[str, np.ndarray]:
     arm = scene.arm
     frames = _chain(arm, q)[0]
     b = q.shape[0]
     ee = frames[:, -1]
     p = ee[:, :3, 3]
-    geo = scene_distances(scene, frames)
+    geo = (scene_distances if backend == "numba" else scene_distances_numpy)(scene, frames)
     axis = ee[:, :3, :3] @ arm.tool_axis
     t = scene.target_box.center
     return {
@@ -327,6 +344,7 @@ def arm_features(
     upright: object = DOWN,
     groups: tuple[HistogramGroup, ...] = DEFAULT_GROUPS,
     chunk_size: int = 4096,
+    backend: Backend = "numba",
 ) -> ArmFeatures:
     """Binary histogram features of every configuration (every node of a joint-space graph).
 
@@ -342,27 +360,20 @@ def arm_features(
     groups : tuple of HistogramGroup
         Histogram layout; :data:`DEFAULT_GROUPS` gives the 100 features of paper 002.
     chunk_size : int
-        Configurations processed at once; memory grows as ``chunk_size * S * 3 * 8`` bytes.
+        Configurations processed at once (about 2 kB of scratch memory each).
+    backend : {"numba", "numpy"}
+        Compiled distance kernel, or its plain-numpy twin (slower, same numbers).
 
     Returns
     -------
     ArmFeatures
         ``.bins`` (N, G) uint8; ``.to_csr()`` gives the (N, D) one-hot matrix.
     """
-    arm = scene.arm
     check_param("arm_features", "chunk_size", chunk_size, int, 1, None, closed="left")
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
-    ref = (
-        np.zeros(arm.n_joints)
-        if start is None
-        else _check_q(start, arm.n_joints, "start", arm.name)[0]
-    )
-    up = np.asarray(upright, dtype=np.float64)
-    if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
-        raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")
+    qq, ref, up = _prepare(scene, q, start, upright, backend)
     groups = tuple(groups)
     out = np.empty((qq.shape[0], len(groups)), dtype=np.uint8)
     for lo in range(0, qq.shape[0], chunk_size):
         hi = min(lo + chunk_size, qq.shape[0])
-        out[lo:hi] = bin_quantities(_quantities(scene, qq[lo:hi], ref, up), groups)
+        out[lo:hi] = bin_quantities(_quantities(scene, qq[lo:hi], ref, up, backend), groups)
     return ArmFeatures(out, groups)

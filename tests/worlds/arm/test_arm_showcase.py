@@ -1,0 +1,41 @@
+"""``hioc show arm-scene``: the protocol of hioc.experiments._base and the files it writes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from hioc.errors import InvalidParameterError
+from hioc.experiments._base import ExperimentResult
+from hioc.showcase import arm_scene
+
+
+def test_config_protocol():
+    cfg = arm_scene.Config()
+    assert dataclasses.is_dataclass(cfg) and cfg.seed == 0
+    assert all(f.default is not dataclasses.MISSING for f in dataclasses.fields(cfg))
+    assert isinstance(arm_scene.Config.quick(), arm_scene.Config)
+    assert arm_scene.__doc__.splitlines()[0]
+
+
+@pytest.mark.parametrize(("arm", "task"), [("wam", "laptop"), ("panda", "approach_left")])
+def test_run_writes_json_markdown_and_png(tmp_path, arm, task):
+    cfg = dataclasses.replace(arm_scene.Config.quick(), arm=arm, task=task)
+    result = arm_scene.run(cfg, progress=False)
+    assert isinstance(result, ExperimentResult)
+    paths = result.write(tmp_path)
+    names = sorted(p.name for p in paths)
+    assert names == ["arm_scene.png", "results.json", "results.md"]
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["task"] == task and len(data["trajectory"]) == cfg.n_points
+    assert "human demos (paper)" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "arm_scene.png").read_bytes()[:4] == b"\x89PNG"
+    m = result.metrics
+    assert 0 <= m.in_collision_pct <= 100 and m.success == (m.collision_free and m.completes_task)
+
+
+def test_run_rejects_unknown_task():
+    with pytest.raises(InvalidParameterError, match="'task' parameter of arm-scene"):
+        arm_scene.run(arm_scene.Config(task="fly"))
