@@ -154,20 +154,16 @@ class RevisitedSegment(ValueFeatures):
     def __call__(self, decision: Decision) -> np.ndarray:
         g = decision.graph
         hist = decision.history
-        out = np.zeros((decision.n_actions, 1))
+        edges = np.concatenate(decision.actions)
+        owner = np.repeat(np.arange(decision.n_actions), [a.size for a in decision.actions])
         if self.segment_of_node is None:
             driven = g.edge_ids(hist[:-1], hist[1:])
-            driven = driven[driven >= 0]
-            if driven.size == 0:
-                return out
-            for i, a in enumerate(decision.actions):
-                out[i, 0] = float(np.any(np.isin(a, driven)))
-            return out
-        seg = _lookup(self.segment_of_node, g.n_nodes, "segment_of_node")
-        driven = seg[hist]
-        for i, a in enumerate(decision.actions):
-            out[i, 0] = float(np.any(np.isin(seg[g.heads[a]], driven)))
-        return out
+            hit = np.isin(edges, driven[driven >= 0])
+        else:
+            seg = _lookup(self.segment_of_node, g.n_nodes, "segment_of_node")
+            hit = np.isin(seg[g.heads[edges]], seg[hist])
+        out = np.bincount(owner, weights=hit, minlength=decision.n_actions) > 0
+        return out.astype(np.float64)[:, None]
 
     def get_config(self) -> dict[str, Any]:
         m = self.segment_of_node
