@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from tests.conftest import enumerate_paths, linear_partition, random_graph, small_graphs
 
 import hioc
 from hioc.planning import (
@@ -18,7 +19,6 @@ from hioc.planning import (
     soft_cost_to_go,
     soft_policy,
 )
-from tests.conftest import enumerate_paths, linear_partition, random_graph, small_graphs
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

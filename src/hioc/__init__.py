@@ -15,11 +15,24 @@ from hioc.errors import (
     NotFittedError,
 )
 from hioc.graph import Demonstration, Graph
+from hioc.maxent import MaxEntIOC, maxent_objective
+from hioc.planning import (
+    CostToGo,
+    SoftCostToGo,
+    cost_to_go,
+    expected_edge_visits,
+    most_likely_path,
+    path_log_probability,
+    sample_paths,
+    soft_cost_to_go,
+    soft_policy,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ConvergenceError",
+    "CostToGo",
     "Demonstration",
     "DivergenceError",
     "Graph",
@@ -27,7 +40,17 @@ __all__ = [
     "InvalidDemonstrationError",
     "InvalidGraphError",
     "InvalidParameterError",
+    "MaxEntIOC",
     "NoPathError",
     "NotFittedError",
+    "SoftCostToGo",
     "__version__",
+    "cost_to_go",
+    "expected_edge_visits",
+    "maxent_objective",
+    "most_likely_path",
+    "path_log_probability",
+    "sample_paths",
+    "soft_cost_to_go",
+    "soft_policy",
 ]

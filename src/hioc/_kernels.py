@@ -162,7 +162,9 @@ def visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, visits):
 
 
 @njit(cache=True, parallel=True)
-def visit_step(rev_indptr, rev_edges, rev_tails, costs, goal, v_tail, v_head, occ, nxt, edge_visits):
+def visit_step(
+    rev_indptr, rev_edges, rev_tails, costs, goal, v_tail, v_head, occ, nxt, edge_visits
+):
     """One step of the finite-horizon forward pass.
 
     From occupancy ``occ`` (N,) with ``v_tail`` = V_h and ``v_head`` = V_{h-1}, writes the next
@@ -214,3 +216,110 @@ def sample_step(indptr, heads, costs, v_head, nodes, uniforms, out_edges):
             if r < acc:
                 break
         out_edges[i] = chosen
+
+
+# ------------------------------------------------------------------ the linear (scaled-Z) formulation
+# With the hard cost-to-go J, write Z(s) = exp(-J(s)) y(s). The soft Bellman equation becomes linear,
+#     y(s) = sum_{e=(s,t)} a_e y(t),   a_e = exp(J(s) - c_e - J(t)) in (0, 1],   y(goal) = 1,
+# and y(s) = exp(J(s) - V(s)) >= 1. The coefficients need one exp per edge once; each sweep after that
+# is pure multiply-adds. Nodes are renumbered by increasing J (the goal is 0), so a sweep streams
+# through memory and every node sees fresh values of the nodes closer to the goal.
+
+
+@njit(cache=True, parallel=True)
+def ordered_row_counts(indptr, heads, order, rank, counts):
+    """Number of out-edges of every ordered node whose head reaches the goal (goal row: 0)."""
+    for i in prange(order.size):
+        s = order[i]
+        n = 0
+        if i > 0:
+            for e in range(indptr[s], indptr[s + 1]):
+                if rank[heads[e]] >= 0:
+                    n += 1
+        counts[i] = n
+
+
+@njit(cache=True, parallel=True)
+def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads, new_edges, coef):
+    """Fill the renumbered CSR: heads as ranks, original edge ids, and the coefficients a_e."""
+    for i in prange(1, order.size):
+        s = order[i]
+        pos = new_indptr[i]
+        js = hard[s]
+        for e in range(indptr[s], indptr[s + 1]):
+            t = heads[e]
+            r = rank[t]
+            if r >= 0:
+                new_heads[pos] = r
+                new_edges[pos] = e
+                coef[pos] = np.exp(js - costs[e] - hard[t])
+                pos += 1
+
+
+@njit(cache=True)
+def linear_sweep(indptr, heads, coef, y, omega):
+    """One SOR sweep ``y(i) += omega * (sum_e a_e y(t) - y(i))`` for i = 1..R-1 in place.
+
+    Returns the largest relative change, which equals the change of ``V = J - log y`` to first order.
+    """
+    delta = 0.0
+    for i in range(1, indptr.size - 1):
+        acc = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            acc += coef[e] * y[heads[e]]
+        old = y[i]
+        new = old + omega * (acc - old)
+        if new <= 0.0:  # over-relaxation overshot: fall back to the plain Gauss-Seidel value
+            new = acc
+        d = abs(new - old) / new
+        if d > delta:
+            delta = d
+        y[i] = new
+    return delta
+
+
+@njit(cache=True, parallel=True)
+def ordered_policy(indptr, heads, coef, y, pi):
+    """``pi_e = a_e y(t) / sum_{e' in row} a_e' y(t')``: the soft policy on the renumbered graph."""
+    for i in prange(1, indptr.size - 1):
+        acc = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            p = coef[e] * y[heads[e]]
+            pi[e] = p
+            acc += p
+        for e in range(indptr[i], indptr[i + 1]):
+            pi[e] /= acc
+
+
+@njit(cache=True)
+def push_sweep(indptr, heads, pi, occupancy, residual):
+    """One push sweep of the forward pass in decreasing J (farthest nodes first), in place.
+
+    Every node adds its unpushed mass to its occupancy and passes it on along its policy; mass that
+    moves closer to the goal is pushed again in the same sweep. The goal (0) absorbs. Returns the
+    mass still unpushed (not yet absorbed).
+    """
+    n = indptr.size - 1
+    for i in range(n - 1, 0, -1):
+        r = residual[i]
+        if r == 0.0:
+            continue
+        residual[i] = 0.0
+        occupancy[i] += r
+        for e in range(indptr[i], indptr[i + 1]):
+            residual[heads[e]] += r * pi[e]
+    occupancy[0] += residual[0]
+    residual[0] = 0.0
+    left = 0.0
+    for i in range(1, n):
+        left += residual[i]
+    return left
+
+
+@njit(cache=True, parallel=True)
+def scatter_visits(indptr, new_edges, pi, occupancy, out):
+    """``out[original edge] = occupancy(tail) * pi_e`` for every edge of the renumbered graph."""
+    for i in prange(1, indptr.size - 1):
+        d = occupancy[i]
+        for e in range(indptr[i], indptr[i + 1]):
+            out[new_edges[e]] = d * pi[e]

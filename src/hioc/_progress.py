@@ -29,4 +29,6 @@ def progress(
 
 def progress_bar(*, total: int | None, desc: str, enabled: bool = True) -> tqdm:
     """A manually updated tqdm bar (``bar.update(n)``, ``bar.set_postfix(...)``), disabled when quiet."""
-    return tqdm(total=total, desc=desc, leave=False, file=sys.stderr, disable=not progress_enabled(enabled))
+    return tqdm(
+        total=total, desc=desc, leave=False, file=sys.stderr, disable=not progress_enabled(enabled)
+    )

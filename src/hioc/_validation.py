@@ -35,7 +35,9 @@ def check_param(
         if low is not None or high is not None:
             lb = "[" if closed in ("left", "both") else "("
             rb = "]" if closed in ("right", "both") else ")"
-            interval = f" in {lb}{'-inf' if low is None else low}, {'inf' if high is None else high}{rb}"
+            interval = (
+                f" in {lb}{'-inf' if low is None else low}, {'inf' if high is None else high}{rb}"
+            )
         none = " or None" if allow_none else ""
         raise InvalidParameterError(
             f"The '{name}' parameter of {owner} must be {_article(names)} {names}{interval}{none}. "

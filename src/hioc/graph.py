@@ -176,7 +176,9 @@ class Graph:
             )
         for name, ids in (("tails", tails), ("heads", heads)):
             if ids.size and not np.issubdtype(ids.dtype, np.integer):
-                raise InvalidGraphError(f"{name} must hold integer node ids; got dtype {ids.dtype}.")
+                raise InvalidGraphError(
+                    f"{name} must hold integer node ids; got dtype {ids.dtype}."
+                )
             _check_ids(name, ids, n_nodes)
         order = np.lexsort((heads, tails))
         indptr = np.zeros(n_nodes + 1, dtype=np.int64)
@@ -233,7 +235,9 @@ class Graph:
             or len(shape) != 2
             or not all(isinstance(s, (int, np.integer)) and s >= 1 for s in shape)
         ):
-            raise InvalidParameterError(f"shape must be (height, width) of positive ints; got {shape!r}.")
+            raise InvalidParameterError(
+                f"shape must be (height, width) of positive ints; got {shape!r}."
+            )
         if connectivity not in (4, 8):
             raise InvalidParameterError(f"connectivity must be 4 or 8; got {connectivity!r}.")
         h, w = int(shape[0]), int(shape[1])
@@ -529,5 +533,7 @@ def _check_features(name: str, features: Any, n_rows: int) -> np.ndarray | sp.cs
             f"{name} must have shape ({n_rows}, d) with d >= 1; got {features.shape}."
         )
     if not np.all(np.isfinite(values)):
-        raise InvalidGraphError(f"{name} holds non-finite values (NaN or inf); features must be finite.")
+        raise InvalidGraphError(
+            f"{name} holds non-finite values (NaN or inf); features must be finite."
+        )
     return features

@@ -187,10 +187,10 @@ def lbfgs(
             "the objective is infinite at the starting weights; start from larger cost weights "
             "or use a finite horizon."
         )
-    history.append(_record(0, initial, g0, 0.0, t0))
+    history.append(_record(0, initial, g0, None, t0))
 
     def callback(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
-        history.append(_record(len(history), intermediate_result.fun, best["grad"], np.nan, t0))
+        history.append(_record(len(history), intermediate_result.fun, best["grad"], None, t0))
         bar.update(1)
         bar.set_postfix(loss=f"{best['loss']:.6g}")
 
@@ -204,14 +204,18 @@ def lbfgs(
         options={"maxiter": max_iter, "ftol": tol, "gtol": tol},
     )
     bar.close()
-    return OptimizeResult(best["x"], float(best["loss"]), bool(res.success), str(res.message), history)
+    return OptimizeResult(
+        best["x"], float(best["loss"]), bool(res.success), str(res.message), history
+    )
 
 
-def _record(it: int, loss: float, grad: np.ndarray, step: float, t0: float) -> dict[str, Any]:
+def _record(
+    it: int, loss: float, grad: np.ndarray, step: float | None, t0: float
+) -> dict[str, Any]:
     return {
         "iteration": it,
         "loss": float(loss),
         "grad_norm": float(np.linalg.norm(grad)),
-        "step": float(step),
+        "step": None if step is None else float(step),  # None: the line search chose it (L-BFGS)
         "seconds": time.perf_counter() - t0,
     }

@@ -25,7 +25,8 @@ quantities are computed in log space, shifted by the hard minimum, and warm-star
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, field
 from typing import Any
 
 import numba
@@ -138,7 +139,7 @@ class CostToGo:
         # Level by level from the goal: a node's sum is its first edge plus its successor's sum.
         by_depth = self.order[np.argsort(self.depth[self.order], kind="stable")]
         bounds = np.searchsorted(self.depth[by_depth], np.arange(1, self.depth.max() + 2))
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        for lo, hi in itertools.pairwise(bounds):
             level = by_depth[lo:hi]
             out[level] = edge_values[self.next_edge[level]] + out[self.next_node[level]]
         return out
@@ -232,6 +233,7 @@ class SoftCostToGo:
     residual: float
     error_bound: float
     hard: CostToGo
+    _ordered: _Ordered | None = field(default=None, repr=False)
 
     def at(self, remaining: int) -> np.ndarray:
         """``V_h`` for ``remaining`` steps left (the full values for an infinite horizon)."""
@@ -266,11 +268,15 @@ def soft_cost_to_go(
     Solves the soft Bellman equation ``V(s) = softmin_{e=(s,t)} (c_e + V(t))``, ``V(goal) = 0``, in log
     space (Ziebart et al. 2008, Algorithm 1 in log form; paper 002 Eq. 4).
 
-    * ``horizon=None``: fixed-point iteration warm-started from the Dijkstra cost-to-go ``J >= V``,
-      with Gauss-Seidel sweeps over the nodes in increasing ``J`` (downhill information crosses the
-      whole graph in one sweep), asynchronous over threads when ``parallel``. Stops when the estimated
-      distance to the fixed point is below ``tol``. If the partition function is infinite, the values
-      fall without bound and :class:`hioc.DivergenceError` is raised.
+    * ``horizon=None``: warm-started from the Dijkstra cost-to-go ``J >= V``. Writing
+      ``Z(s) = exp(-J(s)) y(s)`` turns the equation into the linear system
+      ``y(s) = sum_e exp(J(s) - c_e - J(t)) y(t)``, ``y(goal) = 1``, whose coefficients lie in (0, 1]
+      (no overflow, one ``exp`` per edge in all). It is solved by Gauss-Seidel sweeps over the nodes
+      renumbered by increasing ``J`` (downhill information crosses the graph in one sweep; memory is
+      read in order), over-relaxed once the observed contraction rate allows. Stops when the
+      estimated distance to the fixed point is below ``tol``. If the partition function is infinite
+      the sweeps stop contracting and :class:`hioc.DivergenceError` is raised. Where ``J - V``
+      exceeds the float range, log-space soft Bellman sweeps take over (``parallel`` threads).
     * ``horizon=T``: exactly ``T`` synchronous sweeps from ``V_0 = 0`` at the goal, ``inf`` elsewhere,
       counting paths of at most ``T`` edges. Always finite; no tolerance involved.
 
@@ -300,46 +306,146 @@ def soft_cost_to_go(
         return _soft_finite(graph, c, goal, horizon, hard)
     if not (isinstance(tol, (float, int)) and tol > 0):
         raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
+    ordered = _Ordered.build(graph, c, hard)
+    y, deltas, error = _solve_linear(ordered, tol, max_sweeps)
+    values = np.full(graph.n_nodes, np.inf)
+    if y is not None:
+        values[ordered.order] = hard.values[ordered.order] - np.log(y)
+        ordered.y = y
+        return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered)
+    # The scaled partition function left float range (J - V > ~575: astronomically many near-optimal
+    # paths): iterate in log space from the Dijkstra start instead.
     values = hard.values.copy()
-    order = hard.order.astype(np.int64)
+    deltas, error = _solve_log_space(graph, c, goal, hard.order, values, tol, max_sweeps, parallel)
+    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard)
+
+
+@dataclass(eq=False)
+class _Ordered:
+    """The graph renumbered by increasing J, restricted to the R nodes that reach the goal.
+
+    ``indptr`` (R+1,), ``heads`` (E_R,) as ranks, ``edges`` (E_R,) the original edge ids, ``coef``
+    (E_R,) the scaled weights ``a_e = exp(J(s) - c_e - J(t))``; ``y`` (R,) the solution once solved.
+    """
+
+    order: np.ndarray
+    indptr: np.ndarray
+    heads: np.ndarray
+    edges: np.ndarray
+    coef: np.ndarray
+    y: np.ndarray | None = None
+
+    @classmethod
+    def build(cls, graph: Graph, costs: np.ndarray, hard: CostToGo) -> _Ordered:
+        order = hard.order
+        rank = np.full(graph.n_nodes, -1, dtype=np.int32)
+        rank[order] = np.arange(order.size, dtype=np.int32)
+        counts = np.empty(order.size, dtype=np.int64)
+        K.ordered_row_counts(graph.indptr, graph.heads, order, rank, counts)
+        indptr = np.zeros(order.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        n_e = int(indptr[-1])
+        heads = np.empty(n_e, dtype=np.int32)
+        edges = np.empty(n_e, dtype=np.int64)
+        coef = np.empty(n_e)
+        K.ordered_fill(
+            graph.indptr, graph.heads, costs, order, rank, hard.values, indptr, heads, edges, coef
+        )
+        return cls(order, indptr, heads, edges, coef)
+
+
+_OVERFLOW = 1e250  # y = exp(J - V) beyond this hands over to the log-space iteration
+
+
+def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int):
+    """Gauss-Seidel / SOR sweeps on the scaled linear system; returns (y or None, deltas, error).
+
+    The first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever Z is finite). From the
+    observed rate r the relaxation moves halfway to the classical optimum 2 / (1 + sqrt(1 - r)); if
+    the changes then grow, it drops back to omega = 1 for good.
+    """
+    y = np.ones(ordered.order.size)
     deltas: list[float] = []
-    error = np.inf
+    omega, relaxed = 1.0, False
+    for sweep in range(1, max_sweeps + 1):
+        delta = float(K.linear_sweep(ordered.indptr, ordered.heads, ordered.coef, y, omega))
+        deltas.append(delta)
+        if not np.isfinite(delta) or y.max(initial=1.0) > _OVERFLOW:
+            if _rate(deltas, 3) >= 1.0 and omega == 1.0:
+                _raise_divergence(sweep, deltas)
+            return None, deltas, np.inf
+        if delta == 0.0:
+            return y, deltas, 0.0
+        if omega > 1.0 and len(deltas) >= 3 and deltas[-1] > deltas[-2] > deltas[-3]:
+            omega = 1.0  # over-relaxation is unstable here
+        if sweep == 5 and not relaxed:
+            r = _rate(deltas, 3)
+            if r < 1.0:
+                omega, relaxed = 1.0 + 0.5 * (2.0 / (1.0 + np.sqrt(1.0 - r)) - 1.0), True
+        rate = _rate(deltas, 1)
+        if rate < 1.0:
+            error = delta * rate / (1.0 - rate)
+            if error <= tol and delta <= tol:
+                return y, deltas, float(error)
+        _check_progress(sweep, deltas, tol, max_sweeps, omega)
+    _raise_stalled(tol, max_sweeps, deltas)
+
+
+def _rate(deltas: list[float], window: int) -> float:
+    """Geometric mean contraction of the changes over the last ``window`` sweeps (1.0 if unknown)."""
+    if len(deltas) <= window or deltas[-1 - window] <= 0:
+        return 1.0
+    return (deltas[-1] / deltas[-1 - window]) ** (1.0 / window)
+
+
+def _check_progress(
+    sweep: int, deltas: list[float], tol: float, max_sweeps: int, omega: float
+) -> None:
+    """Raise DivergenceError when the sweeps show that Z is infinite, or too close to it to reach tol."""
+    if sweep < 20:
+        return
+    # Contraction over the last 10 sweeps. At or above 1 the values fall without bound; just below 1
+    # the sweep budget cannot reach tol: both mean Z is infinite or nearly so.
+    rate10 = _rate(deltas, 10)
+    if rate10 >= 1.0:
+        _raise_divergence(sweep, deltas)
+    if (
+        rate10 > 0.0
+        and np.log(tol * (1 - rate10) / deltas[-1]) / np.log(rate10) > max_sweeps - sweep
+    ):
+        _raise_divergence(sweep, deltas, rate10)
+
+
+def _raise_stalled(tol: float, max_sweeps: int, deltas: list[float]) -> None:
+    raise ConvergenceError(
+        f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
+        f"{deltas[-1]:.3g}); the partition function is close to diverging. Raise the costs, pass a "
+        "horizon, or raise max_sweeps."
+    )
+
+
+def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
+    """Gauss-Seidel soft Bellman sweeps in log space (in place); returns (deltas, error bound)."""
+    deltas: list[float] = []
     for sweep in range(1, max_sweeps + 1):
         if parallel and numba.get_num_threads() > 1:
-            delta = float(
-                K.soft_sweep_parallel(
-                    graph.indptr, graph.heads, c, order, goal, values, 256, numba.get_num_threads()
-                )
+            delta = K.soft_sweep_parallel(
+                graph.indptr, graph.heads, c, order, goal, values, 256, numba.get_num_threads()
             )
         else:
-            delta = float(K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values))
-        deltas.append(delta)
+            delta = K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values)
+        deltas.append(float(delta))
         if not np.isfinite(delta):
             _raise_divergence(sweep, deltas)
         if delta == 0.0:
-            error = 0.0
-            break
-        if len(deltas) >= 2:
-            rate = deltas[-1] / deltas[-2] if deltas[-2] > 0 else 0.0
-            if rate < 1.0:
-                error = delta * rate / (1.0 - rate)
-                if error <= tol and delta <= tol:
-                    break
-        if sweep >= 20:
-            # Contraction rate over the last 10 sweeps. At or above 1 the values fall without bound;
-            # just below 1 the sweep budget cannot reach tol: both mean Z is infinite or nearly so.
-            rate10 = (delta / deltas[-11]) ** 0.1 if deltas[-11] > 0 else 0.0
-            if rate10 >= 1.0:
-                _raise_divergence(sweep, deltas)
-            if rate10 > 0.0 and np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep:
-                _raise_divergence(sweep, deltas, rate10)
-    else:
-        raise ConvergenceError(
-            f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
-            f"{deltas[-1]:.3g}, contraction rate {deltas[-1] / deltas[-2]:.6f}); the partition "
-            "function is close to diverging. Raise the costs, pass a horizon, or raise max_sweeps."
-        )
-    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], float(error), hard)
+            return deltas, 0.0
+        rate = _rate(deltas, 1)
+        if rate < 1.0:
+            error = delta * rate / (1.0 - rate)
+            if error <= tol and delta <= tol:
+                return deltas, float(error)
+        _check_progress(sweep, deltas, tol, max_sweeps, 1.0)
+    _raise_stalled(tol, max_sweeps, deltas)
 
 
 def _raise_divergence(sweep: int, deltas: list[float], rate: float | None = None) -> None:
@@ -357,7 +463,9 @@ def _raise_divergence(sweep: int, deltas: list[float], rate: float | None = None
     )
 
 
-def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int, hard: CostToGo) -> SoftCostToGo:
+def _soft_finite(
+    graph: Graph, c: np.ndarray, goal: int, horizon: int, hard: CostToGo
+) -> SoftCostToGo:
     by_h = np.empty((horizon + 1, graph.n_nodes))
     by_h[0] = np.inf
     by_h[0, goal] = 0.0
@@ -407,7 +515,9 @@ def soft_policy(
     else:
         h = soft.horizon if remaining is None else int(remaining)
         if not 1 <= h <= soft.horizon:
-            raise InvalidParameterError(f"remaining must be in 1..{soft.horizon}; got {remaining!r}.")
+            raise InvalidParameterError(
+                f"remaining must be in 1..{soft.horizon}; got {remaining!r}."
+            )
         v_head = soft.by_horizon[h - 1]
     out = np.empty(graph.n_edges)
     K.edge_policy(graph.indptr, graph.heads, c, soft.goal, v_head, out)
@@ -421,7 +531,12 @@ def _start_mass(graph: Graph, start: Any) -> np.ndarray:
         p0[check_node(graph, start, "start")] = 1.0
         return p0
     p0 = np.asarray(start, dtype=np.float64)
-    if p0.shape != (graph.n_nodes,) or not np.all(np.isfinite(p0)) or np.any(p0 < 0) or p0.sum() <= 0:
+    if (
+        p0.shape != (graph.n_nodes,)
+        or not np.all(np.isfinite(p0))
+        or np.any(p0 < 0)
+        or p0.sum() <= 0
+    ):
         raise InvalidParameterError(
             "start must be a node id or a start distribution: a finite, non-negative (N,) array with "
             f"positive total, N={graph.n_nodes}; got "
@@ -459,9 +574,9 @@ def expected_edge_visits(
     ``start`` is a node or a start mass (N,) (e.g. the number of demonstrations starting at every
     node; the result is linear in it). The occupancy ``D`` solves ``D(v) = p0(v) + sum_{e=(u,v),
     u != goal} D(u) pi_e``; the visits of ``e = (u, v)`` are ``D(u) pi_e`` (Ziebart et al. 2008's
-    forward pass). Infinite horizon: Gauss-Seidel passes in decreasing ``J`` order (mass flows
-    downhill), until the mass absorbed at the goal matches the start mass to ``tol`` relative and the
-    occupancy has settled. Finite horizon: exactly ``horizon`` steps of the time-varying policy.
+    forward pass). Infinite horizon: push sweeps over the nodes in decreasing ``J`` (mass
+    that flows towards the goal moves on in the same sweep) until all but ``tol`` of the start mass
+    is absorbed at the goal. Finite horizon: exactly ``horizon`` steps of the time-varying policy.
 
     Pass ``values`` (the :func:`soft_cost_to_go` result for the same goal and horizon) to skip
     recomputing it.
@@ -484,6 +599,8 @@ def expected_edge_visits(
             nxt[soft.goal] = 0.0
             occ, nxt = nxt, occ
         return visits
+    if soft._ordered is not None and soft._ordered.y is not None:
+        return _visits_ordered(graph, soft._ordered, p0, tol, max_sweeps)
     pi = np.empty(graph.n_edges)
     K.edge_policy(graph.indptr, graph.heads, c, soft.goal, soft.values, pi)
     rev_pi = pi[rev_edges]
@@ -494,17 +611,38 @@ def expected_edge_visits(
         delta = K.visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, occ)
         deltas.append(delta)
         absorbed = occ[soft.goal]
-        rate = deltas[-1] / deltas[-2] if len(deltas) >= 2 and deltas[-2] > 0 else 1.0
+        rate = _rate(deltas, 1)
         # Settled: the last change is small, and so is the geometric tail still to come.
         settled = delta <= tol * mass and (rate >= 1.0 or delta * rate / (1.0 - rate) <= tol * mass)
         if settled and abs(absorbed - mass) <= tol * mass:
+            return occ[graph.tails] * pi
+    _raise_visits_stalled(max_sweeps, mass - occ[soft.goal], mass)
+
+
+def _visits_ordered(graph: Graph, ordered: _Ordered, p0: np.ndarray, tol: float, max_sweeps: int):
+    """Forward pass on the renumbered graph: push sweeps from the farthest nodes to the goal."""
+    pi = np.empty_like(ordered.coef)
+    K.ordered_policy(ordered.indptr, ordered.heads, ordered.coef, ordered.y, pi)
+    residual = p0[ordered.order].copy()
+    mass = residual.sum()
+    occupancy = np.zeros_like(residual)
+    for _ in range(max_sweeps):
+        left = K.push_sweep(ordered.indptr, ordered.heads, pi, occupancy, residual)
+        if left <= tol * mass:
             break
     else:
-        raise ConvergenceError(
-            f"expected visits did not settle in {max_sweeps} passes (absorbed {absorbed:.6g} of "
-            f"mass {mass:.6g}); the paths loop a lot: raise the costs or pass a horizon."
-        )
-    return occ[graph.tails] * pi
+        _raise_visits_stalled(max_sweeps, left, mass)
+    out = np.zeros(graph.n_edges)
+    K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
+    return out
+
+
+def _raise_visits_stalled(max_sweeps: int, left: float, mass: float) -> None:
+    raise ConvergenceError(
+        f"expected visits did not settle in {max_sweeps} passes ({left:.3g} of the start mass "
+        f"{mass:.6g} not yet absorbed at the goal); the paths loop a lot: raise the costs or pass a "
+        "horizon."
+    )
 
 
 # ------------------------------------------------------------------------------- paths and sampling

@@ -1,0 +1,344 @@
+"""Maximum-entropy inverse optimal control on graphs (Ziebart et al. 2008; paper 002 Eq. 4).
+
+The model: edge costs linear in features, ``c_w = F w``, and demonstrated paths distributed as
+``P(path) = exp(-C_w(path)) / Z_w(start)`` over the paths from their start to their goal (see
+:mod:`hioc.planning`). Fitting minimises the mean negative log-likelihood of the demonstrations,
+
+    NLL(w) = (1/n) sum_i [ C_w(path_i) - V_w(start_i) ] + (l2 / 2) ||w||^2,
+
+whose gradient is the familiar feature-expectation difference
+
+    dNLL/dw = (1/n) sum_i [ f(path_i) - E_w[f | start_i, goal_i] ] + l2 w,
+
+because ``dV(start)/dc_e`` is the expected number of visits of edge ``e``. Demonstrations that share a
+graph and a goal share one backward pass (soft values) and one forward pass (the start mass is the
+count of their starts), so a fit costs one pair of passes per distinct (graph, goal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hioc._io import load_model, save_model
+from hioc._validation import check_choice, check_param
+from hioc.errors import (
+    DivergenceError,
+    InvalidDemonstrationError,
+    InvalidParameterError,
+    NotFittedError,
+)
+from hioc.graph import Demonstration, Graph
+from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
+from hioc.planning import (
+    expected_edge_visits,
+    most_likely_path,
+    path_log_probability,
+    sample_paths,
+    soft_cost_to_go,
+    soft_policy,
+)
+
+__all__ = ["MaxEntIOC", "maxent_objective"]
+
+
+def _group(demos: Sequence[Demonstration]) -> list[tuple[Graph, int, np.ndarray, np.ndarray]]:
+    """Group demonstrations by (graph, goal): ``(graph, goal, start_mass (N,), feature_sum (d,))``."""
+    groups: dict[tuple[int, int], list[Demonstration]] = {}
+    for demo in demos:
+        groups.setdefault((id(demo.graph), demo.goal), []).append(demo)
+    out = []
+    for members in groups.values():
+        graph = members[0].graph
+        starts = np.bincount([d.start for d in members], minlength=graph.n_nodes).astype(np.float64)
+        visits = np.zeros(graph.n_edges)
+        for d in members:
+            np.add.at(visits, d.edges, 1.0)
+        out.append((graph, members[0].goal, starts, graph.feature_counts(visits)))
+    return out
+
+
+def maxent_objective(
+    weights: Any,
+    demos: Sequence[Demonstration],
+    *,
+    l2: float = 0.0,
+    horizon: int | None = None,
+    tol: float = 1e-10,
+) -> tuple[float, np.ndarray]:
+    """Mean negative log-likelihood of ``demos`` and its gradient at ``weights``.
+
+    Returns ``(nll, grad (d,))``. ``nll`` is ``inf`` (and the gradient NaN) where the weights leave the
+    model's domain: negative edge costs, or an infinite partition function (infinite horizon).
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    return _objective(
+        w, _group(_check_demos(demos, "maxent_objective")), len(demos), l2, horizon, tol
+    )
+
+
+def _objective(w, groups, n_demos, l2, horizon, tol):
+    nll = 0.0
+    grad = np.zeros_like(w)
+    cost_cache: dict[int, np.ndarray] = {}
+    for graph, goal, starts, demo_features in groups:
+        costs = cost_cache.get(id(graph))
+        if costs is None:
+            costs = cost_cache[id(graph)] = graph.edge_costs(w)
+        if costs.size and costs.min() < 0:
+            return np.inf, np.full_like(w, np.nan)
+        try:
+            soft = soft_cost_to_go(graph, costs, goal, horizon, tol=tol)
+        except DivergenceError:
+            return np.inf, np.full_like(w, np.nan)
+        visits = expected_edge_visits(graph, costs, starts, goal, horizon, values=soft, tol=tol)
+        # sum over the group's demos of C(path) - V(start)
+        nll += float(demo_features @ w - starts @ np.where(starts > 0, soft.values, 0.0))
+        grad += demo_features - graph.feature_counts(visits)
+    nll /= n_demos
+    grad /= n_demos
+    return nll + 0.5 * l2 * float(w @ w), grad + l2 * w
+
+
+def _check_demos(demos: Any, owner: str) -> list[Demonstration]:
+    if isinstance(demos, Demonstration):
+        demos = [demos]
+    demos = list(demos) if demos is not None else []
+    if not demos:
+        raise InvalidDemonstrationError(
+            f"{owner} needs at least one demonstration; got an empty list."
+        )
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demonstration):
+            raise InvalidDemonstrationError(
+                f"demonstration {i} is a {type(d).__name__}, not a hioc.Demonstration; wrap node "
+                "paths as hioc.Demonstration(graph, nodes)."
+            )
+    d0 = demos[0].graph.n_features
+    for i, d in enumerate(demos):
+        if d.graph.n_features != d0:
+            raise InvalidDemonstrationError(
+                f"demonstration {i}'s graph has {d.graph.n_features} features but demonstration 0's "
+                f"has {d0}; every graph must use the same features."
+            )
+    return demos
+
+
+class MaxEntIOC:
+    """Maximum-entropy IOC with linear costs on graphs.
+
+    Parameters
+    ----------
+    l2 : float, default 0.0
+        L2 regularisation strength on the weights.
+    optimizer : {"lbfgs", "eg"}, default "lbfgs"
+        L-BFGS-B, or exponentiated gradient (paper 000, Algorithm 1), which keeps every weight
+        positive.
+    positive : bool, default True
+        With L-BFGS, bound the weights to ``[0, inf)`` so costs stay non-negative for non-negative
+        features. (Exponentiated gradient is always positive.) With ``False`` the weights are free, and
+        a step that makes some cost negative is treated as outside the model's domain (infinite loss).
+    horizon : int or None, default None
+        Bound on the number of edges of a path (finite-horizon MaxEnt), or None for all paths.
+    init : array of shape (d,) or None, default None
+        Starting weights (default: ones).
+    max_iter : int, default 100
+    tol : float, default 1e-6
+        Relative tolerance on the loss.
+    step : float, default 0.1
+        Initial step of exponentiated gradient.
+    progress : bool, default True
+        Show a progress bar on a terminal.
+
+    Attributes
+    ----------
+    weights_ : array, shape (d,)
+        The fitted cost weights.
+    history_ : list of dict
+        One record per iteration: ``iteration``, ``loss``, ``grad_norm``, ``step``, ``seconds``.
+    loss_ : float
+        Final mean negative log-likelihood (with the L2 term).
+    converged_ : bool
+    n_iter_ : int
+    n_features_in_ : int
+
+    Examples
+    --------
+    >>> import numpy as np, hioc
+    >>> g = hioc.Graph.from_grid((5, 5), np.ones((5, 5, 1)) * 2.0, connectivity=4)
+    >>> demo = hioc.Demonstration(g, [0, 1, 2, 7, 12])
+    >>> model = hioc.MaxEntIOC(progress=False).fit([demo])
+    >>> model.weights_.shape
+    (1,)
+    """
+
+    _KIND = "hioc.MaxEntIOC"
+
+    def __init__(
+        self,
+        *,
+        l2: float = 0.0,
+        optimizer: str = "lbfgs",
+        positive: bool = True,
+        horizon: int | None = None,
+        init: Any = None,
+        max_iter: int = 100,
+        tol: float = 1e-6,
+        step: float = 0.1,
+        progress: bool = True,
+    ) -> None:
+        self.l2 = l2
+        self.optimizer = optimizer
+        self.positive = positive
+        self.horizon = horizon
+        self.init = init
+        self.max_iter = max_iter
+        self.tol = tol
+        self.step = step
+        self.progress = progress
+
+    # ---------------------------------------------------------------------------------- fitting
+    def get_params(self) -> dict[str, Any]:
+        """The hyperparameters, as given to ``__init__``."""
+        init = None if self.init is None else np.asarray(self.init, dtype=float).tolist()
+        return {
+            "l2": self.l2, "optimizer": self.optimizer, "positive": self.positive,
+            "horizon": self.horizon, "init": init, "max_iter": self.max_iter, "tol": self.tol,
+            "step": self.step, "progress": self.progress,
+        }  # fmt: skip
+
+    def _validate_params(self) -> None:
+        name = type(self).__name__
+        check_param(name, "l2", self.l2, float, 0.0, None, closed="left")
+        check_choice(name, "optimizer", self.optimizer, ("lbfgs", "eg"))
+        check_param(name, "positive", self.positive, bool)
+        check_param(name, "horizon", self.horizon, int, 1, None, closed="left", allow_none=True)
+        check_param(name, "max_iter", self.max_iter, int, 1, None, closed="left")
+        check_param(name, "tol", self.tol, float, 0.0, None)
+        check_param(name, "step", self.step, float, 0.0, None)
+        check_param(name, "progress", self.progress, bool)
+
+    def fit(self, demos: Sequence[Demonstration]) -> MaxEntIOC:
+        """Fit the cost weights to demonstrations (each may have its own graph, start and goal)."""
+        self._validate_params()
+        demos = _check_demos(demos, type(self).__name__)
+        d = demos[0].graph.n_features
+        w0 = np.ones(d) if self.init is None else np.asarray(self.init, dtype=np.float64)
+        if w0.shape != (d,) or not np.all(np.isfinite(w0)):
+            raise InvalidParameterError(
+                f"The 'init' parameter of MaxEntIOC must be a finite array of shape ({d},) to match "
+                f"the {d} features. Got shape {w0.shape} instead."
+            )
+        if (self.optimizer == "eg" or self.positive) and np.any(w0 < 0):
+            raise InvalidParameterError(
+                "The 'init' parameter of MaxEntIOC must be non-negative when positive=True or "
+                f"optimizer='eg'. Got min {w0.min():.3g} instead."
+            )
+        groups = _group(demos)
+        n = len(demos)
+
+        def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
+            return _objective(w, groups, n, self.l2, self.horizon, 1e-10)
+
+        if fun(w0)[0] == np.inf:
+            raise DivergenceError(
+                "the MaxEnt partition function diverges at the starting weights (or some cost is "
+                "negative): start from larger weights with init=..., or pass horizon=T."
+            )
+        if self.optimizer == "eg":
+            res: OptimizeResult = exponentiated_gradient(
+                fun, np.maximum(w0, 1e-8), step=self.step, max_iter=self.max_iter, tol=self.tol,
+                progress=self.progress, desc="MaxEntIOC (EG)",
+            )  # fmt: skip
+        else:
+            bounds = [(0.0, None)] * d if self.positive else None
+            res = lbfgs(
+                fun, w0, bounds=bounds, max_iter=self.max_iter, tol=self.tol,
+                progress=self.progress, desc="MaxEntIOC (L-BFGS)",
+            )  # fmt: skip
+        self.weights_ = res.x
+        self.loss_ = res.loss
+        self.history_ = res.history
+        self.converged_ = res.converged
+        self.n_iter_ = len(res.history) - 1
+        self.n_features_in_ = d
+        return self
+
+    # ------------------------------------------------------------------------------- prediction
+    def _check_fitted(self) -> np.ndarray:
+        if not hasattr(self, "weights_"):
+            raise NotFittedError("this MaxEntIOC is not fitted yet; call fit(demos) first.")
+        return self.weights_
+
+    def costs(self, graph: Graph) -> np.ndarray:
+        """Learned edge costs of ``graph``, shape (E,)."""
+        return graph.edge_costs(self._check_fitted())
+
+    def objective(
+        self, demos: Sequence[Demonstration], weights: Any = None
+    ) -> tuple[float, np.ndarray]:
+        """Mean NLL (with the L2 term) and its gradient at ``weights`` (default: the fitted ones)."""
+        w = self._check_fitted() if weights is None else np.asarray(weights, dtype=np.float64)
+        return maxent_objective(w, demos, l2=self.l2, horizon=self.horizon)
+
+    def log_likelihood(self, demos: Sequence[Demonstration]) -> np.ndarray:
+        """Log-probability of every demonstration under the fitted model, shape (n,)."""
+        w = self._check_fitted()
+        demos = _check_demos(demos, "log_likelihood")
+        cache: dict[tuple[int, int], Any] = {}
+        out = np.empty(len(demos))
+        for i, demo in enumerate(demos):
+            key = (id(demo.graph), demo.goal)
+            costs = demo.graph.edge_costs(w)
+            if key not in cache:
+                cache[key] = soft_cost_to_go(demo.graph, costs, demo.goal, self.horizon)
+            out[i] = path_log_probability(
+                demo.graph, costs, demo.nodes, self.horizon, values=cache[key]
+            )
+        return out
+
+    def policy(self, graph: Graph, goal: int) -> np.ndarray:
+        """Next-edge probabilities of every edge given its tail, towards ``goal``, shape (E,)."""
+        return soft_policy(graph, self.costs(graph), goal, self.horizon)
+
+    def sample(
+        self, graph: Graph, start: int, goal: int, n: int, rng: np.random.Generator
+    ) -> list[np.ndarray]:
+        """``n`` paths sampled from the fitted model."""
+        return sample_paths(graph, self.costs(graph), start, goal, n, rng, self.horizon)
+
+    def most_likely_path(self, graph: Graph, start: int, goal: int) -> np.ndarray:
+        """The most probable (cheapest) path under the fitted costs."""
+        return most_likely_path(graph, self.costs(graph), start, goal, self.horizon)
+
+    # ----------------------------------------------------------------------------- persistence
+    def save(self, path: str | Path) -> Path:
+        """Save the fitted model (weights, hyperparameters, history) to a versioned ``.npz``."""
+        w = self._check_fitted()
+        return save_model(
+            path, self._KIND, self.get_params(), {"weights": w},
+            {"history": self.history_, "loss": self.loss_, "converged": self.converged_},
+        )  # fmt: skip
+
+    @classmethod
+    def load(cls, path: str | Path) -> MaxEntIOC:
+        """Load a model written by :meth:`save`."""
+        header, arrays = load_model(path, cls._KIND)
+        model = cls(**header["params"])
+        model.weights_ = arrays["weights"]
+        model.n_features_in_ = int(model.weights_.size)
+        model.history_ = header["extra"].get("history", [])
+        model.loss_ = header["extra"].get("loss", np.nan)
+        model.converged_ = header["extra"].get("converged", False)
+        model.n_iter_ = max(len(model.history_) - 1, 0)
+        return model
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.get_params().items() if v != _DEFAULTS.get(k)}
+        return f"MaxEntIOC({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+
+
+_DEFAULTS = MaxEntIOC().get_params()

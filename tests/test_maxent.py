@@ -1,0 +1,181 @@
+"""MaxEnt IOC: the objective against enumeration, gradients against finite differences, recovery."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from tests.conftest import enumerate_paths
+
+import hioc
+from hioc.maxent import maxent_objective
+
+SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _grid_world(seed: int, size: int = 6, d: int = 3):
+    rng = np.random.default_rng(seed)
+    feats = rng.uniform(0.2, 1.0, (size, size, d))
+    feats[..., 0] = 1.0  # a constant feature keeps every cost positive
+    return hioc.Graph.from_grid((size, size), feats, connectivity=8), rng
+
+
+def _demos_from(graph, weights, pairs, n, rng, horizon=None):
+    costs = graph.edge_costs(weights)
+    demos = []
+    for start, goal in pairs:
+        for p in hioc.sample_paths(graph, costs, start, goal, n, rng, horizon):
+            demos.append(hioc.Demonstration(graph, p))
+    return demos
+
+
+@SETTINGS
+@given(st.integers(0, 10_000), st.sampled_from([None, 4]))
+def test_objective_equals_enumerated_nll_and_gradient_matches_fd(seed, horizon):
+    rng = np.random.default_rng(seed)
+    # A small cyclic graph (brute force needs few paths): 5 nodes, random edges.
+    mask = rng.random((5, 5)) < 0.6
+    np.fill_diagonal(mask, False)
+    mask[0, 4] = True
+    tails, heads = np.nonzero(mask)
+    graph = hioc.Graph.from_edges(5, tails, heads, rng.uniform(0.5, 1.5, (tails.size, 2)))
+    w = rng.uniform(1.5, 3.0, 2)
+    costs = graph.edge_costs(w)
+    paths = list(enumerate_paths(graph, 0, 4, 4))
+    demos = [hioc.Demonstration(graph, np.concatenate([[0], graph.heads[p]])) for p in paths[:3]]
+    nll, grad = maxent_objective(w, demos, l2=0.1, horizon=horizon)
+    if horizon is not None:
+        z = sum(np.exp(-costs[p].sum()) for p in paths)
+        ref = np.mean([costs[d.edges].sum() + np.log(z) for d in demos]) + 0.05 * w @ w
+        assert nll == pytest.approx(ref, rel=1e-9)
+    h = 1e-6
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        fd = (
+            maxent_objective(w + e, demos, l2=0.1, horizon=horizon)[0]
+            - maxent_objective(w - e, demos, l2=0.1, horizon=horizon)[0]
+        ) / (2 * h)
+        assert grad[j] == pytest.approx(fd, rel=1e-5, abs=1e-7)
+
+
+def test_objective_is_infinite_outside_the_domain():
+    graph, _ = _grid_world(0)
+    demo = hioc.Demonstration(graph, [0, 1, 2])
+    nll, grad = maxent_objective(np.array([-1.0, 0.0, 0.0]), [demo])
+    assert nll == np.inf and np.all(np.isnan(grad))
+    # Tiny positive costs on an 8-connected grid: exp(-cost) has spectral radius ~8 > 1.
+    nll, _ = maxent_objective(np.array([1e-3, 0.0, 0.0]), [demo])
+    assert nll == np.inf
+
+
+@pytest.mark.parametrize("optimizer", ["lbfgs", "eg"])
+def test_fit_recovers_the_true_weights(optimizer):
+    graph, rng = _grid_world(3, size=10)
+    true_w = np.array([2.5, 1.0, 3.0])
+    pairs = [(0, 99), (9, 90), (45, 99), (90, 9)]
+    demos = _demos_from(graph, true_w, pairs, 60, rng)
+    model = hioc.MaxEntIOC(optimizer=optimizer, progress=False, max_iter=300, tol=1e-9, step=0.05)
+    model.fit(demos)
+    cos = model.weights_ @ true_w / np.linalg.norm(model.weights_) / np.linalg.norm(true_w)
+    assert cos > 0.99
+    # The fitted model explains the data at least as well as the truth (it is the MLE).
+    assert model.loss_ <= maxent_objective(true_w, demos)[0] + 1e-9
+    # At the optimum, the demonstrated and expected feature counts match (the MaxEnt condition).
+    _, grad = maxent_objective(model.weights_, demos)
+    assert np.abs(grad).max() < 1e-2 * np.abs(demos[0].feature_counts()).max()
+    # Losses in the history never increase for EG (it only accepts decreasing steps).
+    losses = [h["loss"] for h in model.history_]
+    if optimizer == "eg":
+        assert all(b <= a + 1e-12 for a, b in itertools.pairwise(losses))
+
+
+def test_eg_and_lbfgs_reach_the_same_optimum():
+    graph, rng = _grid_world(5, size=8)
+    demos = _demos_from(graph, np.array([2.0, 2.0, 1.0]), [(0, 63), (7, 56)], 30, rng)
+    a = hioc.MaxEntIOC(optimizer="lbfgs", progress=False, tol=1e-10, max_iter=500).fit(demos)
+    b = hioc.MaxEntIOC(optimizer="eg", progress=False, tol=1e-11, max_iter=1000).fit(demos)
+    assert a.loss_ == pytest.approx(b.loss_, abs=1e-4)
+    np.testing.assert_allclose(a.weights_, b.weights_, rtol=0.05, atol=0.02)
+
+
+def test_fit_survives_steps_into_the_divergent_region():
+    # Demonstrations that wander (long sampled paths) pull the costs down towards the boundary of
+    # the finite-Z region; the optimiser must back off there, never return NaN or raise.
+    graph, rng = _grid_world(11, size=6)
+    demos = _demos_from(graph, np.array([2.2, 0.1, 0.1]), [(0, 35)], 40, rng)
+    model = hioc.MaxEntIOC(progress=False, init=np.array([10.0, 10.0, 10.0]), max_iter=200)
+    model.fit(demos)
+    assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))
+    assert model.loss_ < model.history_[0]["loss"]
+
+
+def test_finite_horizon_fit_and_prediction(tmp_path):
+    graph, rng = _grid_world(2, size=6)
+    true_w = np.array([1.5, 1.0, 2.0])
+    demos = _demos_from(graph, true_w, [(0, 35)], 40, rng, horizon=12)
+    model = hioc.MaxEntIOC(horizon=12, progress=False).fit(demos)
+    ll = model.log_likelihood(demos)
+    assert np.all(ll <= 0) and np.all(np.isfinite(ll))
+    assert -ll.mean() == pytest.approx(model.loss_, rel=1e-6)
+    path = model.most_likely_path(graph, 0, 35)
+    assert path[0] == 0 and path[-1] == 35 and len(path) - 1 <= 12
+    pi = model.policy(graph, 35)
+    assert pi.shape == (graph.n_edges,)
+    samples = model.sample(graph, 0, 35, 5, np.random.default_rng(0))
+    assert all(len(p) - 1 <= 12 for p in samples)
+    # Save / load round trip keeps weights, hyperparameters and history.
+    saved = model.save(tmp_path / "model")
+    loaded = hioc.MaxEntIOC.load(saved)
+    np.testing.assert_array_equal(loaded.weights_, model.weights_)
+    assert loaded.horizon == 12 and loaded.history_ == model.history_
+    np.testing.assert_allclose(loaded.log_likelihood(demos), ll)
+
+
+def test_node_feature_graphs_fit_like_edge_feature_graphs():
+    rng = np.random.default_rng(4)
+    cells = rng.uniform(0.5, 1.5, (6, 6, 2))
+    cells[..., 0] = 1.0
+    g_node = hioc.Graph.from_grid((6, 6), cells, connectivity=4, scale_by_length=False)
+    g_edge = hioc.Graph.from_grid((6, 6), cells, connectivity=4, scale_by_length=True)
+    assert g_node.feature_kind == "node" and g_edge.feature_kind == "edge"
+    nodes = [0, 1, 2, 8, 14, 20, 26, 32, 33, 34, 35]
+    w = np.array([2.0, 1.0])
+    a = maxent_objective(w, [hioc.Demonstration(g_node, nodes)])
+    b = maxent_objective(w, [hioc.Demonstration(g_edge, nodes)])
+    assert a[0] == pytest.approx(b[0])  # 4-connected steps have length 1: identical costs
+    np.testing.assert_allclose(a[1], b[1])
+
+
+def test_errors_name_the_problem(tmp_path):
+    graph, _ = _grid_world(0)
+    demo = hioc.Demonstration(graph, [0, 1, 2])
+    with pytest.raises(hioc.InvalidDemonstrationError, match="at least one demonstration"):
+        hioc.MaxEntIOC().fit([])
+    with pytest.raises(hioc.InvalidDemonstrationError, match="not a hioc.Demonstration"):
+        hioc.MaxEntIOC().fit([[0, 1, 2]])
+    other = hioc.Graph.from_grid((3, 3), np.ones((3, 3, 2)))
+    with pytest.raises(hioc.InvalidDemonstrationError, match="has 2 features but"):
+        hioc.MaxEntIOC().fit([demo, hioc.Demonstration(other, [0, 1])])
+    with pytest.raises(
+        hioc.InvalidParameterError,
+        match=r"The 'l2' parameter of MaxEntIOC must be a float in \[0.0, inf\). Got -1 instead.",
+    ):
+        hioc.MaxEntIOC(l2=-1).fit([demo])
+    with pytest.raises(hioc.InvalidParameterError, match="'optimizer' parameter .* 'lbfgs', 'eg'"):
+        hioc.MaxEntIOC(optimizer="adam").fit([demo])
+    with pytest.raises(hioc.InvalidParameterError, match=r"'init' .* shape \(3,\)"):
+        hioc.MaxEntIOC(init=[1.0]).fit([demo])
+    with pytest.raises(hioc.DivergenceError, match="starting weights"):
+        hioc.MaxEntIOC(init=[1e-3, 0.0, 0.0]).fit([demo])
+    with pytest.raises(hioc.NotFittedError, match="call fit"):
+        hioc.MaxEntIOC().costs(graph)
+    with pytest.raises(hioc.InvalidParameterError, match="no saved model"):
+        hioc.MaxEntIOC.load(tmp_path / "missing.npz")
+    with pytest.raises(hioc.InvalidDemonstrationError, match="no such edge"):
+        hioc.Demonstration(graph, [0, 2])
+    with pytest.raises(hioc.InvalidDemonstrationError, match="reaches its goal node 1 at step 0"):
+        hioc.Demonstration(graph, [1, 2, 1])
