@@ -1,0 +1,117 @@
+"""The taxi turn-prediction experiment: metrics by hand, the Markov model, and the quick run."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hioc.errors import InvalidParameterError
+from hioc.experiments import taxi
+from hioc.graph import Graph
+
+
+def test_turn_metrics_by_hand():
+    probs = [np.array([0.5, 0.5]), np.array([0.7, 0.2, 0.1]), np.array([0.1, 0.9])]
+    chosen = np.array([0, 1, 1])
+    acc, logp = taxi.turn_metrics(probs, chosen)
+    # A tie between two options earns half a hit; a miss nothing; a hit one.
+    assert acc == pytest.approx((0.5 + 0.0 + 1.0) / 3)
+    assert logp == pytest.approx((math.log(0.5) + math.log(0.2) + math.log(0.9)) / 3)
+
+
+def test_uniform_guess_scores_its_expected_accuracy():
+    rng = np.random.default_rng(0)
+    sizes = rng.integers(2, 5, size=200)
+    probs = [np.full(n, 1.0 / n) for n in sizes]
+    chosen = np.array([rng.integers(n) for n in sizes])
+    acc, logp = taxi.turn_metrics(probs, chosen)
+    assert acc == pytest.approx(np.mean(1.0 / sizes))
+    assert logp == pytest.approx(np.mean(-np.log(sizes)))
+
+
+def test_turn_metrics_refuses_mismatched_input():
+    with pytest.raises(InvalidParameterError, match="same, non-empty set of decisions"):
+        taxi.turn_metrics([np.array([1.0])], np.array([0, 0]))
+
+
+def test_markov_model_by_hand():
+    # Node 0 has out-edges to 1 and 2; node 1 to 0. Training moves: 0->1 three times, 0->2 once.
+    g = Graph.from_edges(3, [0, 0, 1], [1, 2, 0], np.ones((3, 1)))
+    e01, e02, e10 = g.edge_ids([0, 0, 1], [1, 2, 0])
+    p = taxi.markov_edge_probabilities(g, np.array([e01, e01, e01, e02]), alpha=0.5)
+    assert p[e01] == pytest.approx(3.5 / 5)
+    assert p[e02] == pytest.approx(1.5 / 5)
+    assert p[e10] == pytest.approx(1.0)  # a single option, never seen: still certain
+
+
+def test_config_validation():
+    with pytest.raises(InvalidParameterError, match="'n_trips' parameter of taxi.Config"):
+        taxi.Config(n_trips=0)
+    with pytest.raises(InvalidParameterError, match="'test_fraction' parameter"):
+        taxi.Config(test_fraction=1.0)
+
+
+pyrosm = pytest.importorskip("pyrosm")
+
+
+def test_not_an_osm_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "city.osm.pbf"
+    bad.write_bytes(b"\x00\x01 definitely not protobuf")
+    with pytest.raises(InvalidParameterError, match="could not read"):
+        taxi.run(taxi.Config(osm=bad, n_trips=10), progress=False)
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    result = taxi.run(taxi.Config.quick(), progress=False)
+    out = tmp_path_factory.mktemp("taxi")
+    paths = result.write(out)
+    return result, out, paths
+
+
+def test_quick_run_writes_table_json_and_figure(quick):
+    _result, out, paths = quick
+    assert {p.name for p in paths} == {"results.json", "results.md", "taxi_turns.png"}
+    data = json.loads((out / "results.json").read_text())
+    models = [r["model"] for r in data["rows"]]
+    expected = [
+        "Random guess",
+        "Markov model",
+        "Gibbs (Basic)",
+        "IOHC (Basic)",
+        "Gibbs (Full)",
+        "IOHC (Full)",
+        "Oracle",
+    ]
+    assert [m for m in models if m != "MaxEnt IOC (Full)"] == expected
+    for r in data["rows"]:
+        assert 0.0 <= r["accuracy"] <= 1.0 and r["log_probability"] <= 0.0
+    md = (out / "results.md").read_text()
+    assert "Table 2" in md and "88.8%" in md and "Table 1" in md and "315704" in md
+    assert (out / "taxi_turns.png").stat().st_size > 10_000
+
+
+def test_quick_run_orders_the_models_sensibly(quick):
+    result, _, _ = quick
+    score = {s.model: s for s in result.scores}
+    # Every model sees the same test decisions.
+    assert len({s.n_decisions for s in result.scores}) == 1
+    # Random guess: exactly its expected accuracy (ties split), i.e. below 1/2 with 2+ options.
+    assert score["Random guess"].accuracy < 0.5
+    # Learning from trips beats guessing, the destination-aware models beat the Markov model,
+    # and nothing beats the simulator's own distribution by a wide margin.
+    assert score["Markov model"].accuracy > score["Random guess"].accuracy + 0.2
+    for name in ("Gibbs (Basic)", "IOHC (Basic)", "Gibbs (Full)", "IOHC (Full)"):
+        assert score[name].accuracy > score["Markov model"].accuracy
+        assert score[name].log_probability > score["Markov model"].log_probability
+        assert score[name].accuracy <= score["Oracle"].accuracy + 0.02
+    # Table 1 on the network used: K = 1 is the number of segments and the counts grow.
+    counts = result.table1[0]["counts"]
+    assert counts[0] == result.network["segments"] and counts[1] == result.network["transitions"]
+    assert all(b > a for a, b in itertools.pairwise(counts))
+    sig = result.significance["Full"]
+    assert 0.0 <= sig["mcnemar_p"] <= 1.0 and 0.0 <= sig["ttest_p"] <= 1.0
