@@ -58,6 +58,12 @@ def test_revisited_segment_and_intersection_on_segment_graph():
     rs = RevisitedSegment(segment_of_node=seg)(dec)[:, 0]
     ri = RevisitedIntersection(intersection_of=end_at)(dec)[:, 0]
     assert dict(zip(ends, rs.tolist(), strict=True)) == {1: 1.0, 3: 0.0}
+    by_node = RevisitedSegment(segment_of_node="nodes")
+    np.testing.assert_array_equal(by_node(dec)[:, 0], rs)  # here segment ids = node ids on 0..3
+    again = value_features_from_config(by_node.get_config())
+    np.testing.assert_array_equal(again(dec), by_node(dec))
+    with pytest.raises(InvalidParameterError, match='must be None, "nodes"'):
+        RevisitedSegment(segment_of_node="edges")
     assert dict(zip(ends, ri.tolist(), strict=True)) == {1: 1.0, 3: 0.0}  # C was met, D not
     with pytest.raises(InvalidParameterError, match="has 3 entries but the graph has 5 nodes"):
         RevisitedIntersection(intersection_of=np.array([0, 1, 2]))(dec)

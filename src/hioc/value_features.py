@@ -138,16 +138,24 @@ class RevisitedSegment(ValueFeatures):
 
     Parameters
     ----------
-    segment_of_node : array of int, shape (N,), optional
+    segment_of_node : array of int, shape (N,), or "nodes", optional
         For graphs whose nodes are road segments (the taxi MDP's state is the last segment driven),
-        the segment id of every node; an action drives on the segments of the nodes it enters, and
-        the trip has driven the segments of its history nodes. If ``None``, road segments are the
-        graph's edges (nodes are intersections): an action drives on its edges, and the trip has
-        driven the edges between consecutive history nodes.
+        the segment id of every node, or ``"nodes"`` when every node is its own segment; an action
+        drives on the segments of the nodes it enters, and the trip has driven the segments of its
+        history nodes. If ``None``, road segments are the graph's edges (nodes are intersections):
+        an action drives on its edges, and the trip has driven the edges between consecutive
+        history nodes.
     """
 
     def __init__(self, segment_of_node: Any = None) -> None:
-        self.segment_of_node = None if segment_of_node is None else _int_map(segment_of_node)
+        self.by_node = isinstance(segment_of_node, str) and segment_of_node == "nodes"
+        if isinstance(segment_of_node, str) and not self.by_node:
+            raise InvalidParameterError(
+                f'segment_of_node must be None, "nodes" or a (N,) int array; got {segment_of_node!r}.'
+            )
+        self.segment_of_node = (
+            None if segment_of_node is None or self.by_node else _int_map(segment_of_node)
+        )
         self.n_features = 1
         self.names = ("revisited_segment",)
 
@@ -156,7 +164,9 @@ class RevisitedSegment(ValueFeatures):
         hist = decision.history
         edges = np.concatenate(decision.actions)
         owner = np.repeat(np.arange(decision.n_actions), [a.size for a in decision.actions])
-        if self.segment_of_node is None:
+        if self.by_node:
+            hit = np.isin(g.heads[edges], hist)
+        elif self.segment_of_node is None:
             driven = g.edge_ids(hist[:-1], hist[1:])
             hit = np.isin(edges, driven[driven >= 0])
         else:
@@ -167,10 +177,8 @@ class RevisitedSegment(ValueFeatures):
 
     def get_config(self) -> dict[str, Any]:
         m = self.segment_of_node
-        return {
-            "name": "RevisitedSegment",
-            "params": {"segment_of_node": None if m is None else m.tolist()},
-        }
+        value = "nodes" if self.by_node else (None if m is None else m.tolist())
+        return {"name": "RevisitedSegment", "params": {"segment_of_node": value}}
 
 
 class RevisitedIntersection(ValueFeatures):
