@@ -393,3 +393,21 @@ def test_every_combination_of_tiny_path_counts_is_simple():
     for s, g in itertools.permutations(range(6), 2):
         nodes = project_demonstration(graph, pts[[s, g]], start=s, goal=g).nodes
         assert nodes[0] == s and nodes[-1] == g and len(set(nodes.tolist())) == len(nodes)
+
+
+# ---------------------------------------------------------------------- the 2-D pictures
+def test_roadmap_2d_showcase_writes_its_results(tmp_path):
+    from hioc.showcase import roadmap_2d
+
+    config = roadmap_2d.Config.quick()
+    assert config.seed == 0 and roadmap_2d.Config().n_nodes == 1000 and roadmap_2d.Config().k == 5
+    result = roadmap_2d.run(config, progress=False)
+    paths = result.write(tmp_path)
+    names = {p.name for p in paths}
+    assert {"results.json", "results.md", "roadmap_2d_gaussians.png"} <= names
+    assert all(p.stat().st_size > 0 for p in paths)
+    s = result.summary()
+    # The projection hugs the demonstration; the shortest path need not.
+    assert s["projection"]["eq3_objective"] <= s["shortest_path"]["eq3_objective"]
+    assert s["projection"]["mean_distance_to_demo"] < s["shortest_path"]["mean_distance_to_demo"]
+    assert "Fig. 3" in (tmp_path / "results.md").read_text()
