@@ -624,10 +624,13 @@ def _figure_data(net, train, test, test_steps, cand_probs) -> dict[str, Any]:
     """Pick the test decision where IOHC (Full) and Gibbs (Full) disagree most (3+ options)."""
     a, b = cand_probs.get("IOHC (Full)"), cand_probs.get("Gibbs (Full)")
     best, best_tv = 0, -1.0
+    heads = net.graph.heads
     for i in range(test_steps.n_steps):
         lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
         if hi - lo < 3 or a is None:
             continue
+        if net.length_m[heads[test_steps.cand_edge[lo:hi]]].min() < 25.0:
+            continue  # too short to see on the zoomed map
         tv = 0.5 * np.abs(a[lo:hi] - b[lo:hi]).sum()
         if tv > best_tv:
             best, best_tv = i, tv
@@ -684,24 +687,33 @@ def _plot(fd: dict[str, Any], path: Path) -> None:
     ax.plot(*jxy, "o", mfc="none", mec="red", ms=14, mew=2, label="decision shown", zorder=5)
     ax.autoscale()
     ax.set_title(f"{net.name}: six training trips, one test trip")
-    ax.legend(loc="lower left", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
 
     ax = axes[1]
     draw_base(ax)
-    draw_path(ax, fd["prefix"][-3:], "black", 3, label="arriving")
+    draw_path(ax, fd["prefix"][-3:], "black", 3, label="arriving", zorder=4)
     for j, s in enumerate(fd["candidates"]):
         pl = net.segment_polyline(int(s))
         ax.plot(pl[:, 0], pl[:, 1], color=cand_colors[j], lw=4)
         ax.annotate(
+            "",
+            xy=pl[-1],
+            xytext=pl[-2],
+            arrowprops={"arrowstyle": "-|>", "color": cand_colors[j], "lw": 2},
+        )
+        ax.annotate(
             f"option {j + 1}" + (" (taken)" if j == fd["chosen"] else ""),
             pl[-1],
+            xytext=(4, 4),
+            textcoords="offset points",
             fontsize=9,
             color=cand_colors[j],
             weight="bold",
         )
-    r = 160.0
+    seen = [net.segment_polyline(int(s)) for s in [*fd["candidates"], *fd["prefix"][-1:]]]
+    r = float(np.clip(1.2 * max(np.abs(p - jxy).max() for p in seen), 40.0, 250.0))
     ax.set_xlim(jxy[0] - r, jxy[0] + r)
     ax.set_ylim(jxy[1] - r, jxy[1] + r)
     ax.set_title("the intersection and its options")

@@ -382,7 +382,8 @@ class RoadNetwork:
         Parameters
         ----------
         nodes : mapping of str to array, each of shape (M,)
-            ``"id"`` (int) and either ``"lon"``/``"lat"`` (degrees, projected onto a local plane) or
+            ``"id"`` (int) and either ``"lon"``/``"lat"`` (degrees, projected to metres east and
+            north of their mean) or
             ``"x"``/``"y"`` (metres).
         ways : iterable of mappings
             One per OSM way: ``"nodes"`` (sequence of node ids, in way order), ``"highway"`` and
@@ -824,10 +825,15 @@ def _node_table(nodes: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
             raise InvalidGraphError(
                 "node 'lat' must lie in [-90, 90] and 'lon' in [-180, 180] degrees."
             )
-        lat0 = np.radians(np.nanmean(lat)) if lat.size else 0.0
-        # Local equirectangular projection: metres east and north of (0, 0); exact enough in a city.
+        lon0 = np.nanmean(lon) if lon.size else 0.0
+        lat0 = np.nanmean(lat) if lat.size else 0.0
+        # Local equirectangular projection: metres east and north of the mean position (exact
+        # enough within a city).
         xy = np.column_stack(
-            [np.radians(lon) * _EARTH_RADIUS_M * np.cos(lat0), np.radians(lat) * _EARTH_RADIUS_M]
+            [
+                np.radians(lon - lon0) * _EARTH_RADIUS_M * np.cos(np.radians(lat0)),
+                np.radians(lat - lat0) * _EARTH_RADIUS_M,
+            ]
         )
     else:
         raise InvalidGraphError(
