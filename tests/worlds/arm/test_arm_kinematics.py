@@ -180,6 +180,20 @@ def test_ik_round_trip_position_and_axis(name):
     assert np.all(np.arccos(np.clip(cos, -1, 1)) < 1e-3)
 
 
+@pytest.mark.parametrize("name", ["wam", "panda"])
+def test_ik_round_trip_full_pose(name):
+    arm = ARMS[name]
+    q_true = _random_q(arm, 13, 10)
+    f = forward_kinematics(arm, q_true)
+    # uniform samples include poses next to the joint limits, where the clipped steps converge slowly
+    res = inverse_kinematics(
+        arm, f[:, -1, :3, 3], rotations=f[:, -1, :3, :3], rng=np.random.default_rng(2),
+        max_iter=400, n_restarts=16,
+    )  # fmt: skip
+    assert res.success.all()
+    np.testing.assert_allclose(forward_kinematics(arm, res.q)[:, -1], f[:, -1], atol=2e-3)
+
+
 def test_ik_unreachable_target_fails_and_can_raise():
     arm = wam()
     res = inverse_kinematics(arm, [3.0, 0, 0], n_restarts=1, max_iter=30)
@@ -255,3 +269,9 @@ def test_configuration_checks_name_the_problem():
         inverse_kinematics(arm, [1.0, 2.0])
     with pytest.raises(InvalidParameterError, match="axes must be"):
         inverse_kinematics(arm, [0.5, 0, 0.5], axes=[0, 0, 0])
+    with pytest.raises(InvalidParameterError, match="at most one of axes and rotations"):
+        inverse_kinematics(arm, [0.5, 0, 0.5], axes=[0, 0, 1], rotations=np.eye(3))
+    with pytest.raises(InvalidParameterError, match="orthonormal"):
+        inverse_kinematics(arm, [0.5, 0, 0.5], rotations=np.ones((3, 3)))
+    with pytest.raises(InvalidParameterError, match="'max_iter' parameter of inverse_kinematics"):
+        inverse_kinematics(arm, [0.5, 0, 0.5], max_iter=0)

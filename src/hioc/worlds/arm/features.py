@@ -4,7 +4,7 @@ Each configuration ``q`` gives a handful of continuous quantities (distances, an
 :data:`QUANTITIES`); each quantity is cut into bins by a :class:`HistogramGroup`, and the feature
 vector is the concatenation of the one-hot bin indicators of all groups: about 100 binary features,
 exactly one active per group. They are stored compactly as the bin index of every group,
-:class:`ArmFeatures` (``uint8`` (N, G), 13 bytes a node), and expanded on demand to the scipy CSR
+:class:`ArmFeatures` (``uint8`` (N, G), 16 bytes a node), and expanded on demand to the scipy CSR
 one-hot matrix (N, D) that :class:`hioc.Graph` takes as ``node_features``.
 
 The quantities, for the end-effector (tool) point ``p``, tool axis ``a`` and target centre ``t``:
@@ -147,7 +147,7 @@ DEFAULT_GROUPS: tuple[HistogramGroup, ...] = (
     HistogramGroup("above_other", _FLAG),
     HistogramGroup("constant", ()),
 )
-"""The 100 features used by the arm experiments (13 + 3 groups, one bin active in each)."""
+"""The 100 features used by the arm experiments (16 groups, one bin active in each)."""
 
 
 @dataclass(frozen=True, eq=False)

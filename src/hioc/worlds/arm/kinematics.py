@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from hioc._validation import check_param
 from hioc.errors import ConvergenceError, InvalidParameterError
 
 __all__ = [
@@ -98,6 +99,18 @@ class Arm:
         Unit vector in the end-effector frame that the tasks want vertical (the "normal").
     source : str
         Where the numbers come from (shown in reports).
+
+    Examples
+    --------
+    A planar two-link arm (links 0.3 m and 0.2 m) with one sphere at its tip, in standard DH:
+
+    >>> arm = Arm(
+    ...     "planar", dh=[[0.3, 0, 0, 0], [0.2, 0, 0, 0]], convention="standard",
+    ...     lower=[-3, -3], upper=[3, 3],
+    ...     sphere_frames=[3], sphere_centers=[[0, 0, 0]], sphere_radii=[0.02],
+    ... )
+    >>> forward_kinematics(arm, [0.0, 0.0])[0, -1, :3, 3].round(3).tolist()
+    [0.5, 0.0, 0.0]
     """
 
     name: str
@@ -443,7 +456,8 @@ class IKResult:
     position_error : array of float, shape (B,)
         Distance from the end-effector to its target (metres).
     axis_error : array of float, shape (B,)
-        Angle between the tool axis and its target direction (radians; 0 if none asked).
+        Orientation error (radians): angle between the tool axis and its target direction, or the
+        rotation angle between the end-effector frame and its target rotation; 0 if none asked.
     """
 
     q: np.ndarray
@@ -452,11 +466,35 @@ class IKResult:
     axis_error: np.ndarray
 
 
+def _orientation_error(
+    rot: np.ndarray, axes: np.ndarray | None, rots: np.ndarray | None, arm: Arm
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation-vector error (B, 3) towards the target and its angle (B,), for axis or full targets.
+
+    For a tool-axis target ``a*`` the error is ``a x a*``; for a full rotation target ``R*`` it is
+    ``(1/2) sum_i r_i x r*_i`` over the columns (Siciliano et al., Sec. 3.7.3). Both vanish at the
+    target and point along the rotation that reduces the misalignment.
+    """
+    if rots is not None:
+        err = 0.5 * np.sum(np.cross(rot.transpose(0, 2, 1), rots.transpose(0, 2, 1)), axis=1)
+        rel = rots @ rot.transpose(0, 2, 1)
+        cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+        vee = np.stack(
+            [rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]],
+            axis=1,
+        )
+        return err, np.arctan2(0.5 * np.linalg.norm(vee, axis=1), cos)
+    cur = rot @ arm.tool_axis
+    cross = np.cross(cur, axes)
+    return cross, np.arctan2(np.linalg.norm(cross, axis=1), np.sum(cur * axes, axis=1))
+
+
 def inverse_kinematics(
     arm: Arm,
     positions: object,
     *,
     axes: object | None = None,
+    rotations: object | None = None,
     q0: object | None = None,
     rng: np.random.Generator | None = None,
     n_restarts: int = 8,
@@ -467,13 +505,13 @@ def inverse_kinematics(
     max_step: float = 0.3,
     raise_on_failure: bool = False,
 ) -> IKResult:
-    """Batched damped-least-squares IK for end-effector positions and, optionally, tool axes.
+    """Batched damped-least-squares IK for end-effector positions and, optionally, orientations.
 
     Each iteration solves ``dq = J^T (J J^T + lambda^2 I)^{-1} e`` (Wampler's damped least squares)
-    for the stacked error ``e = [p* - p, a x a*]`` (position, then the rotation vector that turns
-    the current tool axis ``a`` towards the target axis ``a*``; the angular rows of J are used when
-    ``axes`` is given), scales the step to at most ``max_step`` radians, and clips into the limits.
-    Targets that have not converged restart from uniformly random configurations.
+    for the stacked error ``e = [p* - p, e_R]``: position, then (when an orientation is asked) the
+    rotation-vector error towards the target tool axis or full rotation, with the angular rows of
+    the geometric Jacobian. The step is scaled to at most ``max_step`` radians and clipped into
+    the joint limits. Targets not reached restart from uniformly random configurations.
 
     Parameters
     ----------
@@ -481,7 +519,10 @@ def inverse_kinematics(
     positions : array_like, shape (3,) or (B, 3)
         World positions of the end-effector frame origin.
     axes : array_like, shape (3,) or (B, 3), optional
-        World directions the arm's ``tool_axis`` should point along (normalised here).
+        World directions the arm's ``tool_axis`` should point along (normalised here); the
+        rotation about that axis stays free.
+    rotations : array_like, shape (3, 3) or (B, 3, 3), optional
+        Full world orientations of the end-effector frame (instead of ``axes``).
     q0 : array_like, shape (n,) or (B, n), optional
         Initial guess; defaults to the middle of the joint limits.
     rng : numpy.random.Generator, optional
@@ -493,7 +534,7 @@ def inverse_kinematics(
     damping : float
         ``lambda`` of the damped least squares (metres / radians).
     tol, axis_tol : float
-        Convergence thresholds on position (metres) and axis angle (radians).
+        Convergence thresholds on position (metres) and orientation angle (radians).
     max_step : float
         Largest joint step per iteration (radians, infinity norm).
     raise_on_failure : bool
@@ -502,7 +543,15 @@ def inverse_kinematics(
     Returns
     -------
     IKResult
+        ``axis_error`` holds the orientation error (axis angle or full rotation angle).
     """
+    owner = "inverse_kinematics"
+    check_param(owner, "n_restarts", n_restarts, int, 0, None, closed="left")
+    check_param(owner, "max_iter", max_iter, int, 1, None, closed="left")
+    check_param(owner, "damping", damping, float, 0.0, None)
+    check_param(owner, "tol", tol, float, 0.0, None)
+    check_param(owner, "axis_tol", axis_tol, float, 0.0, None)
+    check_param(owner, "max_step", max_step, float, 0.0, None)
     pos = np.asarray(positions, dtype=np.float64)
     pos = pos[None, :] if pos.ndim == 1 else pos
     if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
@@ -511,16 +560,31 @@ def inverse_kinematics(
             f"{np.shape(positions)}."
         )
     b = pos.shape[0]
-    want_axis = axes is not None
-    if want_axis:
+    if axes is not None and rotations is not None:
+        raise InvalidParameterError("Give at most one of axes and rotations to inverse_kinematics.")
+    ax = rots = None
+    if axes is not None:
         ax = np.asarray(axes, dtype=np.float64)
-        ax = np.broadcast_to(ax[None, :] if ax.ndim == 1 else ax, (b, 3)).copy()
+        if ax.shape not in ((3,), (b, 3)):
+            raise InvalidParameterError(
+                f"axes must have shape (3,) or ({b}, 3); got shape {ax.shape}."
+            )
+        ax = np.broadcast_to(ax, (b, 3)).copy()
         norms = np.linalg.norm(ax, axis=1)
         if not np.all(np.isfinite(norms)) or np.any(norms < 1e-12):
             raise InvalidParameterError("axes must be finite, non-zero 3-vectors, one per target.")
         ax /= norms[:, None]
-    else:
-        ax = np.zeros((b, 3))
+    if rotations is not None:
+        rots = np.asarray(rotations, dtype=np.float64)
+        if rots.shape not in ((3, 3), (b, 3, 3)):
+            raise InvalidParameterError(
+                f"rotations must have shape (3, 3) or ({b}, 3, 3); got shape {rots.shape}."
+            )
+        rots = np.broadcast_to(rots, (b, 3, 3)).copy()
+        gram = rots @ rots.transpose(0, 2, 1)
+        if not np.all(np.isfinite(rots)) or not np.allclose(gram, np.eye(3), atol=1e-6):
+            raise InvalidParameterError("rotations must be finite orthonormal 3x3 matrices.")
+    oriented = ax is not None or rots is not None
     n = arm.n_joints
     mid = 0.5 * (arm.lower + arm.upper)
     if q0 is None:
@@ -533,9 +597,21 @@ def inverse_kinematics(
     best_pe = np.full(b, np.inf)
     best_ae = np.full(b, np.inf)
     done = np.zeros(b, dtype=bool)
-    rows = slice(0, 6) if want_axis else slice(0, 3)
-    m = 6 if want_axis else 3
+    m = 6 if oriented else 3
     eye = np.eye(m) * damping**2
+
+    def errors(frames: np.ndarray, todo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        dp = pos[todo] - frames[:, -1, :3, 3]
+        if not oriented:
+            return dp, np.linalg.norm(dp, axis=1), np.zeros(todo.size)
+        er, angle = _orientation_error(
+            frames[:, -1, :3, :3],
+            None if ax is None else ax[todo],
+            None if rots is None else rots[todo],
+            arm,
+        )
+        return np.concatenate([dp, er], axis=1), np.linalg.norm(dp, axis=1), angle
+
     for attempt in range(n_restarts + 1):
         todo = np.flatnonzero(~done)
         if todo.size == 0:
@@ -543,21 +619,15 @@ def inverse_kinematics(
         qa = q[todo] if attempt == 0 else rng.uniform(arm.lower, arm.upper, size=(todo.size, n))
         for _ in range(max_iter):
             jac, frames = jacobian(arm, qa)
-            p = frames[:, -1, :3, 3]
-            cur_axis = frames[:, -1, :3, :3] @ arm.tool_axis
-            err = np.concatenate([pos[todo] - p, np.cross(cur_axis, ax[todo])], axis=1)[:, rows]
-            jr = jac[:, rows]
+            err, pe, ae = errors(frames, todo)
+            if np.all((pe <= tol) & (ae <= axis_tol)):
+                break
+            jr = jac[:, :m]
             jjt = jr @ jr.transpose(0, 2, 1) + eye
             dq = (jr.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0]
             scale = np.maximum(1.0, np.abs(dq).max(axis=1) / max_step)
             qa = np.clip(qa + dq / scale[:, None], arm.lower, arm.upper)
-        frames = _chain(arm, qa)[0]
-        pe = np.linalg.norm(pos[todo] - frames[:, -1, :3, 3], axis=1)
-        if want_axis:
-            cur_axis = frames[:, -1, :3, :3] @ arm.tool_axis
-            ae = np.arccos(np.clip(np.sum(cur_axis * ax[todo], axis=1), -1.0, 1.0))
-        else:
-            ae = np.zeros(todo.size)
+        _, pe, ae = errors(_chain(arm, qa)[0], todo)
         better = (pe + ae) < (best_pe[todo] + best_ae[todo])
         idx = todo[better]
         best_q[idx], best_pe[idx], best_ae[idx] = qa[better], pe[better], ae[better]
@@ -566,7 +636,7 @@ def inverse_kinematics(
         k = int(np.flatnonzero(~done)[0])
         raise ConvergenceError(
             f"inverse kinematics of arm {arm.name!r} did not reach target {k} at {pos[k]} (best "
-            f"position error {best_pe[k]:.3g} m, axis error {best_ae[k]:.3g} rad) after "
+            f"position error {best_pe[k]:.3g} m, orientation error {best_ae[k]:.3g} rad) after "
             f"{n_restarts} restarts; the target may be out of reach: move it closer to the base, "
             "or raise n_restarts / max_iter."
         )
