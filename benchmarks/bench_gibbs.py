@@ -29,7 +29,13 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 import hioc
-from hioc.gibbs import Decision, DecisionSet, gibbs_nll, soft_backup_loss
+from hioc.gibbs import (
+    Decision,
+    DecisionSet,
+    gibbs_nll,
+    shortest_path_tree,
+    soft_backup_loss,
+)
 from hioc.planning import cost_to_go
 from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
 
@@ -74,7 +80,7 @@ def make_trips(graph, n_trips, steps, rng):
     while len(trips) < n_trips:
         goal = int(rng.integers(graph.n_nodes))
         noisy = graph.edge_costs(w_true) * rng.uniform(0.7, 1.3, graph.n_edges)
-        tree = cost_to_go(graph, noisy, goal)
+        tree = shortest_path_tree(graph, noisy, goal)
         starts = np.flatnonzero(tree.depth == steps)
         if starts.size == 0:
             continue
@@ -140,19 +146,24 @@ def main(argv=None) -> None:
     _, t_sb, mem_sb = timed(lambda: soft_backup_loss(data, w))
     emit({"bench": "soft_backup", "seconds": t_sb, "peak_mb": mem_sb})
 
-    # Baseline: one Dijkstra per action (cost_to_go to the trip's goal, read at the action end).
+    # Baseline: one shortest-path tree per action (the naive way to get J(T(o, a)) and F*(o, a)),
+    # on a random sample of actions, extrapolated linearly to all actions.
     costs = graph.edge_costs(w[2:])
     sample = rng.choice(data.n_actions_total, size=args.baseline_sample, replace=False)
     t0 = time.perf_counter()
     for a in sample:
         dec = data.decisions[int(data.action_decision[a])]
-        cost_to_go(graph, costs, dec.goal).values[data.ends[a]]
+        shortest_path_tree(graph, costs, dec.goal).values[data.ends[a]]
     per_action = (time.perf_counter() - t0) / sample.size
+    # The engine's hioc.planning.cost_to_go builds the same tree; one call, for the record.
+    t0 = time.perf_counter()
+    cost_to_go(graph, costs, int(data.decisions[0].goal))
+    emit({"bench": "engine_cost_to_go", "seconds": time.perf_counter() - t0})
     baseline = per_action * data.n_actions_total
     emit(
         {
             "bench": "baseline",
-            "method": f"one Dijkstra per action, {sample.size} sampled actions x "
+            "method": f"one shortest-path tree per action, {sample.size} sampled actions x "
             f"{data.n_actions_total} actions",
             "seconds_per_dijkstra": per_action,
             "seconds_extrapolated": baseline,

@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
 from hioc._validation import check_choice, check_param
 from hioc.errors import (
@@ -71,7 +71,7 @@ from hioc.errors import (
 )
 from hioc.graph import Demonstration, Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
-from hioc.planning import CostToGo, cost_to_go
+from hioc.planning import CostToGo, check_costs
 from hioc.value_features import ValueFeatures, value_features_from_config
 
 __all__ = [
@@ -84,6 +84,7 @@ __all__ = [
     "gibbs_policy",
     "optimal_feature_counts",
     "perceptron_loss",
+    "shortest_path_tree",
     "soft_backup_loss",
 ]
 
@@ -427,6 +428,8 @@ class DecisionSet:
         lengths = np.array([a.size for dec in decisions for a in dec.actions], dtype=np.int64)
         self._action_edges = np.concatenate([a for dec in decisions for a in dec.actions])
         self._edge_owner = np.repeat(np.arange(self.n_actions_total), lengths)
+        owner_group = self.group[self.action_decision[self._edge_owner]]
+        self._group_edges = [np.flatnonzero(owner_group == g) for g in range(len(self._groups))]
         self._check_reachable()
         self._value_matrix(value_features)
         self._chains()
@@ -569,16 +572,15 @@ class DecisionSet:
         node_value = np.empty(self.n_decisions)
         for g, (graph, goal) in enumerate(self._groups):
             costs = graph.edge_costs(wc)
-            tree = cost_to_go(graph, costs, goal)
+            tree = shortest_path_tree(graph, costs, goal)
             trees.append(tree)
             costs_list.append(costs)
             end_value[self._group_actions[g]] = tree.values[self.ends[self._group_actions[g]]]
             node_value[self._group_decisions[g]] = tree.values[self.nodes[self._group_decisions[g]]]
         # C(o, a): sum of edge costs along every action (edges grouped by owner).
         per_edge = np.empty(self._action_edges.size)
-        owner_group = self.group[self.action_decision[self._edge_owner]]
         for g in range(len(self._groups)):
-            sel = owner_group == g
+            sel = self._group_edges[g]
             per_edge[sel] = costs_list[g][self._action_edges[sel]]
         action_cost[:] = np.bincount(
             self._edge_owner, weights=per_edge, minlength=self.n_actions_total
@@ -599,7 +601,6 @@ class DecisionSet:
         visit counts, then one ``feature_counts`` per (graph, goal).
         """
         grad = np.zeros(self.n_cost_features)
-        owner_group = self.group[self.action_decision[self._edge_owner]]
         for g, (graph, _goal) in enumerate(self._groups):
             acts = self._group_actions[g]
             mass = np.bincount(self.ends[acts], weights=c_tree[acts], minlength=graph.n_nodes)
@@ -609,7 +610,7 @@ class DecisionSet:
                     self.nodes[decs], weights=node_mass[decs], minlength=graph.n_nodes
                 )
             visits = _push_down_tree(ev.trees[g], mass, graph.n_edges)
-            sel = owner_group == g
+            sel = self._group_edges[g]
             visits += np.bincount(
                 self._action_edges[sel],
                 weights=c_phi[self._edge_owner[sel]],
@@ -617,6 +618,40 @@ class DecisionSet:
             )
             grad += graph.feature_counts(visits)
         return grad
+
+
+def shortest_path_tree(graph: Graph, costs: Any, goal: int) -> CostToGo:
+    """The same :class:`hioc.planning.CostToGo` as :func:`hioc.planning.cost_to_go`, built faster.
+
+    One scipy Dijkstra on the reversed graph; the tree depths come from pointer jumping (every node
+    doubles the reach of its ancestor pointer, ``O(N log depth)``) instead of a level-by-level sweep
+    over the unresolved nodes (``O(N depth)``: ~10 s on a 320,000-node road graph of depth 1,100,
+    against 0.15 s for the Dijkstra itself). Same values, successors, depths and order.
+    """
+    c = check_costs(graph, costs)
+    goal = _node_id(graph, goal, "goal")
+    rev_indptr, rev_edges, rev_tails = graph.reverse
+    adj = sp.csr_matrix((c[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2)
+    values, pred = dijkstra(adj, directed=True, indices=goal, return_predecessors=True)
+    reach = np.isfinite(values)
+    next_node = np.where(reach, pred, -1).astype(np.int64)
+    next_node[goal] = -1
+    nodes = np.flatnonzero(next_node >= 0)
+    next_edge = np.full(graph.n_nodes, -1, dtype=np.int64)
+    next_edge[nodes] = graph.edge_ids(nodes, next_node[nodes])
+    # Pointer jumping: anc[v] is an ancestor of v, dist[v] the number of edges to it.
+    anc = np.where(next_node >= 0, next_node, np.arange(graph.n_nodes))
+    dist = (next_node >= 0).astype(np.int64)
+    while True:
+        jump = anc[anc]
+        if np.array_equal(jump, anc):
+            break
+        dist = dist + dist[anc]
+        anc = jump
+    depth = np.where(reach, dist, -1)
+    reachable = np.flatnonzero(reach)
+    order = reachable[np.lexsort((depth[reachable], values[reachable]))]
+    return CostToGo(values, next_node, next_edge, order.astype(np.int64), depth, goal)
 
 
 @dataclass
@@ -631,10 +666,16 @@ def _push_down_tree(tree: CostToGo, mass: np.ndarray, n_edges: int) -> np.ndarra
     """Edge visit counts (E,) when every node ``s`` sends ``mass[s]`` along its shortest path."""
     mass = mass.astype(np.float64, copy=True)
     visits = np.zeros(n_edges)
+    start = np.flatnonzero(mass)
+    if start.size == 0:
+        return visits
+    # Only the nodes whose depth is at most the deepest mass matter; sort them by depth.
     order = tree.order
     depth = tree.depth[order]
+    keep = depth <= int(tree.depth[start].max())
+    order, depth = order[keep], depth[keep]
     by_depth = order[np.argsort(depth, kind="stable")]
-    bounds = np.searchsorted(tree.depth[by_depth], np.arange(0, int(tree.depth.max()) + 2))
+    bounds = np.searchsorted(tree.depth[by_depth], np.arange(0, int(depth.max()) + 2))
     for lvl in range(bounds.size - 2, 0, -1):  # deepest level first; level 0 is the goal
         nodes = by_depth[bounds[lvl] : bounds[lvl + 1]]
         m = mass[nodes]
@@ -665,7 +706,7 @@ def optimal_feature_counts(
     array of float, shape (n, d)
         Cost features along every action and then along the shortest path from its end.
     """
-    tree = cost_to_go(graph, costs, goal)
+    tree = shortest_path_tree(graph, costs, goal)
     if graph.feature_kind == "edge":
         per_edge = graph.edge_features
     else:
