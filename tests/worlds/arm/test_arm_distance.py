@@ -10,6 +10,7 @@ from scipy.spatial import Delaunay
 
 from hioc.worlds.arm import Box, Scene, forward_kinematics, panda, sphere_centers, wam
 from hioc.worlds.arm.distance import (
+    clearance,
     point_box_distances,
     scene_distances,
     scene_distances_numpy,
@@ -114,3 +115,9 @@ def test_scene_distances_see_an_object_in_the_hand():
     )
     geo = scene_distances(scene, forward_kinematics(arm, q))
     assert geo[0, 0] < 0 and geo[0, -1] < 0  # in collision with the (non-target) box 0
+    assert clearance(scene, q)[0] == geo[0, -1]
+    far = Scene(arm, (Box(np.array([0.6, 0.5, 0.05]), np.full(3, 0.1)),), 0)
+    centers = sphere_centers(arm, forward_kinematics(arm, q))
+    to_boxes = sphere_box_distances(centers, arm.sphere_radii, *far.box_arrays).min()
+    expect = min(self_distances(arm, centers).min(), to_boxes)
+    assert clearance(far, q)[0] == pytest.approx(expect, abs=1e-12) and expect > 0

@@ -10,7 +10,12 @@
 * :mod:`~hioc.worlds.arm.tasks`: the four tasks, their seeded scene generators and Table 1 metrics.
 """
 
-from hioc.worlds.arm.distance import scene_distances, self_distances, sphere_box_distances
+from hioc.worlds.arm.distance import (
+    clearance,
+    scene_distances,
+    self_distances,
+    sphere_box_distances,
+)
 from hioc.worlds.arm.features import (
     DEFAULT_GROUPS,
     ArmFeatures,
@@ -53,6 +58,7 @@ __all__ = [
     "TrajectoryMetrics",
     "arm_features",
     "arm_quantities",
+    "clearance",
     "default_table",
     "evaluate_trajectory",
     "forward_kinematics",

@@ -17,11 +17,12 @@ import math
 import numba
 import numpy as np
 
-from hioc.worlds.arm.kinematics import Arm, sphere_centers
+from hioc.worlds.arm.kinematics import Arm, _chain, _check_q, sphere_centers
 from hioc.worlds.arm.scene import Scene
 
 __all__ = [
     "SCENE_COLUMNS",
+    "clearance",
     "point_box_distances",
     "scene_distances",
     "scene_distances_numpy",
@@ -156,6 +157,26 @@ def scene_distances(scene: Scene, frames: np.ndarray) -> np.ndarray:
         out,
     )
     return out
+
+
+def clearance(scene: Scene, q: object) -> np.ndarray:
+    """Smallest signed distance of the arm to the scene and to itself, per configuration.
+
+    Parameters
+    ----------
+    scene : Scene
+    q : array_like, shape (n,) or (B, n)
+        Configurations (radians).
+
+    Returns
+    -------
+    array of float, shape (B,)
+        Minimum over every sphere-box pair (table, objects and target) and every self-collision
+        pair; negative means in collision.
+    """
+    arm = scene.arm
+    qq = _check_q(q, arm.n_joints, "q", arm.name)
+    return scene_distances(scene, _chain(arm, qq)[0])[:, -1]
 
 
 def scene_distances_numpy(scene: Scene, frames: np.ndarray) -> np.ndarray:
