@@ -14,6 +14,9 @@ Prints one JSON object per line:
   ``Graph.from_networkx``, against our CSR build of that subsample;
 * ``projection``: projecting a 100-point demonstration onto the full graph (Eq. 3).
 
+Wall seconds depend on what else runs on the machine (the 1-minute load average is printed); the
+process CPU seconds (all threads) are printed beside them and change much less.
+
 The joint limits are the Barrett WAM's (libbarrett ``wam7w.conf``), in radians; start and goal are
 two fixed configurations inside them. Run ``python benchmarks/bench_roadmap.py``.
 """
@@ -56,10 +59,16 @@ def emit(record: dict) -> None:
     print(json.dumps(record), flush=True)
 
 
+CPU_SECONDS: list[float] = []  # process CPU time (all threads) of the last timed() call
+
+
 def timed(fn, *args, **kwargs):
-    t0 = time.perf_counter()
+    """Run ``fn``; return its output and wall seconds (CPU seconds go to ``CPU_SECONDS``)."""
+    c0, t0 = time.process_time(), time.perf_counter()
     out = fn(*args, **kwargs)
-    return out, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    CPU_SECONDS.append(time.process_time() - c0)
+    return out, wall
 
 
 def main() -> None:
@@ -77,7 +86,7 @@ def main() -> None:
     sample_roadmap(
         START, GOAL, WAM_LOWER, WAM_UPPER, n_nodes=300, k=k, rng=np.random.default_rng(0)
     )
-    times = []
+    times, cpus = [], []
     for r in range(args.repeats):
         rm, dt = timed(
             sample_roadmap,
@@ -90,6 +99,7 @@ def main() -> None:
             rng=np.random.default_rng(args.seed + r),
         )
         times.append(dt)
+        cpus.append(CPU_SECONDS[-1])
     emit(
         {
             "bench": "build",
@@ -98,6 +108,7 @@ def main() -> None:
             "seconds_best": min(times),
             "seconds_median": statistics.median(times),
             "seconds_all": times,
+            "cpu_seconds_all": cpus,
             "peak_rss_mb": peak_mb(),
             "rss_before_mb": rss0,
             "load_avg_1min": os.getloadavg()[0],
@@ -110,8 +121,11 @@ def main() -> None:
         _sample_nodes, START, GOAL, WAM_LOWER, WAM_UPPER, n, 21, default_sigma(21), rng
     )
     points = sampled[0]
+    c_sample = CPU_SECONDS[-1]
     (nbr, dist), t_knn = timed(knn_query, points, k)
+    c_knn = CPU_SECONDS[-1]
     (indptr, heads, _lengths), t_csr = timed(symmetric_csr, nbr, dist)
+    c_csr = CPU_SECONDS[-1]
     graph, t_graph = timed(Graph, indptr, heads, node_features=np.ones((n, 1)), positions=points)
     _, t_conn = timed(_check_connected, graph, 0, n - 1, k, n)
     emit(
@@ -125,6 +139,10 @@ def main() -> None:
             "graph_validate_s": t_graph,
             "connectivity_s": t_conn,
             "total_s": t_sample + t_knn + t_csr + t_graph + t_conn,
+            "cpu_sampling_s": c_sample,
+            "cpu_knn_s": c_knn,
+            "cpu_csr_build_s": c_csr,
+            "load_avg_1min": os.getloadavg()[0],
             "peak_rss_mb": peak_mb(),
         }
     )
