@@ -372,11 +372,12 @@ class Graph:
         """Edge id of every ``(tails[i], heads[i])`` pair, -1 where there is no such edge."""
         tails = np.asarray(tails, dtype=np.int64)
         heads = np.asarray(heads, dtype=np.int64)
+        in_range = (tails >= 0) & (tails < self.n_nodes) & (heads >= 0) & (heads < self.n_nodes)
         keys = self._keys_of(tails, heads)
         pos = np.searchsorted(self._keys, keys)
         pos_c = np.minimum(pos, max(self.n_edges - 1, 0))
         found = (pos < self.n_edges) & (self._keys[pos_c] == keys) if self.n_edges else pos < 0
-        return np.where(found, pos_c, -1)
+        return np.where(found & in_range, pos_c, -1)
 
     def successors(self, node: int) -> np.ndarray:
         """Heads of the out-edges of ``node``."""

@@ -144,7 +144,7 @@ class MaxEntIOC:
     horizon : int or None, default None
         Bound on the number of edges of a path (finite-horizon MaxEnt), or None for all paths.
     init : array of shape (d,) or None, default None
-        Starting weights (default: ones).
+        Starting weights. Default: ones, doubled until the partition function is finite.
     max_iter : int, default 100
     tol : float, default 1e-6
         Relative tolerance on the loss.
@@ -243,6 +243,13 @@ class MaxEntIOC:
         def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
             return _objective(w, groups, n, self.l2, self.horizon, 1e-10)
 
+        if self.init is None:
+            # Ones may lie where the partition function diverges (cheap edges, many loops): double
+            # them until it is finite. Scaling every weight up only raises the costs.
+            for _ in range(30):
+                if np.isfinite(fun(w0)[0]):
+                    break
+                w0 = 2.0 * w0
         if fun(w0)[0] == np.inf:
             raise DivergenceError(
                 "the MaxEnt partition function diverges at the starting weights (or some cost is "

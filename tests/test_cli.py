@@ -1,0 +1,46 @@
+"""The command line: demo end to end, JSON output, option mapping and errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hioc import cli
+
+
+def test_demo_quick_json_end_to_end(tmp_path, capsys):
+    assert cli.main(["demo", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    nll = out["heldout_nll"]
+    # The true model is the best possible on average; the fit gets close and a random walk is far.
+    # The fit closes most of the gap between a random walk and the truth on withheld pairs.
+    assert nll["fitted"] < nll["true"] + 0.2 * (nll["random_walk"] - nll["true"])
+    assert out["weight_cosine_similarity"] > 0.9
+    assert out["feature_count_relative_error"] < 1e-2
+    for name in ("results.json", "results.md", "demo.png", "demo_convergence.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert json.loads((tmp_path / "results.json").read_text())["experiment"] == "demo"
+
+
+def test_config_fields_become_options(tmp_path, capsys):
+    code = cli.main(
+        ["demo", "--quick", "--size", "12", "--seed", "3", "--json", "--out", str(tmp_path)]
+    )
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["config"]["size"] == 12 and out["config"]["seed"] == 3
+    assert out["graph"]["nodes"] == 144
+
+
+def test_unknown_name_is_a_clear_error(capsys):
+    assert cli.main(["reproduce", "no-such-experiment"]) == 2
+    assert "has no 'no-such-experiment'; choose one of" in capsys.readouterr().err
+
+
+def test_lists_and_help(capsys):
+    assert cli.main(["reproduce", "--list"]) == 0
+    assert cli.main([]) == 0
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0

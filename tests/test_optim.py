@@ -1,0 +1,58 @@
+"""The optimisers on problems with known minimisers, including an infinite region."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hioc
+from hioc.optim import exponentiated_gradient, lbfgs
+
+TARGET = np.array([2.0, 0.5, 3.0])
+
+
+def quadratic(w):
+    r = w - TARGET
+    return float(r @ r), 2 * r
+
+
+def walled(w):
+    """The quadratic, but +inf (or divergence) left of w[0] = 1: the minimiser sits inside."""
+    if w[0] < 1.0:
+        raise hioc.DivergenceError("outside")
+    return quadratic(w)
+
+
+@pytest.mark.parametrize("fun", [quadratic, walled])
+def test_both_optimisers_find_the_minimiser(fun):
+    for res in (
+        lbfgs(fun, np.array([5.0, 5.0, 5.0]), tol=1e-12),
+        exponentiated_gradient(fun, np.array([5.0, 5.0, 5.0]), step=0.05, tol=1e-14, max_iter=2000),
+    ):
+        np.testing.assert_allclose(res.x, TARGET, atol=1e-4)
+        assert res.history[0]["iteration"] == 0 and res.history[-1]["loss"] == pytest.approx(
+            res.loss
+        )
+
+
+def test_eg_keeps_positive_coordinates_positive_and_signed_ones_free():
+    target = np.array([-1.0, 0.0])
+
+    def fun(w):
+        r = w - target
+        return float(r @ r), 2 * r
+
+    res = exponentiated_gradient(
+        fun, np.array([1.0, 1.0]), positive=[False, True], tol=1e-14, max_iter=3000
+    )
+    assert res.x[0] == pytest.approx(
+        -1.0, abs=1e-4
+    )  # additive coordinate reaches a negative optimum
+    assert 0.0 < res.x[1] < 1e-3  # multiplicative coordinate approaches 0 from above, never crosses
+
+
+def test_bad_starts_raise():
+    with pytest.raises(hioc.InvalidParameterError, match="strictly positive starting weights"):
+        exponentiated_gradient(quadratic, np.array([0.0, 1.0, 1.0]))
+    with pytest.raises(hioc.DivergenceError, match="infinite at the starting weights"):
+        lbfgs(walled, np.array([0.0, 1.0, 1.0]))
