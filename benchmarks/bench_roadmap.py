@@ -87,7 +87,9 @@ def main() -> None:
         START, GOAL, WAM_LOWER, WAM_UPPER, n_nodes=300, k=k, rng=np.random.default_rng(0)
     )
     times, cpus = [], []
+    rm = None
     for r in range(args.repeats):
+        del rm  # so that peak memory counts one roadmap at a time
         rm, dt = timed(
             sample_roadmap,
             START,
@@ -100,6 +102,8 @@ def main() -> None:
         )
         times.append(dt)
         cpus.append(CPU_SECONDS[-1])
+        if r == 0:
+            peak_first = peak_mb()
     emit(
         {
             "bench": "build",
@@ -110,6 +114,7 @@ def main() -> None:
             "seconds_all": times,
             "cpu_seconds_all": cpus,
             "peak_rss_mb": peak_mb(),
+            "peak_rss_first_build_mb": peak_first,
             "rss_before_mb": rss0,
             "load_avg_1min": os.getloadavg()[0],
         }
