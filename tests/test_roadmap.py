@@ -195,6 +195,18 @@ def test_knn_csr_matches_networkx_reference():
     np.testing.assert_allclose(lengths, np.sqrt(d2[tails, heads]))
 
 
+def test_with_node_features_shares_the_structure():
+    rm = sample_roadmap(*ARGS, n_nodes=120, k=4, rng=np.random.default_rng(4))
+    feats = np.column_stack([np.ones(120), np.linalg.norm(rm.positions, axis=1)])
+    rm2 = rm.with_node_features(feats)
+    assert rm2.graph.heads is rm.graph.heads and rm2.edge_lengths is rm.edge_lengths
+    assert rm2.graph.n_features == 2 and rm2.start_node == rm.start_node
+    proj = project_demonstration(rm2, rm.positions[[0, -1]])
+    assert proj.graph is rm2.graph
+    with pytest.raises(InvalidParameterError, match=r"Roadmap.edge_lengths must have shape"):
+        Roadmap(**{**rm.__dict__, "edge_lengths": np.zeros(3)})
+
+
 def test_roadmap_is_reproducible_from_the_seed():
     args = ([0.0, 0.0], [1.0, 2.0], [-3.0, -3.0], [3.0, 3.0])
     a = sample_roadmap(*args, n_nodes=300, k=5, rng=np.random.default_rng(1))

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numba
@@ -103,6 +103,9 @@ class Roadmap:
         Number of nearest neighbours each node was joined to.
     sigma : float
         Variance of the kernel over waypoint indices.
+    edge_lengths : array of float, shape (E,)
+        Joint-space length of every edge, ``||q_head - q_tail||`` (computed from the positions when
+        not given); costs often scale with it.
     """
 
     graph: Graph
@@ -117,7 +120,7 @@ class Roadmap:
     counts: np.ndarray
     k: int
     sigma: float
-    _lengths: dict[str, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    edge_lengths: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         n, d = self.n_nodes, self.n_dims
@@ -134,6 +137,19 @@ class Roadmap:
         for name, (got, want) in checks.items():
             if got != want:
                 raise InvalidParameterError(f"Roadmap.{name} must have shape {want}; got {got}.")
+        for name in ("start_node", "goal_node"):
+            node = getattr(self, name)
+            if not 0 <= node < n:
+                raise InvalidParameterError(
+                    f"Roadmap.{name} must be a node id in [0, {n - 1}]; got {node}."
+                )
+        if self.edge_lengths is None:
+            object.__setattr__(self, "edge_lengths", edge_lengths(self.graph))
+        elif np.shape(self.edge_lengths) != (self.graph.n_edges,):
+            raise InvalidParameterError(
+                f"Roadmap.edge_lengths must have shape ({self.graph.n_edges},); got "
+                f"{np.shape(self.edge_lengths)}."
+            )
 
     @property
     def n_nodes(self) -> int:
@@ -165,12 +181,12 @@ class Roadmap:
         """Covariance matrix of every waypoint's Gaussian, ``s_i diag(Sigma)``, shape (m, D, D)."""
         return self.scales[:, None, None] * np.diag(self.variances)[None]
 
-    @property
-    def edge_lengths(self) -> np.ndarray:
-        """Joint-space length of every edge, ``||q_head - q_tail||``, shape (E,) (computed once)."""
-        if "lengths" not in self._lengths:
-            self._lengths["lengths"] = edge_lengths(self.graph)
-        return self._lengths["lengths"]
+    def with_node_features(self, node_features: Any) -> Roadmap:
+        """The same roadmap on a graph with other node features (N, d), e.g. the arm's features.
+
+        The graph structure, positions and edge lengths are shared, not copied.
+        """
+        return replace(self, graph=self.graph.with_features(node_features=node_features))
 
 
 # ---------------------------------------------------------------------- the recipe, step by step
@@ -498,8 +514,8 @@ def sample_roadmap(
         counts=counts,
         k=k,
         sigma=sigma,
+        edge_lengths=lengths,
     )
-    roadmap._lengths["lengths"] = lengths
     return roadmap
 
 
