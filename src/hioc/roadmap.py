@@ -18,9 +18,12 @@ configuration alone, never from the demonstrations, so that the same recipe work
 5. every node is joined to its ``k`` nearest neighbours (Euclidean distance in joint space) by an
    undirected edge, stored as two directed edges.
 
-The paper does not give ``sigma``; we default to ``((m - 1) / 4)^2`` (25 for ``m = 21``): the
-kernel's standard deviation is a quarter of the line, so the end Gaussians get ``exp(-2) = 0.14`` of
-the middle one's variance and samples.
+Algorithm 1 itself is a figure of the paper; these steps follow its description in Sec. 3.1. Two
+readings are ours. "A diagonal covariance based on the range of motion, the widest joint with unit
+variance" is taken literally, variance proportional to range (not to its square). The paper does not
+give ``sigma``; we default to ``((m - 1) / 4)^2`` (25 for ``m = 21``): the kernel's standard
+deviation is a quarter of the line, so the end Gaussians get ``exp(-2) = 0.14`` of the middle one's
+variance and samples.
 
 A continuous demonstration ``xi_1 .. xi_T`` is then projected onto the graph by a modified Dijkstra
 search (Eq. 3), see :func:`project_demonstration`.
@@ -54,9 +57,11 @@ __all__ = [
     "edge_lengths",
     "joint_variances",
     "knn_csr",
+    "knn_query",
     "project_demonstration",
     "projection_objective",
     "sample_roadmap",
+    "symmetric_csr",
     "waypoint_counts",
     "waypoint_scales",
 ]
@@ -252,7 +257,12 @@ def edge_lengths(graph: Graph, *, chunk: int = 1 << 20) -> np.ndarray:
 def _check_limits(start: Any, goal: Any, lower: Any, upper: Any) -> tuple[np.ndarray, ...]:
     arrays = {}
     for name, value in (("start", start), ("goal", goal), ("lower", lower), ("upper", upper)):
-        a = np.asarray(value, dtype=np.float64)
+        try:
+            a = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"{name} must be a 1-D array of joint values, shape (D,); got {value!r}."
+            ) from None
         if a.ndim != 1 or a.size < 1:
             raise InvalidParameterError(
                 f"{name} must be a 1-D array of joint values, shape (D,); got shape {a.shape}."
