@@ -6,7 +6,9 @@ the two road value features of Sec. 5.2, and 10,000 observations from 100 trips 
 (each trip to its own destination). Prints JSON lines:
 
 * ``compile``: building the :class:`hioc.gibbs.DecisionSet` (value features evaluated once);
-* ``gibbs_nll``: one ``gibbs_nll(data, w)`` (one Dijkstra per trip destination, F* never built);
+* ``gibbs_nll_first_call`` and ``gibbs_nll``: one ``gibbs_nll(data, w)`` (one Dijkstra per trip
+  destination, F* never built), first without and then with the distance limits learnt by the
+  previous call (as in every later iteration of a fit, here after a ~5% change of the weights);
 * ``soft_backup``: one ``soft_backup_loss(data, w)``;
 * ``baseline``: one Dijkstra per action (the naive way to get F*(o, a)), timed on a random
   subsample of actions and extrapolated linearly to all actions, in the same run.
@@ -140,7 +142,12 @@ def main(argv=None) -> None:
     emit({"bench": "setup", "seconds": setup})
     emit({"bench": "compile", "seconds": t_compile, "peak_mb": mem_compile})
     w = np.concatenate([[0.5, -0.5], np.ones(graph.n_features)])
-    gibbs_nll(data, w)  # warm caches (graph.reverse, tails) as a fit would have
+    # First call: no Dijkstra distance limits learnt yet (a fit's first iteration).
+    t0 = time.perf_counter()
+    gibbs_nll(data, w)
+    emit({"bench": "gibbs_nll_first_call", "seconds": time.perf_counter() - t0})
+    # Later calls (every further iteration of a fit), weights moved by ~5% as an EG step would.
+    w = w * np.exp(0.05 * rng.standard_normal(w.size))
     (loss, _grad), t_nll, mem_nll = timed(lambda: gibbs_nll(data, w))
     emit({"bench": "gibbs_nll", "seconds": t_nll, "peak_mb": mem_nll, "loss": loss})
     _, t_sb, mem_sb = timed(lambda: soft_backup_loss(data, w))

@@ -430,6 +430,12 @@ class DecisionSet:
         self._edge_owner = np.repeat(np.arange(self.n_actions_total), lengths)
         owner_group = self.group[self.action_decision[self._edge_owner]]
         self._group_edges = [np.flatnonzero(owner_group == g) for g in range(len(self._groups))]
+        # Nodes whose cost-to-go is needed: action ends and decision nodes, per (graph, goal).
+        self._group_query = [
+            np.unique(np.concatenate([self.ends[a], self.nodes[d]]))
+            for a, d in zip(self._group_actions, self._group_decisions, strict=True)
+        ]
+        self._limits = [np.inf] * len(self._groups)  # Dijkstra distance limits, learnt per call
         self._check_reachable()
         self._value_matrix(value_features)
         self._chains()
@@ -564,28 +570,51 @@ class DecisionSet:
 
     # -- evaluation
     def _evaluate(self, wc: np.ndarray) -> _Evaluation:
-        """Dijkstra per (graph, goal): ``C(o, a)`` and ``J(T(o, a))`` of every action."""
-        trees: list[CostToGo] = []
-        costs_list: list[np.ndarray] = []
-        action_cost = np.empty(self.n_actions_total)
+        """``C(o, a)``, ``J(T(o, a))`` and ``J(s_t)`` of every action and decision.
+
+        One Dijkstra per (graph, goal) on the reversed graph, bounded by a distance limit learnt
+        from the previous evaluation (nodes beyond it are not needed; if one is, the limit grows
+        and the search reruns, so the values are exact). Keeps only the union of the shortest paths
+        from the queried nodes (:class:`_PathUnion`), not whole trees.
+        """
+        graph_costs: dict[int, tuple[np.ndarray, sp.csr_matrix]] = {}
+        unions: list[_PathUnion] = []
         end_value = np.empty(self.n_actions_total)
         node_value = np.empty(self.n_decisions)
         for g, (graph, goal) in enumerate(self._groups):
-            costs = graph.edge_costs(wc)
-            tree = shortest_path_tree(graph, costs, goal)
-            trees.append(tree)
-            costs_list.append(costs)
-            end_value[self._group_actions[g]] = tree.values[self.ends[self._group_actions[g]]]
-            node_value[self._group_decisions[g]] = tree.values[self.nodes[self._group_decisions[g]]]
+            if id(graph) not in graph_costs:
+                costs = check_costs(graph, graph.edge_costs(wc))
+                rev_indptr, rev_edges, rev_tails = graph.reverse
+                adj = sp.csr_matrix(
+                    (costs[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
+                )
+                graph_costs[id(graph)] = (costs, adj)
+            _, adj = graph_costs[id(graph)]
+            query = self._group_query[g]
+            limit = self._limits[g]
+            for retry in range(4):
+                values, pred = dijkstra(
+                    adj, directed=True, indices=goal, return_predecessors=True, limit=limit
+                )
+                jq = values[query]
+                if np.all(np.isfinite(jq)) or not np.isfinite(limit):
+                    break
+                limit = 4.0 * limit + 1.0 if retry < 2 else np.inf  # too tight: widen
+            # Next evaluation: a margin over this one's largest needed value.
+            self._limits[g] = 1.5 * float(jq.max()) + 1e-9
+            acts, decs = self._group_actions[g], self._group_decisions[g]
+            end_value[acts] = values[self.ends[acts]]
+            node_value[decs] = values[self.nodes[decs]]
+            unions.append(_PathUnion.build(graph, goal, pred, query))
         # C(o, a): sum of edge costs along every action (edges grouped by owner).
         per_edge = np.empty(self._action_edges.size)
-        for g in range(len(self._groups)):
+        for g, (graph, _goal) in enumerate(self._groups):
             sel = self._group_edges[g]
-            per_edge[sel] = costs_list[g][self._action_edges[sel]]
-        action_cost[:] = np.bincount(
+            per_edge[sel] = graph_costs[id(graph)][0][self._action_edges[sel]]
+        action_cost = np.bincount(
             self._edge_owner, weights=per_edge, minlength=self.n_actions_total
         )
-        return _Evaluation(trees, action_cost, end_value, node_value)
+        return _Evaluation(unions, action_cost, end_value, node_value)
 
     def _cost_gradient(
         self,
@@ -597,27 +626,97 @@ class DecisionSet:
         """Cost gradient ``sum_a c_phi_a F(phi_a) + c_tree_a F_path(T_a) + sum_i m_i F_path(s_i)``.
 
         ``F_path(s)`` is the feature count of the shortest path from ``s`` to the goal. The
-        coefficients are pushed from the nodes down the tree to the goal (leaves first), giving edge
-        visit counts, then one ``feature_counts`` per (graph, goal).
+        coefficients are pushed from the nodes down the tree to the goal, giving edge visit
+        counts, summed over the goals of one graph, then one ``feature_counts`` per graph.
         """
-        grad = np.zeros(self.n_cost_features)
+        visits_of: dict[int, tuple[Graph, np.ndarray]] = {}
         for g, (graph, _goal) in enumerate(self._groups):
+            if id(graph) not in visits_of:
+                visits_of[id(graph)] = (graph, np.zeros(graph.n_edges))
+            visits = visits_of[id(graph)][1]
             acts = self._group_actions[g]
-            mass = np.bincount(self.ends[acts], weights=c_tree[acts], minlength=graph.n_nodes)
+            pu = ev.unions[g]
+            mass = np.bincount(pu.index(self.ends[acts]), weights=c_tree[acts], minlength=pu.size)
             if node_mass is not None:
                 decs = self._group_decisions[g]
                 mass += np.bincount(
-                    self.nodes[decs], weights=node_mass[decs], minlength=graph.n_nodes
+                    pu.index(self.nodes[decs]), weights=node_mass[decs], minlength=pu.size
                 )
-            visits = _push_down_tree(ev.trees[g], mass, graph.n_edges)
+            pu.push(mass, visits)
             sel = self._group_edges[g]
-            visits += np.bincount(
-                self._action_edges[sel],
-                weights=c_phi[self._edge_owner[sel]],
-                minlength=graph.n_edges,
-            )
+            np.add.at(visits, self._action_edges[sel], c_phi[self._edge_owner[sel]])
+        grad = np.zeros(self.n_cost_features)
+        for graph, visits in visits_of.values():
             grad += graph.feature_counts(visits)
         return grad
+
+
+@dataclass
+class _PathUnion:
+    """The union of the shortest paths from some nodes to the goal: a small in-tree.
+
+    Attributes
+    ----------
+    nodes : array of int, shape (U,)
+        Sorted node ids on the paths (the goal included).
+    parent : array of int, shape (U,)
+        Position in ``nodes`` of every node's successor; ``U`` (a sink) for the goal.
+    edge : array of int, shape (U,)
+        Edge id to the successor; -1 for the goal.
+    """
+
+    nodes: np.ndarray
+    parent: np.ndarray
+    edge: np.ndarray
+
+    @classmethod
+    def build(cls, graph: Graph, goal: int, pred: np.ndarray, query: np.ndarray) -> _PathUnion:
+        marked = np.zeros(graph.n_nodes, dtype=bool)
+        marked[goal] = True
+        frontier = np.unique(query[query != goal])
+        found = [np.array([goal]), frontier]
+        marked[frontier] = True
+        while frontier.size:  # one step along every path at once
+            step = pred[frontier]
+            step = np.unique(step[~marked[step]])
+            marked[step] = True
+            found.append(step)
+            frontier = step
+        nodes = np.sort(np.concatenate(found))
+        succ = pred[nodes]
+        is_goal = nodes == goal
+        parent = np.searchsorted(nodes, np.where(is_goal, goal, succ))
+        parent[is_goal] = nodes.size
+        edge = np.full(nodes.size, -1, dtype=np.int64)
+        edge[~is_goal] = graph.edge_ids(nodes[~is_goal], succ[~is_goal])
+        return cls(nodes, parent, edge)
+
+    @property
+    def size(self) -> int:
+        return int(self.nodes.size)
+
+    def index(self, nodes: np.ndarray) -> np.ndarray:
+        """Positions of ``nodes`` (all on the paths) in :attr:`nodes`."""
+        return np.searchsorted(self.nodes, nodes)
+
+    def push(self, mass: np.ndarray, visits: np.ndarray) -> None:
+        """Add to ``visits`` (E,) the edge counts when every node sends ``mass`` (U,) to the goal.
+
+        Subtree sums by doubling: ``sum_{j < 2^K} P^j = prod_k (I + P^(2^k))`` with ``P`` the push
+        to the successor, so K = log2(depth) vectorised passes (no loop over the depth).
+        """
+        u = self.size
+        total = np.append(mass.astype(np.float64), 0.0)  # last slot: the sink beyond the goal
+        anc = np.append(self.parent, u)
+        while True:
+            total += np.bincount(anc, weights=total, minlength=u + 1)
+            total[u] = 0.0
+            jump = anc[anc]
+            if np.all(jump == u):
+                break
+            anc = jump
+        keep = self.edge >= 0
+        np.add.at(visits, self.edge[keep], total[:u][keep])
 
 
 def shortest_path_tree(graph: Graph, costs: Any, goal: int) -> CostToGo:
@@ -656,36 +755,10 @@ def shortest_path_tree(graph: Graph, costs: Any, goal: int) -> CostToGo:
 
 @dataclass
 class _Evaluation:
-    trees: list[CostToGo]
+    unions: list[_PathUnion]
     action_cost: np.ndarray  # C(o, a), (n_actions_total,)
     end_value: np.ndarray  # J(T(o, a)), (n_actions_total,)
     node_value: np.ndarray  # J(s_t), (n_decisions,)
-
-
-def _push_down_tree(tree: CostToGo, mass: np.ndarray, n_edges: int) -> np.ndarray:
-    """Edge visit counts (E,) when every node ``s`` sends ``mass[s]`` along its shortest path."""
-    mass = mass.astype(np.float64, copy=True)
-    visits = np.zeros(n_edges)
-    start = np.flatnonzero(mass)
-    if start.size == 0:
-        return visits
-    # Only the nodes whose depth is at most the deepest mass matter; sort them by depth.
-    order = tree.order
-    depth = tree.depth[order]
-    keep = depth <= int(tree.depth[start].max())
-    order, depth = order[keep], depth[keep]
-    by_depth = order[np.argsort(depth, kind="stable")]
-    bounds = np.searchsorted(tree.depth[by_depth], np.arange(0, int(depth.max()) + 2))
-    for lvl in range(bounds.size - 2, 0, -1):  # deepest level first; level 0 is the goal
-        nodes = by_depth[bounds[lvl] : bounds[lvl + 1]]
-        m = mass[nodes]
-        nz = m != 0
-        if not np.any(nz):
-            continue
-        nodes, m = nodes[nz], m[nz]
-        visits[tree.next_edge[nodes]] += m  # every node has one next edge: no repeats in a level
-        np.add.at(mass, tree.next_node[nodes], m)
-    return visits
 
 
 def optimal_feature_counts(
