@@ -280,6 +280,22 @@ def test_nll_gradient_with_l2_and_the_explicit_formula(rng):
     np.testing.assert_allclose(grad0, ref, rtol=1e-9, atol=1e-10)
 
 
+@pytest.mark.parametrize("scale", [1e-3, 0.5, 2.0, 1e3])
+def test_learnt_dijkstra_limits_keep_values_exact(scale):
+    """Each call bounds Dijkstra by a limit learnt from the last; a jump in w must not change l."""
+    _, demos, rng = _instance(9)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    w = _weights(data, rng)
+    gibbs_nll(data, w)  # learns limits for w
+    w2 = w.copy()
+    w2[data.n_value_features :] *= scale
+    for fun in LOSSES:
+        fresh = DecisionSet(demos, VALUE_FEATURES)
+        (l1, g1), (l2, g2) = fun(data, w2), fun(fresh, w2)
+        assert np.isclose(l1, l2, rtol=1e-12) and np.allclose(g1, g2, rtol=1e-10)
+        fun(data, w)
+
+
 def test_generalised_actions_short_trajectories():
     """Actions as two-edge paths (Sec. 2.2): policy sums to one, gradient matches FD."""
     graph, _, rng = _instance(3)
