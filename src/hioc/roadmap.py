@@ -718,6 +718,10 @@ def _projection_search(
     # best[v]: smallest progress of a settled state of v (t_len: none yet). A popped state (v, p)
     # is dominated, and skipped, when best[v] <= p.
     best = np.full(n, t_len, dtype=np.int64)
+    # The last label pushed for every vertex, (progress, cost): a new label with no less progress
+    # and no less cost is dominated by it (that label, or one dominating it, will be settled first).
+    pushed_prog = np.full(n, t_len, dtype=np.int64)
+    pushed_cost = np.full(n, np.inf)
     cap = 1024
     h_cost = np.empty(cap)
     h_node = np.empty(cap, dtype=np.int64)
@@ -796,6 +800,9 @@ def _projection_search(
             if best[u] <= q:
                 continue
             new_cost = cost + gamma * np.sqrt(step) + np.sqrt(near)
+            if pushed_prog[u] <= q and pushed_cost[u] <= new_cost:
+                continue
+            pushed_prog[u], pushed_cost[u] = q, new_cost
             # Push and sift up.
             if size == h_cost.size:
                 h_cost = np.concatenate((h_cost, np.empty(size)))
