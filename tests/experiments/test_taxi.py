@@ -48,6 +48,24 @@ def test_markov_model_by_hand():
     assert p[e10] == pytest.approx(1.0)  # a single option, never seen: still certain
 
 
+def test_road_history_features_match_the_generic_value_features():
+    from hioc.gibbs import decisions_from_path
+    from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
+    from hioc.worlds.roads import grid_city, simulate_trips
+
+    net = grid_city(8, rng=np.random.default_rng(0))
+    trips = simulate_trips(net, 30, rng=np.random.default_rng(1))
+    ours = taxi.road_value_features(net)
+    generic = StackedValueFeatures(RevisitedSegment(net.road), RevisitedIntersection(net.end))
+    n_on = 0
+    for trip in trips:
+        for dec in decisions_from_path(net.graph, trip.segments):
+            a, b = ours(dec), generic(dec)
+            np.testing.assert_array_equal(a, b)
+            n_on += int(a.sum())
+    assert n_on > 0  # U-turns are always candidates, and they revisit the road and a junction
+
+
 def test_config_validation():
     with pytest.raises(InvalidParameterError, match="'n_trips' parameter of taxi.Config"):
         taxi.Config(n_trips=0)

@@ -8,8 +8,9 @@ driver types, which is none of the fitted models, and whose own Monte Carlo next
 is the "Oracle" row.
 
 Protocol (as in Sec. 5.2): trips are split 80/20 at random; every model is fitted on the training
-trips (all their steps with two or more options) and scored on the test trips' turn decisions (the
-steps that end at an intersection and offer two or more next segments), by
+trips (Gibbs and IOHC on their turn decisions, MaxEnt IOC on whole paths, the Markov model on every
+step) and scored on the test trips' turn decisions (the steps that end at an intersection and offer
+two or more next segments), by
 
 * accuracy: the fraction of decisions whose actual next segment is the model's most likely one
   (ties split evenly, so the random guess scores its expected accuracy ``mean 1 / |A|``);
@@ -41,7 +42,7 @@ from hioc.errors import InvalidParameterError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import DecisionSet, GibbsIOC, decisions_from_path, gibbs_policy
 from hioc.graph import Graph
-from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
+from hioc.value_features import ValueFeatures
 from hioc.worlds.roads import (
     DEFAULT_DRIVERS,
     RoadNetwork,
@@ -59,6 +60,7 @@ __all__ = [
     "PAPER_TABLE2",
     "Config",
     "Result",
+    "RoadHistoryFeatures",
     "markov_edge_probabilities",
     "road_value_features",
     "run",
@@ -117,14 +119,14 @@ class Config:
 
     osm: Path | None = None
     n_trips: int = 6000
-    n_destinations: int = 150
+    n_destinations: int = 40
     test_fraction: float = 0.2
     min_decisions: int = 2
     oracle_samples: int = 300
-    noise: float = 0.3
+    noise: float = 0.7
     markov_alpha: float = 0.5
     l2: float = 1.0
-    max_iter: int = 100
+    max_iter: int = 60
     maxent: bool = True
     table1_city: int = 305
     seed: int = 0
@@ -269,6 +271,12 @@ class Result(ExperimentResult):
                 f"right only under IOHC, {test['gibbs_only']} only under Gibbs, p = "
                 f"{test['mcnemar_p']:.3g}. Paired t-test on log-probabilities: mean difference "
                 f"{test['mean_logp_diff']:+.4f}, p = {test['ttest_p']:.3g}."
+                + (
+                    ""
+                    if test.get("gap_closed") is None
+                    else f" The Oracle's error is {100 * test['oracle_error']:.1f}%, so IOHC "
+                    f"closes {100 * test['gap_closed']:.0f}% of the gap from Gibbs to the Oracle."
+                )
             )
         lines += ["", "## Table 1: states of an MDP whose state is the last K segments", ""]
         headers = ["K", "Paper (Pittsburgh)"] + [t["name"] for t in self.table1]
@@ -364,16 +372,54 @@ def markov_edge_probabilities(
     return (counts + alpha) / (totals + alpha * graph.out_degree)[graph.tails]
 
 
-def road_value_features(network: RoadNetwork) -> StackedValueFeatures:
-    """The two value features of Sec. 5.2 for a :class:`RoadNetwork`'s segment graph.
+class RoadHistoryFeatures(ValueFeatures):
+    """The two value features of Sec. 5.2 on a :class:`RoadNetwork`'s segment graph, fast.
 
-    "Has the driver already driven on this road segment on this trip?" (either direction, so a
-    U-turn counts) and "does this segment lead to an intersection already met on this trip?".
+    Column 0, "has the driver already driven on this road segment on this trip?" (either
+    direction, so a U-turn counts), and column 1, "does this segment lead to an intersection already
+    met on this trip?" (its end junction is the end of a segment of the history). The same values as
+    ``StackedValueFeatures(RevisitedSegment(network.road), RevisitedIntersection(network.end))`` of
+    :mod:`hioc.value_features` (the tests check it), with Python sets instead of one ``np.isin`` per
+    action, which is several times faster on the 50,000+ decisions of a taxi run.
+
+    Parameters
+    ----------
+    road : array of int, shape (N,)
+        Undirected road segment of every directed segment (:attr:`RoadNetwork.road`).
+    end : array of int, shape (N,)
+        Junction where every directed segment ends (:attr:`RoadNetwork.end`).
     """
-    return StackedValueFeatures(
-        RevisitedSegment(segment_of_node=network.road),
-        RevisitedIntersection(intersection_of=network.end),
-    )
+
+    def __init__(self, road: Any, end: Any) -> None:
+        self.road = np.asarray(road, dtype=np.int64)
+        self.end = np.asarray(end, dtype=np.int64)
+        if self.road.shape != self.end.shape or self.road.ndim != 1:
+            raise InvalidParameterError(
+                f"road and end must be 1-D of one length (one per segment); got {self.road.shape} "
+                f"and {self.end.shape}."
+            )
+        self.n_features = 2
+        self.names = ("revisited_segment", "revisited_intersection")
+
+    def __call__(self, decision: Any) -> np.ndarray:
+        hist = decision.history
+        if hist.size and hist.max() >= self.road.size:
+            raise InvalidParameterError(
+                f"RoadHistoryFeatures knows {self.road.size} segments, but the decision's graph has "
+                f"{decision.graph.n_nodes}; build the features from the same network."
+            )
+        driven = set(self.road[hist].tolist())
+        met = set(self.end[hist].tolist())
+        ends = decision.ends
+        out = np.empty((ends.size, 2))
+        out[:, 0] = [r in driven for r in self.road[ends].tolist()]
+        out[:, 1] = [j in met for j in self.end[ends].tolist()]
+        return out
+
+
+def road_value_features(network: RoadNetwork) -> RoadHistoryFeatures:
+    """The two value features of Sec. 5.2 for ``network`` (see :class:`RoadHistoryFeatures`)."""
+    return RoadHistoryFeatures(network.road, network.end)
 
 
 def _paired_test(credit_g: np.ndarray, credit_i: np.ndarray, lp_g: np.ndarray, lp_i: np.ndarray):
@@ -467,7 +513,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     fitted: dict[str, Any] = {}
     for feats, graph in graphs.items():
         t0 = time.perf_counter()
-        train_dec = _decisions(graph, train, min_options=2)
+        train_dec = _decisions(graph, train, min_options=1, keep=train_steps.decision)
         data = DecisionSet(train_dec, vf)
         model = GibbsIOC(
             value_features=vf,
@@ -520,6 +566,11 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         significance[feats] = _paired_test(cg, ci, lg, li)
         err_g, err_i = 1 - cg.mean(), 1 - ci.mean()
         reduction[feats] = float((err_g - err_i) / err_g) if err_g > 0 else 0.0
+        err_o = 1 - per_decision["Oracle"][0].mean()
+        significance[feats]["oracle_error"] = float(err_o)
+        significance[feats]["gap_closed"] = (
+            float((err_g - err_i) / (err_g - err_o)) if err_g > err_o else None
+        )
 
     table1 = [_table1_entry(net)]
     if config.table1_city:
@@ -540,7 +591,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
             "test_trips": len(test),
             "destinations": int(n_dest),
             "drivers": [d.name for d in drivers_used],
-            "train_decisions": int(np.sum(train_steps.n_options >= 2)),
+            "train_decisions": int(np.sum(train_steps.decision)),
             "test_decisions": int(chosen.size),
             "mean_options": float(test_steps.n_options.mean()),
             "mean_trip_segments": float(np.mean([t.segments.size for t in trips])),
@@ -593,8 +644,10 @@ def _maxent_row(config, net, full_graph, train, test_steps, record, progress_on)
 
     t0 = time.perf_counter()
     demos = [Demonstration(full_graph, t.segments) for t in train]
+    # MaxEntIOC minimises the *mean* NLL per trip, Gibbs/IOHC the summed NLL per decision (Eq. 3):
+    # dividing lambda by the number of trips gives both the same weight of regulariser per datum.
     model = MaxEntIOC(
-        l2=float(config.l2),
+        l2=float(config.l2) / len(demos),
         optimizer="lbfgs",
         positive=True,
         max_iter=config.max_iter,
