@@ -225,14 +225,14 @@ class Nav2DResult(ExperimentResult):
                 "final NLL",
                 "final - min",
                 "levels off",
-                "final |w|",
+                "final norm of w",
                 "NLL of best alpha * w_final",
             ],
             rows,
         )
         gaps = s["gaps_at_direct_optimum"]
         gap_table = markdown_table(
-            ["surrogate", "value at w_direct", "|surrogate - l|"],
+            ["surrogate", "value at w_direct", "gap to l"],
             [
                 ["NLL l", gaps["nll"], 0.0],
                 ["perceptron h", gaps["perceptron"], gaps["nll"] - gaps["perceptron"]],
@@ -443,7 +443,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Nav2DResult:
             ),
         },
         {
-            "claim": "Eq. 9: h <= l <= l~ <= h + |xi| log|A|",
+            "claim": "Eq. 9: h <= l <= l~ <= h + T log n_actions",
             "ours": "h <= l~ <= l <= replacement at every iterate: "
             f"{summary['order_h_le_softbackup_le_nll_le_replacement']}; l <= l~ at every "
             f"iterate: {summary['paper_order_nll_le_softbackup']}",
