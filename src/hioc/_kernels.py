@@ -33,6 +33,21 @@ def _softmin_out(indptr, heads, costs, values, s):
 
 
 @njit(cache=True)
+def tree_accumulate(order, next_node, next_edge, edge_values, out):
+    """``out[s] = edge_values[next_edge[s]] + out[next_node[s]]`` for s in ``order`` (goal first: 0)."""
+    k = edge_values.shape[1]
+    goal = order[0]
+    for j in range(k):
+        out[goal, j] = 0.0
+    for i in range(1, order.size):
+        s = order[i]
+        e = next_edge[s]
+        t = next_node[s]
+        for j in range(k):
+            out[s, j] = edge_values[e, j] + out[t, j]
+
+
+@njit(cache=True)
 def soft_sweep_serial(indptr, heads, costs, order, goal, values):
     """One Gauss-Seidel soft Bellman sweep over ``order`` in place; returns max |change|."""
     delta = 0.0
@@ -257,25 +272,52 @@ def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads,
 
 
 @njit(cache=True)
-def linear_sweep(indptr, heads, coef, y, omega):
-    """One SOR sweep ``y(i) += omega * (sum_e a_e y(t) - y(i))`` for i = 1..R-1 in place.
+def sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative):
+    """One SOR sweep of ``x(i) = rhs(i) + sum_j coef_j x(cols_j)`` over the rows, in place.
 
-    Returns the largest relative change, which equals the change of ``V = J - log y`` to first order.
+    Rows are visited in increasing order, or decreasing when ``backwards``. Returns the largest change,
+    divided by the new value when ``relative`` (for ``y = exp(J - V)`` that is the change of V).
     """
+    n = indptr.size - 1
     delta = 0.0
-    for i in range(1, indptr.size - 1):
-        acc = 0.0
-        for e in range(indptr[i], indptr[i + 1]):
-            acc += coef[e] * y[heads[e]]
-        old = y[i]
+    for step in range(n):
+        i = n - 1 - step if backwards else step
+        acc = rhs[i]
+        for j in range(indptr[i], indptr[i + 1]):
+            acc += coef[j] * x[cols[j]]
+        old = x[i]
         new = old + omega * (acc - old)
-        if new <= 0.0:  # over-relaxation overshot: fall back to the plain Gauss-Seidel value
+        if new < 0.0:  # over-relaxation overshot below zero: take the plain Gauss-Seidel value
             new = acc
-        d = abs(new - old) / new
+        d = abs(new - old)
+        if relative and new > 0.0:
+            d /= new
         if d > delta:
             delta = d
-        y[i] = new
+        x[i] = new
     return delta
+
+
+@njit(cache=True)
+def transpose_csr(indptr, cols, n_cols, t_indptr, t_cols, t_perm):
+    """CSR of the transpose by a counting sort on the columns (``t_indptr`` must be zero on entry).
+
+    ``t_perm[k]`` is the position in the original arrays of the transpose's k-th entry, so the
+    transposed values of any ``values`` array are ``values[t_perm]``.
+    """
+    n = indptr.size - 1
+    for j in range(cols.size):
+        t_indptr[cols[j] + 1] += 1
+    for c in range(n_cols):
+        t_indptr[c + 1] += t_indptr[c]
+    fill = t_indptr[:-1].copy()
+    for i in range(n):
+        for j in range(indptr[i], indptr[i + 1]):
+            c = cols[j]
+            pos = fill[c]
+            t_cols[pos] = i
+            t_perm[pos] = j
+            fill[c] = pos + 1
 
 
 @njit(cache=True, parallel=True)
@@ -289,31 +331,6 @@ def ordered_policy(indptr, heads, coef, y, pi):
             acc += p
         for e in range(indptr[i], indptr[i + 1]):
             pi[e] /= acc
-
-
-@njit(cache=True)
-def push_sweep(indptr, heads, pi, occupancy, residual):
-    """One push sweep of the forward pass in decreasing J (farthest nodes first), in place.
-
-    Every node adds its unpushed mass to its occupancy and passes it on along its policy; mass that
-    moves closer to the goal is pushed again in the same sweep. The goal (0) absorbs. Returns the
-    mass still unpushed (not yet absorbed).
-    """
-    n = indptr.size - 1
-    for i in range(n - 1, 0, -1):
-        r = residual[i]
-        if r == 0.0:
-            continue
-        residual[i] = 0.0
-        occupancy[i] += r
-        for e in range(indptr[i], indptr[i + 1]):
-            residual[heads[e]] += r * pi[e]
-    occupancy[0] += residual[0]
-    residual[0] = 0.0
-    left = 0.0
-    for i in range(1, n):
-        left += residual[i]
-    return left
 
 
 @njit(cache=True, parallel=True)

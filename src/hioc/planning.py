@@ -25,8 +25,8 @@ quantities are computed in log space, shifted by the hard minimum, and warm-star
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numba
@@ -134,15 +134,11 @@ class CostToGo:
         in :attr:`order` (no search per node).
         """
         edge_values = np.asarray(edge_values, dtype=np.float64)
-        out = np.full((self.values.size, *edge_values.shape[1:]), np.nan)
-        out[self.goal] = 0.0
-        # Level by level from the goal: a node's sum is its first edge plus its successor's sum.
-        by_depth = self.order[np.argsort(self.depth[self.order], kind="stable")]
-        bounds = np.searchsorted(self.depth[by_depth], np.arange(1, self.depth.max() + 2))
-        for lo, hi in itertools.pairwise(bounds):
-            level = by_depth[lo:hi]
-            out[level] = edge_values[self.next_edge[level]] + out[self.next_node[level]]
-        return out
+        flat = edge_values.reshape(edge_values.shape[0], -1)
+        out = np.full((self.values.size, flat.shape[1]), np.nan)
+        # One pass in `order`, where every node comes after its successor.
+        K.tree_accumulate(self.order, self.next_node, self.next_edge, flat, out)
+        return out.reshape((self.values.size, *edge_values.shape[1:]))
 
 
 def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
@@ -174,29 +170,30 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     next_edge = np.full(graph.n_nodes, -1, dtype=np.int64)
     nodes = np.flatnonzero(has_next)
     next_edge[nodes] = graph.edge_ids(nodes, next_node[nodes])
+    depth = _tree_depth(next_node, reach)
     reachable = np.flatnonzero(reach)
-    order = reachable[np.argsort(values[reachable], kind="stable")]
-    # Put the goal first even if other nodes tie with it at J = 0 through zero-cost edges.
-    order = np.concatenate([[goal], order[order != goal]])
-    # Successors must precede their predecessors; with zero-cost ties a stable sort by J alone may
-    # not ensure it, so order by (J, depth in the tree).
-    depth = _tree_depth(next_node, order)
-    order = order[np.lexsort((depth[order], values[order]))]
+    # By (J, depth): a successor has J no larger and depth one less, so it always comes first, even
+    # across zero-cost ties; the goal (J = 0, depth 0) is first.
+    order = reachable[np.lexsort((depth[reachable], values[reachable]))]
     return CostToGo(values, next_node, next_edge, order.astype(np.int64), depth, goal)
 
 
-def _tree_depth(next_node: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """Number of edges from every reachable node to the goal along the tree."""
-    depth = np.full(next_node.size, -1, dtype=np.int64)
-    depth[order[0]] = 0
-    pending = order[1:]
-    # Resolve depths level by level (vectorised): a node's depth is its successor's plus one.
-    while pending.size:
-        succ_depth = depth[next_node[pending]]
-        ready = succ_depth >= 0
-        depth[pending[ready]] = succ_depth[ready] + 1
-        pending = pending[~ready]
-    return depth
+def _tree_depth(next_node: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Edges from every node to the goal along the tree (-1 where unreachable), by pointer jumping.
+
+    Every round doubles how far each node's ancestor pointer reaches, so ``O(N log depth)`` work
+    instead of ``O(N depth)`` for a level-by-level pass (road networks have trees 1,000 deep).
+    """
+    has_next = next_node >= 0
+    ancestor = np.where(has_next, next_node, np.arange(next_node.size))
+    dist = has_next.astype(np.int64)
+    while True:
+        jump = ancestor[ancestor]
+        if np.array_equal(jump, ancestor):
+            break
+        dist = dist + dist[ancestor]
+        ancestor = jump
+    return np.where(reach, dist, -1)
 
 
 # ---------------------------------------------------------------------------------------- soft values
@@ -334,6 +331,17 @@ class _Ordered:
     edges: np.ndarray
     coef: np.ndarray
     y: np.ndarray | None = None
+    omega: float | None = None
+
+    @cached_property
+    def transpose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """In-edges of the renumbered graph: ``(indptr (R+1,), tails (E_R,), perm (E_R,))``."""
+        n = self.order.size
+        t_indptr = np.zeros(n + 1, dtype=np.int64)
+        t_tails = np.empty(self.heads.size, dtype=np.int32)
+        t_perm = np.empty(self.heads.size, dtype=np.int64)
+        K.transpose_csr(self.indptr, self.heads, n, t_indptr, t_tails, t_perm)
+        return t_indptr, t_tails, t_perm
 
     @classmethod
     def build(cls, graph: Graph, costs: np.ndarray, hard: CostToGo) -> _Ordered:
@@ -358,24 +366,41 @@ _OVERFLOW = 1e250  # y = exp(J - V) beyond this hands over to the log-space iter
 
 
 def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int):
-    """Gauss-Seidel / SOR sweeps on the scaled linear system; returns (y or None, deltas, error).
-
-    The first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever Z is finite). From the
-    observed rate r the relaxation moves halfway to the classical optimum 2 / (1 + sqrt(1 - r)); if
-    the changes then grow, it drops back to omega = 1 for good.
-    """
+    """Solve the scaled system for ``y``; returns (y or None on overflow, deltas, error bound)."""
     y = np.ones(ordered.order.size)
+    rhs = np.zeros_like(y)
+    rhs[0] = 1.0  # the goal's row has no entries: y(goal) = 1
+    deltas, error, ordered.omega = _sor(
+        ordered.indptr, ordered.heads, ordered.coef, rhs, y, tol, max_sweeps,
+        backwards=False, relative=True, overflow=_OVERFLOW,
+    )  # fmt: skip
+    return (None if error is None else y), deltas, error
+
+
+def _sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, overflow=np.inf,
+         omega: float | None = None):  # fmt: skip
+    """Iterate SOR sweeps on ``x = rhs + C x`` in place until the estimated error is below ``tol``.
+
+    The first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever the spectral radius of C
+    is below one). From their contraction rate r the relaxation moves halfway to the classical optimum
+    2 / (1 + sqrt(1 - r)); if the changes then grow three sweeps running, it drops back to 1 for good.
+    A known good ``omega`` (the backward solve's, for the forward pass on the same graph) skips the
+    warm-up. The error bound is ``delta * r / (1 - r)``. Returns ``(deltas, error, omega)``, with
+    ``error = None`` when ``x`` passed ``overflow``; raises DivergenceError / ConvergenceError as
+    :func:`_check_progress`.
+    """
     deltas: list[float] = []
-    omega, relaxed = 1.0, False
+    relaxed = omega is not None
+    omega = 1.0 if omega is None else float(omega)
     for sweep in range(1, max_sweeps + 1):
-        delta = float(K.linear_sweep(ordered.indptr, ordered.heads, ordered.coef, y, omega))
+        delta = float(K.sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative))
         deltas.append(delta)
-        if not np.isfinite(delta) or y.max(initial=1.0) > _OVERFLOW:
+        if not np.isfinite(delta) or x.max(initial=0.0) > overflow:
             if _rate(deltas, 3) >= 1.0 and omega == 1.0:
                 _raise_divergence(sweep, deltas)
-            return None, deltas, np.inf
+            return deltas, None, omega
         if delta == 0.0:
-            return y, deltas, 0.0
+            return deltas, 0.0, omega
         if omega > 1.0 and len(deltas) >= 3 and deltas[-1] > deltas[-2] > deltas[-3]:
             omega = 1.0  # over-relaxation is unstable here
         if sweep == 5 and not relaxed:
@@ -386,8 +411,8 @@ def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int):
         if rate < 1.0:
             error = delta * rate / (1.0 - rate)
             if error <= tol and delta <= tol:
-                return y, deltas, float(error)
-        _check_progress(sweep, deltas, tol, max_sweeps, omega)
+                return deltas, float(error), omega
+        _check_progress(sweep, deltas, tol, max_sweeps)
     _raise_stalled(tol, max_sweeps, deltas)
 
 
@@ -398,9 +423,7 @@ def _rate(deltas: list[float], window: int) -> float:
     return (deltas[-1] / deltas[-1 - window]) ** (1.0 / window)
 
 
-def _check_progress(
-    sweep: int, deltas: list[float], tol: float, max_sweeps: int, omega: float
-) -> None:
+def _check_progress(sweep: int, deltas: list[float], tol: float, max_sweeps: int) -> None:
     """Raise DivergenceError when the sweeps show that Z is infinite, or too close to it to reach tol."""
     if sweep < 20:
         return
@@ -444,7 +467,7 @@ def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
             error = delta * rate / (1.0 - rate)
             if error <= tol and delta <= tol:
                 return deltas, float(error)
-        _check_progress(sweep, deltas, tol, max_sweeps, 1.0)
+        _check_progress(sweep, deltas, tol, max_sweeps)
     _raise_stalled(tol, max_sweeps, deltas)
 
 
@@ -620,18 +643,23 @@ def expected_edge_visits(
 
 
 def _visits_ordered(graph: Graph, ordered: _Ordered, p0: np.ndarray, tol: float, max_sweeps: int):
-    """Forward pass on the renumbered graph: push sweeps from the farthest nodes to the goal."""
+    """Forward pass on the renumbered graph: SOR sweeps on ``D = p0 + P^T D``, farthest node first.
+
+    The policy ``P`` is transposed once (in-edges of every node), so each sweep pulls mass from the
+    predecessors; in decreasing J order, mass that flows towards the goal moves on in the same sweep.
+    """
     pi = np.empty_like(ordered.coef)
     K.ordered_policy(ordered.indptr, ordered.heads, ordered.coef, ordered.y, pi)
-    residual = p0[ordered.order].copy()
-    mass = residual.sum()
-    occupancy = np.zeros_like(residual)
-    for _ in range(max_sweeps):
-        left = K.push_sweep(ordered.indptr, ordered.heads, pi, occupancy, residual)
-        if left <= tol * mass:
-            break
-    else:
-        _raise_visits_stalled(max_sweeps, left, mass)
+    t_indptr, t_tails, t_perm = ordered.transpose
+    t_pi = pi[t_perm]
+    rhs = p0[ordered.order]
+    mass = rhs.sum()
+    occupancy = rhs.copy()
+    try:
+        _sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
+             backwards=True, relative=False, omega=ordered.omega)  # fmt: skip
+    except (DivergenceError, ConvergenceError):
+        _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass)
     out = np.zeros(graph.n_edges)
     K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
     return out

@@ -1,0 +1,292 @@
+"""Speed of the inference engine on a paper-sized joint-space graph, against plain numpy.
+
+The graph is paper 002's (Algorithm 1): Gaussians around 21 straight-line waypoints in a 7-D joint
+space, M nodes, k nearest neighbours, symmetrised (M = 210,000 and k = 15 give about 4.3M directed
+edges), with node costs drawn uniformly from [cost_low, cost_high]. Every timing is the best of
+``repeats`` runs and is printed beside a straightforward numpy implementation measured in the same
+run, and the soft sweep beside the memory-bandwidth bound (bytes it must read / copy bandwidth
+measured in the same run).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from hioc import _kernels as K
+from hioc.errors import DivergenceError
+from hioc.experiments._base import ExperimentResult, markdown_table, to_jsonable
+from hioc.graph import Demonstration, Graph
+from hioc.maxent import maxent_objective
+from hioc.planning import _Ordered, cost_to_go, expected_edge_visits, soft_cost_to_go
+from hioc.roadmap import sample_roadmap
+
+# WAM-like joint limits (radians), used only to shape the sampled graph.
+_LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.8, -1.6, -2.2])
+_UPPER = np.array([2.6, 2.0, 2.8, 3.1, 1.3, 1.6, 2.2])
+
+
+@dataclass(frozen=True)
+class Config:
+    """Benchmark size and cost range."""
+
+    nodes: int = 210_000
+    k: int = 15
+    cost_low: float = 2.0
+    cost_high: float = 8.0
+    tol: float = 1e-8
+    repeats: int = 3
+    naive: bool = True
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> Config:
+        return cls(nodes=20_000, k=10, repeats=1)
+
+
+def best_of(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    """Best wall time of ``repeats`` calls and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def copy_bandwidth(repeats: int = 5, n_bytes: int = 1 << 28) -> float:
+    """Bytes per second moved by ``np.copyto`` (read + write) on arrays larger than the caches."""
+    a = np.ones(n_bytes // 8)
+    b = np.empty_like(a)
+    np.copyto(b, a)
+    seconds, _ = best_of(lambda: np.copyto(b, a), repeats)
+    return 2 * a.nbytes / seconds
+
+
+# ------------------------------------------------------------------ straightforward numpy versions
+def naive_soft_sweep(graph: Graph, costs: np.ndarray, goal: int, values: np.ndarray) -> np.ndarray:
+    """One synchronous (Jacobi) log-space soft Bellman sweep with numpy reductions."""
+    x = costs + values[graph.heads]
+    starts = graph.indptr[:-1]
+    nonempty = graph.out_degree > 0
+    m = np.full(graph.n_nodes, np.inf)
+    m[nonempty] = np.minimum.reduceat(x, starts[nonempty])
+    with np.errstate(invalid="ignore"):
+        terms = np.exp(m[graph.tails] - x)
+    terms[~np.isfinite(terms)] = 0.0
+    s = np.zeros(graph.n_nodes)
+    s[nonempty] = np.add.reduceat(terms, starts[nonempty])
+    with np.errstate(divide="ignore"):
+        new = m - np.log(s)
+    new[~np.isfinite(m)] = np.inf
+    new[goal] = 0.0
+    return new
+
+
+def naive_soft_values(graph, costs, goal, tol, max_sweeps=2000):
+    """Jacobi sweeps from the Dijkstra start until the largest change is below ``tol``."""
+    values = cost_to_go(graph, costs, goal).values
+    for sweep in range(1, max_sweeps + 1):
+        new = naive_soft_sweep(graph, costs, goal, values)
+        finite = np.isfinite(new)
+        delta = np.max(np.abs(new[finite] - values[finite]))
+        values = new
+        if delta < tol:
+            return values, sweep
+    raise DivergenceError("naive soft values did not converge")
+
+
+def naive_visits(graph, costs, goal, values, start, tol, max_sweeps=5000):
+    """Jacobi forward pass ``D = p0 + P^T D`` with ``np.bincount``."""
+    x = costs + values[graph.heads]
+    with np.errstate(invalid="ignore"):
+        pi = np.exp(values[graph.tails] - x)
+    pi[~np.isfinite(pi) | (graph.tails == goal)] = 0.0
+    p0 = np.zeros(graph.n_nodes)
+    p0[start] = 1.0
+    occ = p0.copy()
+    for sweep in range(1, max_sweeps + 1):
+        new = p0 + np.bincount(graph.heads, weights=occ[graph.tails] * pi, minlength=graph.n_nodes)
+        delta = np.max(np.abs(new - occ))
+        occ = new
+        if delta < tol:
+            return occ[graph.tails] * pi, sweep
+    raise DivergenceError("naive visits did not converge")
+
+
+def naive_gradient(graph, costs, weights, demo, tol):
+    values, _ = naive_soft_values(graph, costs, demo.goal, tol)
+    visits, _ = naive_visits(graph, costs, demo.goal, values, demo.start, 1e-10)
+    nll = demo.cost(costs) - values[demo.start]
+    return nll, demo.feature_counts() - graph.feature_counts(visits)
+
+
+# ---------------------------------------------------------------------------------------- the run
+@dataclass
+class Result(ExperimentResult):
+    config: Config
+    rows: list[dict[str, Any]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"benchmark": "planning", "config": asdict(self.config), "rows": self.rows}
+
+    def to_markdown(self) -> str:
+        table = [
+            [
+                r["name"],
+                r.get("seconds"),
+                r.get("naive_seconds", ""),
+                r.get("speedup", ""),
+                r.get("bound_seconds", ""),
+                r.get("note", ""),
+            ]
+            for r in self.rows
+            if "seconds" in r
+        ]
+        size = next(r for r in self.rows if r["name"] == "problem")
+        return "\n".join(
+            [
+                "# hioc bench planning",
+                "",
+                f"{size['nodes']} nodes, {size['edges']} directed edges, k = {size['k']}; "
+                f"peak RSS {size.get('peak_rss_mb', 0):.0f} MB; copy bandwidth "
+                f"{size['copy_gb_s']:.1f} GB/s.",
+                "",
+                markdown_table(
+                    ["step", "hioc s", "numpy s", "speed-up", "bandwidth bound s", "note"], table
+                ),
+            ]
+        )
+
+
+def _emit(rows: list[dict[str, Any]], row: dict[str, Any], progress: bool) -> None:
+    rows.append(row)
+    if progress:
+        print(json.dumps(row, default=to_jsonable), file=sys.stderr, flush=True)
+
+
+def _warm_up() -> None:
+    """Compile every kernel on a tiny graph so no timing includes numba's compilation."""
+    g = Graph.from_grid((6, 6), np.ones((6, 6, 1)) * 3.0, connectivity=8, scale_by_length=False)
+    c = g.edge_costs(np.ones(1))
+    tree = cost_to_go(g, c, 0)
+    K.soft_sweep_serial(g.indptr, g.heads, c, tree.order, 0, tree.values.copy())
+    maxent_objective(np.ones(1), [Demonstration(g, tree.path(35))])
+
+
+def run(config: Config, *, progress: bool = True) -> Result:
+    """Build the graph and time every engine step against its numpy counterpart."""
+    _warm_up()
+    rng = np.random.default_rng(config.seed)
+    rows: list[dict[str, Any]] = []
+    start_q = _LOWER + 0.2 * (_UPPER - _LOWER)
+    goal_q = _LOWER + 0.8 * (_UPPER - _LOWER)
+    t0 = time.perf_counter()
+    roadmap = sample_roadmap(
+        start_q, goal_q, _LOWER, _UPPER, n_nodes=config.nodes, k=config.k, rng=rng
+    )
+    build = time.perf_counter() - t0
+    node_costs = rng.uniform(config.cost_low, config.cost_high, roadmap.n_nodes)
+    features = np.column_stack([np.ones(roadmap.n_nodes), node_costs - config.cost_low])
+    graph = roadmap.graph.with_features(node_features=features)
+    weights = np.array([config.cost_low, 1.0])
+    costs = graph.edge_costs(weights)
+    start, goal = roadmap.start_node, roadmap.goal_node
+    bandwidth = copy_bandwidth()
+    _emit(rows, {
+        "name": "problem", "nodes": graph.n_nodes, "edges": graph.n_edges, "k": config.k,
+        "build_seconds": build, "copy_gb_s": bandwidth / 1e9,
+        "cost_range": [config.cost_low, config.cost_high],
+    }, progress)  # fmt: skip
+    reps = config.repeats
+
+    t_dij, tree = best_of(lambda: cost_to_go(graph, costs, goal), reps)
+    _emit(rows, {"name": "dijkstra", "seconds": t_dij, "note": "scipy.sparse.csgraph"}, progress)
+
+    t_build, ordered = best_of(lambda: _Ordered.build(graph, costs, tree), reps)
+    _emit(rows, {"name": "renumber by J + coefficients", "seconds": t_build,
+                 "note": "one exp per edge"}, progress)  # fmt: skip
+
+    # One sweep of each kind. Bytes an edge must read: head (4) + coefficient or cost (8) + the value
+    # it gathers (8); the values written per node are negligible.
+    bytes_read = ordered.heads.size * (4 + 8 + 8) + ordered.indptr.nbytes
+    bound = bytes_read / bandwidth
+    y = np.ones(ordered.order.size)
+    t_lin, _ = best_of(
+        lambda: K.linear_sweep(ordered.indptr, ordered.heads, ordered.coef, y, 1.0), reps
+    )
+    values = tree.values.copy()
+    t_log, _ = best_of(lambda: K.soft_sweep_serial(graph.indptr, graph.heads, costs, tree.order, goal, values), reps)  # fmt: skip
+    naive_sweep = None
+    if config.naive:
+        naive_sweep, _ = best_of(lambda: naive_soft_sweep(graph, costs, goal, tree.values), reps)
+    _emit(rows, {
+        "name": "one soft sweep (scaled linear form)", "seconds": t_lin, "bound_seconds": bound,
+        "ratio_to_bound": t_lin / bound, "naive_seconds": naive_sweep,
+        "speedup": None if naive_sweep is None else naive_sweep / t_lin,
+        "note": f"{t_lin / bound:.1f}x the bandwidth bound",
+    }, progress)  # fmt: skip
+    _emit(rows, {
+        "name": "one soft sweep (log space)", "seconds": t_log, "naive_seconds": naive_sweep,
+        "speedup": None if naive_sweep is None else naive_sweep / t_log,
+        "note": "exp + log per edge; the fallback for huge J - V",
+    }, progress)  # fmt: skip
+
+    t_soft, soft = best_of(lambda: soft_cost_to_go(graph, costs, goal, tol=config.tol), reps)
+    row = {
+        "name": f"soft values to {config.tol:g}", "seconds": t_soft, "sweeps": soft.sweeps,
+        "error_bound": soft.error_bound, "seconds_without_dijkstra": t_soft - t_dij,
+        "note": f"{soft.sweeps} sweeps, incl. Dijkstra",
+    }  # fmt: skip
+    if config.naive:
+        t_nsoft, (nvals, nsweeps) = best_of(
+            lambda: naive_soft_values(graph, costs, goal, config.tol), 1
+        )
+        finite = np.isfinite(nvals)
+        row.update(naive_seconds=t_nsoft, naive_sweeps=nsweeps, speedup=t_nsoft / t_soft,
+                   max_abs_difference=float(np.max(np.abs(nvals[finite] - soft.values[finite]))))  # fmt: skip
+    _emit(rows, row, progress)
+
+    t_vis, visits = best_of(
+        lambda: expected_edge_visits(graph, costs, start, goal, values=soft), reps
+    )
+    row = {"name": "expected visits", "seconds": t_vis, "expected_path_length": float(visits.sum())}
+    if config.naive:
+        t_nvis, (nvis, nsw) = best_of(
+            lambda: naive_visits(graph, costs, goal, soft.values, start, 1e-10), 1
+        )
+        row.update(naive_seconds=t_nvis, naive_sweeps=nsw, speedup=t_nvis / t_vis,
+                   max_abs_difference=float(np.max(np.abs(nvis - visits))))  # fmt: skip
+    _emit(rows, row, progress)
+
+    demo = Demonstration(graph, tree.path(start))
+    t_grad, (nll, grad) = best_of(lambda: maxent_objective(weights, [demo], tol=config.tol), reps)
+    row = {"name": "one MaxEnt gradient", "seconds": t_grad, "nll": nll,
+           "note": "Dijkstra + soft values + visits + feature counts"}  # fmt: skip
+    if config.naive:
+        t_ngrad, (nnll, ngrad) = best_of(
+            lambda: naive_gradient(graph, costs, weights, demo, config.tol), 1
+        )
+        row.update(naive_seconds=t_ngrad, speedup=t_ngrad / t_grad,
+                   max_abs_gradient_difference=float(np.max(np.abs(ngrad - grad))))  # fmt: skip
+    _emit(rows, row, progress)
+
+    # Divergence is detected, not returned as a wrong number: node costs in [0.5, 2] as in DESIGN.md.
+    cheap = graph.edge_costs(np.array([0.5, 1.5 / (config.cost_high - config.cost_low)]))
+    t0 = time.perf_counter()
+    try:
+        soft_cost_to_go(graph, cheap, goal, tol=config.tol)
+        detected = False
+    except DivergenceError:
+        detected = True
+    _emit(rows, {"name": "divergence detected (node costs 0.5-2)", "seconds": time.perf_counter() - t0,
+                 "detected": detected}, progress)  # fmt: skip
+    rows[0]["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return Result(config, rows)
