@@ -275,7 +275,8 @@ def run(config: Config, *, progress: bool = True) -> Result:
             lambda: naive_gradient(graph, costs, weights, demo, config.tol), 1
         )
         row.update(naive_seconds=t_ngrad, speedup=t_ngrad / t_grad,
-                   max_abs_gradient_difference=float(np.max(np.abs(ngrad - grad))))  # fmt: skip
+                   max_abs_gradient_difference=float(np.max(np.abs(ngrad - grad))),
+                   nll_difference=float(abs(nnll - nll)))  # fmt: skip
     _emit(rows, row, progress)
 
     # Divergence is detected, not returned as a wrong number: node costs in [0.5, 2] as in DESIGN.md.
