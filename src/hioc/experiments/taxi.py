@@ -682,8 +682,11 @@ def _figure_data(net, train, test, test_steps, cand_probs) -> dict[str, Any]:
         lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
         if hi - lo < 3 or a is None:
             continue
-        if net.length_m[heads[test_steps.cand_edge[lo:hi]]].min() < 25.0:
+        cands = heads[test_steps.cand_edge[lo:hi]]
+        if net.length_m[cands].min() < 25.0:
             continue  # too short to see on the zoomed map
+        if cands[test_steps.chosen[i]] == net.reverse[test_steps.state[i]]:
+            continue  # show an ordinary turn, not a U-turn
         tv = 0.5 * np.abs(a[lo:hi] - b[lo:hi]).sum()
         if tv > best_tv:
             best, best_tv = i, tv
@@ -746,7 +749,7 @@ def _plot(fd: dict[str, Any], path: Path) -> None:
 
     ax = axes[1]
     draw_base(ax)
-    draw_path(ax, fd["prefix"][-3:], "black", 3, label="arriving", zorder=4)
+    draw_path(ax, fd["prefix"][-3:], "black", 1.5, label="arriving", ls="--", zorder=4)
     for j, s in enumerate(fd["candidates"]):
         pl = net.segment_polyline(int(s))
         ax.plot(pl[:, 0], pl[:, 1], color=cand_colors[j], lw=4)
