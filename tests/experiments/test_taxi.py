@@ -133,3 +133,21 @@ def test_quick_run_orders_the_models_sensibly(quick):
     assert all(b > a for a, b in itertools.pairwise(counts))
     sig = result.significance["Full"]
     assert 0.0 <= sig["mcnemar_p"] <= 1.0 and 0.0 <= sig["ttest_p"] <= 1.0
+
+
+def test_any_osm_extract_works():
+    # pyrosm's other bundled extract (a different part of Helsinki), read through --osm.
+    path = pyrosm.get_data("test_pbf")
+    config = taxi.Config(
+        osm=path,
+        n_trips=80,
+        n_destinations=5,
+        oracle_samples=10,
+        max_iter=5,
+        maxent=False,
+        table1_city=0,
+    )
+    result = taxi.run(config, progress=False)
+    assert result.network["name"] == "test.osm.pbf"
+    assert result.data["test_trips"] == 16 and result.data["test_decisions"] > 0
+    assert {s.model for s in result.scores} >= {"Random guess", "IOHC (Full)", "Oracle"}
