@@ -313,3 +313,30 @@ def test_sampler_and_paths_reject_bad_input():
     soft = soft_cost_to_go(g, [1.0, 1.0], 2)
     with pytest.raises(hioc.InvalidParameterError, match="same goal and horizon"):
         expected_edge_visits(g, [1.0, 1.0], 0, 2, horizon=3, values=soft)
+
+
+def test_warm_start_reaches_the_same_fixed_point(rng):
+    graph = hioc.Graph.from_grid((15, 15), rng.uniform(3, 5, (15, 15, 2)), connectivity=8)
+    goal = 7
+    first = soft_cost_to_go(graph, graph.edge_costs([1.0, 0.5]), goal, tol=1e-12)
+    for w in ([1.1, 0.4], [0.9, 0.7], [3.0, 3.0], [1.0, 0.5]):
+        costs = graph.edge_costs(w)
+        cold = soft_cost_to_go(graph, costs, goal, tol=1e-12)
+        warm = soft_cost_to_go(graph, costs, goal, tol=1e-12, warm_start=first)
+        assert warm.hard is None  # no Dijkstra was run
+        np.testing.assert_allclose(warm.values, cold.values, atol=1e-9)
+        np.testing.assert_allclose(
+            expected_edge_visits(graph, costs, 224, goal, values=warm),
+            expected_edge_visits(graph, costs, 224, goal, values=cold),
+            atol=1e-8,
+        )
+    # Costs far larger than the warm start's: the solver notices y underflows and starts cold.
+    big = graph.edge_costs([400.0, 400.0])
+    np.testing.assert_allclose(
+        soft_cost_to_go(graph, big, goal, warm_start=first).values,
+        soft_cost_to_go(graph, big, goal).values,
+        atol=1e-7,
+    )
+    # Divergent costs are detected from a warm start too.
+    with pytest.raises(hioc.DivergenceError):
+        soft_cost_to_go(graph, graph.edge_costs([0.1, 0.1]), goal, warm_start=first)

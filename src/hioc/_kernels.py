@@ -271,6 +271,15 @@ def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads,
                 pos += 1
 
 
+@njit(cache=True, parallel=True)
+def ordered_coef(indptr, heads, edges, costs, phi, coef):
+    """Coefficients ``a_e = exp(phi(i) - c_e - phi(t))`` of a renumbered graph for new costs."""
+    for i in prange(1, indptr.size - 1):
+        pi_ = phi[i]
+        for j in range(indptr[i], indptr[i + 1]):
+            coef[j] = np.exp(pi_ - costs[edges[j]] - phi[heads[j]])
+
+
 @njit(cache=True)
 def sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative):
     """One SOR sweep of ``x(i) = rhs(i) + sum_j coef_j x(cols_j)`` over the rows, in place.

@@ -80,7 +80,9 @@ def maxent_objective(
     )
 
 
-def _objective(w, groups, n_demos, l2, horizon, tol):
+def _objective(w, groups, n_demos, l2, horizon, tol, warm=None):
+    """The objective over grouped demonstrations; ``warm`` (a dict) keeps each group's last soft
+    values to warm-start the next evaluation (:func:`hioc.soft_cost_to_go`'s ``warm_start``)."""
     nll = 0.0
     grad = np.zeros_like(w)
     cost_cache: dict[int, np.ndarray] = {}
@@ -90,10 +92,16 @@ def _objective(w, groups, n_demos, l2, horizon, tol):
             costs = cost_cache[id(graph)] = graph.edge_costs(w)
         if costs.size and costs.min() < 0:
             return np.inf, np.full_like(w, np.nan)
+        key = (id(graph), goal)
         try:
-            soft = soft_cost_to_go(graph, costs, goal, horizon, tol=tol)
+            soft = soft_cost_to_go(
+                graph, costs, goal, horizon, tol=tol,
+                warm_start=None if warm is None else warm.get(key),
+            )  # fmt: skip
         except DivergenceError:
             return np.inf, np.full_like(w, np.nan)
+        if warm is not None and horizon is None:
+            warm[key] = soft
         visits = expected_edge_visits(graph, costs, starts, goal, horizon, values=soft, tol=tol)
         # sum over the group's demos of C(path) - V(start)
         nll += float(demo_features @ w - starts @ np.where(starts > 0, soft.values, 0.0))
@@ -239,9 +247,10 @@ class MaxEntIOC:
             )
         groups = _group(demos)
         n = len(demos)
+        warm: dict[tuple[int, int], Any] = {}
 
         def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
-            return _objective(w, groups, n, self.l2, self.horizon, 1e-10)
+            return _objective(w, groups, n, self.l2, self.horizon, 1e-10, warm)
 
         if self.init is None:
             # Ones may lie where the partition function diverges (cheap edges, many loops): double

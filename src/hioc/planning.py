@@ -26,7 +26,6 @@ quantities are computed in log space, shifted by the hard minimum, and warm-star
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import Any
 
 import numba
@@ -218,8 +217,8 @@ class SoftCostToGo:
     error_bound : float
         Estimated max distance to the fixed point: ``residual * r / (1 - r)`` with ``r`` the observed
         contraction rate of the last sweeps; below the requested ``tol`` on return.
-    hard : CostToGo
-        The Dijkstra solution used as the warm start.
+    hard : CostToGo or None
+        The Dijkstra solution used as the start; None when warm-started from earlier soft values.
     """
 
     values: np.ndarray
@@ -229,7 +228,7 @@ class SoftCostToGo:
     sweeps: int
     residual: float
     error_bound: float
-    hard: CostToGo
+    hard: CostToGo | None
     _ordered: _Ordered | None = field(default=None, repr=False)
 
     def at(self, remaining: int) -> np.ndarray:
@@ -259,6 +258,7 @@ def soft_cost_to_go(
     tol: float = 1e-8,
     max_sweeps: int = 10_000,
     parallel: bool = True,
+    warm_start: SoftCostToGo | None = None,
 ) -> SoftCostToGo:
     """Soft cost-to-go ``V(s) = -log sum_{paths s -> goal} exp(-C(path))``.
 
@@ -289,7 +289,12 @@ def soft_cost_to_go(
     max_sweeps : int
         Sweep budget (infinite horizon); :class:`hioc.ConvergenceError` past it.
     parallel : bool
-        Use all numba threads.
+        Use all numba threads (log-space sweeps and the finite horizon).
+    warm_start : SoftCostToGo, optional
+        Soft values of the same graph and goal under other costs (infinite horizon), for example the
+        previous step of a fit. They replace the Dijkstra start: the renumbered graph is reused and
+        earlier values serve as the potential, so no shortest-path search is needed and fewer sweeps
+        are. The result is the same fixed point; ``hard`` is then None.
 
     Returns
     -------
@@ -298,18 +303,22 @@ def soft_cost_to_go(
     c = check_costs(graph, costs)
     goal = check_node(graph, goal, "goal")
     horizon = _check_horizon(horizon)
+    if not (isinstance(tol, (float, int)) and tol > 0):
+        raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
+    if horizon is None and _usable_warm_start(warm_start, graph, goal):
+        prior = warm_start._ordered
+        ordered = prior.reweighted(c, warm_start.values[prior.order])
+        y, deltas, error = _solve_linear(ordered, tol, max_sweeps)
+        # y = exp(phi - V) must stay well inside float range both ways; else start cold.
+        if y is not None and y.min() > 1e-200:
+            return _linear_result(graph, goal, ordered, y, deltas, error, None)
     hard = cost_to_go(graph, c, goal)
     if horizon is not None:
         return _soft_finite(graph, c, goal, horizon, hard)
-    if not (isinstance(tol, (float, int)) and tol > 0):
-        raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
     ordered = _Ordered.build(graph, c, hard)
     y, deltas, error = _solve_linear(ordered, tol, max_sweeps)
-    values = np.full(graph.n_nodes, np.inf)
     if y is not None:
-        values[ordered.order] = hard.values[ordered.order] - np.log(y)
-        ordered.y = y
-        return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered)
+        return _linear_result(graph, goal, ordered, y, deltas, error, hard)
     # The scaled partition function left float range (J - V > ~575: astronomically many near-optimal
     # paths): iterate in log space from the Dijkstra start instead.
     values = hard.values.copy()
@@ -317,39 +326,75 @@ def soft_cost_to_go(
     return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard)
 
 
+def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bool:
+    if warm is None:
+        return False
+    if not isinstance(warm, SoftCostToGo):
+        raise InvalidParameterError(
+            f"warm_start must be a SoftCostToGo; got {type(warm).__name__}."
+        )
+    ordered = warm._ordered
+    return (
+        warm.goal == goal
+        and warm.horizon is None
+        and ordered is not None
+        and ordered.y is not None
+        and warm.values.size == graph.n_nodes
+        and ordered.edges.size <= graph.n_edges
+    )
+
+
+def _linear_result(graph, goal, ordered, y, deltas, error, hard) -> SoftCostToGo:
+    values = np.full(graph.n_nodes, np.inf)
+    values[ordered.order] = ordered.phi - np.log(y)
+    ordered.y = y
+    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered)
+
+
 @dataclass(eq=False)
 class _Ordered:
-    """The graph renumbered by increasing J, restricted to the R nodes that reach the goal.
+    """The graph renumbered by a potential, restricted to the R nodes that reach the goal.
 
-    ``indptr`` (R+1,), ``heads`` (E_R,) as ranks, ``edges`` (E_R,) the original edge ids, ``coef``
-    (E_R,) the scaled weights ``a_e = exp(J(s) - c_e - J(t))``; ``y`` (R,) the solution once solved.
+    ``order`` (R,) the original ids by increasing potential (the goal first), ``indptr`` (R+1,),
+    ``heads`` (E_R,) as ranks, ``edges`` (E_R,) the original edge ids, ``phi`` (R,) the potential
+    (J for a cold start, earlier soft values for a warm one), ``coef`` (E_R,) the scaled weights
+    ``a_e = exp(phi(s) - c_e - phi(t))``; ``y`` (R,) = ``exp(phi - V)`` once solved.
     """
 
     order: np.ndarray
     indptr: np.ndarray
     heads: np.ndarray
     edges: np.ndarray
+    phi: np.ndarray
     coef: np.ndarray
     y: np.ndarray | None = None
     omega: float | None = None
+    _transpose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
-    @cached_property
+    @property
     def transpose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """In-edges of the renumbered graph: ``(indptr (R+1,), tails (E_R,), perm (E_R,))``."""
-        n = self.order.size
-        t_indptr = np.zeros(n + 1, dtype=np.int64)
-        t_tails = np.empty(self.heads.size, dtype=np.int32)
-        t_perm = np.empty(self.heads.size, dtype=np.int64)
-        K.transpose_csr(self.indptr, self.heads, n, t_indptr, t_tails, t_perm)
-        return t_indptr, t_tails, t_perm
+        if self._transpose is None:
+            n = self.order.size
+            t_indptr = np.zeros(n + 1, dtype=np.int64)
+            t_tails = np.empty(self.heads.size, dtype=np.int32)
+            t_perm = np.empty(self.heads.size, dtype=np.int64)
+            K.transpose_csr(self.indptr, self.heads, n, t_indptr, t_tails, t_perm)
+            self._transpose = (t_indptr, t_tails, t_perm)
+        return self._transpose
 
     @classmethod
     def build(cls, graph: Graph, costs: np.ndarray, hard: CostToGo) -> _Ordered:
+        """Renumber by J (Dijkstra's order) and compute the coefficients."""
         order = hard.order
         rank = np.full(graph.n_nodes, -1, dtype=np.int32)
         rank[order] = np.arange(order.size, dtype=np.int32)
-        counts = np.empty(order.size, dtype=np.int64)
-        K.ordered_row_counts(graph.indptr, graph.heads, order, rank, counts)
+        if order.size == graph.n_nodes:  # everything reaches the goal: keep every edge
+            counts = graph.out_degree[order].copy()
+            counts[0] = 0  # the goal is absorbing
+        else:
+            counts = np.empty(order.size, dtype=np.int64)
+            K.ordered_row_counts(graph.indptr, graph.heads, order, rank, counts)
         indptr = np.zeros(order.size + 1, dtype=np.int64)
         np.cumsum(counts, out=indptr[1:])
         n_e = int(indptr[-1])
@@ -359,7 +404,16 @@ class _Ordered:
         K.ordered_fill(
             graph.indptr, graph.heads, costs, order, rank, hard.values, indptr, heads, edges, coef
         )
-        return cls(order, indptr, heads, edges, coef)
+        return cls(order, indptr, heads, edges, hard.values[order], coef)
+
+    def reweighted(self, costs: np.ndarray, phi: np.ndarray) -> _Ordered:
+        """The same renumbered structure with new costs and potential ``phi`` (R,), in rank order."""
+        coef = np.empty_like(self.coef)
+        K.ordered_coef(self.indptr, self.heads, self.edges, costs, phi, coef)
+        return _Ordered(
+            self.order, self.indptr, self.heads, self.edges, phi, coef,
+            omega=self.omega, _transpose=self._transpose,
+        )  # fmt: skip
 
 
 _OVERFLOW = 1e250  # y = exp(J - V) beyond this hands over to the log-space iteration
