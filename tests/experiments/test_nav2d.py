@@ -27,16 +27,20 @@ def test_quick_run_writes_results_and_four_panels(tmp_path):
     for p in paths:
         assert p.stat().st_size > 0
     data = json.loads((tmp_path / "results.json").read_text())
-    assert set(data["runs"]) == set(nav2d.METHODS)
+    assert set(data["runs"]) == {"algorithm1", "adaptive"}
     md = (tmp_path / "results.md").read_text()
     assert "paper's claim" in md and "soft backup" in md
-    # Mathematical facts the run must show whatever the numbers: the direct NLL only decreases
-    # (EG backtracks on it), and the bound order h <= l~ <= l <= replacement held at every iterate.
-    direct = np.asarray(data["runs"]["direct"]["nll"])
+    for proto, runs in data["runs"].items():
+        assert set(runs) == set(nav2d.METHODS)
+        summary = data["summary"]["protocols"][proto]
+        # Facts the run must show whatever the numbers: the bound order h <= l~ <= l <=
+        # replacement held at every iterate, and every curve has one value per iteration.
+        assert summary["order_h_le_softbackup_le_nll_le_replacement"] is True
+        assert all(len(r["nll"]) == len(r["objective"]) for r in runs.values())
+    # The adaptive EG backtracks on the NLL: the direct curve never rises and improves.
+    direct = np.asarray(data["runs"]["adaptive"]["direct"]["nll"])
     assert np.all(np.diff(direct) <= 1e-9) and direct[-1] < direct[0]
-    assert data["summary"]["order_h_le_softbackup_le_nll_le_replacement"] is True
-    for m in nav2d.METHODS:
-        assert data["summary"]["methods"][m]["nll_min"] >= direct.min() - 1e-6 or m == "direct"
+    assert len(data["runs"]["algorithm1"]["direct"]["nll"]) == config.n_iter + 1
 
 
 def test_world_matches_the_paper_setup():

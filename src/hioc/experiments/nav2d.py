@@ -3,7 +3,8 @@
 A grid world with an obstacle in the middle, 10 demonstrations from one start to one goal that take
 several distinct routes (around either side of the obstacle, with different waypoints), cost
 features = 14 randomly placed radial basis functions plus a constant, no regularisation. We optimise
-by exponentiated gradient (Algorithm 1), from the same start ``w_c = 1``:
+by exponentiated gradient from the same start ``w_c = 1``, twice: Algorithm 1 as printed (a fixed
+step; the figures) and hioc's adaptive exponentiated gradient (backtracking, growing step):
 
 * the NLL of Eq. 3 directly ("direct");
 * the perceptron objective (Eq. 6);
@@ -22,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from hioc._progress import progress as progress_iter
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import (
     DecisionSet,
@@ -43,8 +45,12 @@ _OBJECTIVES = {
     "replacement": expert_augmentation_loss,
     "soft_backup": soft_backup_loss,
 }
+_PROTOCOLS = {
+    "algorithm1": "Algorithm 1 as printed: fixed-step exponentiated gradient (the figures)",
+    "adaptive": "hioc.optim.exponentiated_gradient: backtracking, growing step",
+}
 _LABELS = {
-    "direct": "direct NLL (Algorithm 1)",
+    "direct": "direct NLL (Eq. 3)",
     "perceptron": "perceptron (Eq. 6)",
     "replacement": "replacement / expert augmentation (Sec. 4.2)",
     "soft_backup": "soft backup (Algorithm 2)",
@@ -60,7 +66,8 @@ class Config:
     n_rbf: int = 14
     rbf_width: float = 0.12
     n_examples: int = 10
-    n_iter: int = 200
+    n_iter: int = 300
+    fixed_step: float = 2e-4
     step: float = 0.05
     levels_off_tol: float = 0.01
 
@@ -187,19 +194,22 @@ class Nav2DResult(ExperimentResult):
                 "n_decisions": int(sum(p.size - 1 for p in self.world.examples)),
             },
             "runs": {
-                m: {
-                    "nll": r["nll"],
-                    "objective": r["objective"],
-                    "weights": r["weights"],
-                    "message": r["message"],
+                proto: {
+                    m: {
+                        "nll": r["nll"],
+                        "objective": r["objective"],
+                        "weights": r["weights"],
+                        "message": r["message"],
+                    }
+                    for m, r in runs.items()
                 }
-                for m, r in self.runs.items()
+                for proto, runs in self.runs.items()
             },
             "summary": self.summary,
         }
 
-    def to_markdown(self) -> str:
-        s = self.summary
+    def _protocol_markdown(self, proto: str) -> list[str]:
+        s = self.summary["protocols"][proto]
         rows = []
         for m in METHODS:
             q = s["methods"][m]
@@ -244,24 +254,37 @@ class Nav2DResult(ExperimentResult):
             ["paper's claim (Sec. 4.3, 5.1)", "ours", "holds?"],
             [[c["claim"], c["ours"], c["holds"]] for c in s["claims"]],
         )
+        return [
+            f"## {_PROTOCOLS[proto]}",
+            table,
+            "Tightness at this protocol's direct optimum (order found: h <= l~ <= l <= "
+            "replacement):",
+            gap_table,
+            claims,
+        ]
+
+    def to_markdown(self) -> str:
         n_dec = sum(p.size - 1 for p in self.world.examples)
-        return "\n\n".join(
-            [
-                "# nav2d: paper 000 Sec. 5.1 / Fig. 2 (Gibbs IOC vs convex approximations)",
-                f"{self.config.size}x{self.config.size} 8-connected grid with a central obstacle, "
-                f"{len(self.world.examples)} demonstrations ({n_dec} decisions) from one start to "
-                f"one goal along several routes, {self.config.n_rbf} random RBF features + a "
-                f"constant, no regularisation; exponentiated gradient (Algorithm 1) from w = 1 for "
-                f"{self.config.n_iter} iterations on each objective; the NLL column is the true "
-                "Eq. 3 NLL (summed over decisions) of each objective's iterates. Seed "
-                f"{self.config.seed}.",
-                table,
-                "Tightness at the direct optimum (order found: h <= l~ <= l <= replacement):",
-                gap_table,
-                claims,
-                "The paper gives Fig. 2 as a plot only (no numbers); the claims are qualitative.",
-            ]
+        c = self.config
+        parts = [
+            "# nav2d: paper 000 Sec. 5.1 / Fig. 2 (Gibbs IOC vs convex approximations)",
+            f"{c.size}x{c.size} 8-connected grid with a central obstacle, "
+            f"{len(self.world.examples)} demonstrations ({n_dec} decisions) from one start to one "
+            f"goal along several routes, {c.n_rbf} random RBF features + a constant, no "
+            f"regularisation, from w = 1, {c.n_iter} iterations on each objective. The NLL columns "
+            "are the true Eq. 3 NLL (summed over decisions) of each objective's iterates; the "
+            f"uniform policy has NLL {self.summary['uniform_policy_nll']:.4g}. Seed {c.seed}. "
+            "Two protocols: Algorithm 1 as printed (fixed step, the figures) and hioc's adaptive "
+            "exponentiated gradient (backtracking, step grown by 1.2 after each accepted step).",
+        ]
+        for proto in self.runs:
+            parts += self._protocol_markdown(proto)
+        parts.append(
+            "The paper gives Fig. 2 as a plot only (no numbers); its claims are qualitative. "
+            "'Levels off' means final - min <= "
+            f"{100 * c.levels_off_tol:g}% of min."
         )
+        return "\n\n".join(parts)
 
     def figures(self, out_dir: Path) -> list[Path]:
         import matplotlib
@@ -299,27 +322,39 @@ class Nav2DResult(ExperimentResult):
             "fig2_examples.png": "examples",
             "fig2_cost_direct.png": "direct",
             "fig2_cost_soft_backup.png": "soft_backup",
-            "fig2_nll.png": "nll",
+            "fig2_nll.png": "algorithm1",
+            "nll_adaptive_eg.png": "adaptive",
         }
+        primary = self.runs["algorithm1"]
         for name, what in panels.items():
-            fig, ax = plt.subplots(figsize=(4.5, 4.2) if what != "nll" else (5.5, 4.2))
+            fig, ax = plt.subplots(
+                figsize=(4.5, 4.2) if what in ("examples", "direct", "soft_backup") else (5.5, 4.2)
+            )
             if what == "examples":
                 ax.imshow(np.where(blocked, 0.0, 1.0), cmap="gray", vmin=0, vmax=1)
                 draw_examples(ax)
                 ax.legend(loc="lower right", fontsize=8)
                 grid_axes(ax, "training examples")
             elif what in ("direct", "soft_backup"):
-                im = ax.imshow(cost_map(self.runs[what]["weights"]), cmap="viridis")
+                im = ax.imshow(cost_map(primary[what]["weights"]), cmap="viridis")
                 fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="cost per cell")
                 draw_examples(ax)
                 title = "cost learned: direct NLL" if what == "direct" else "cost: soft backup"
                 grid_axes(ax, title)
             else:
+                runs = self.runs[what]
                 for m in METHODS:
-                    ax.plot(self.runs[m]["nll"], label=_LABELS[m], lw=1.8)
+                    ax.plot(runs[m]["nll"], label=_LABELS[m], lw=1.8)
+                ax.axhline(
+                    self.summary["uniform_policy_nll"],
+                    color="gray",
+                    ls=":",
+                    lw=1,
+                    label="uniform policy",
+                )
                 ax.set_xlabel("iteration")
                 ax.set_ylabel("negative log-likelihood (Eq. 3)")
-                ax.set_title("NLL of each objective's iterates", fontsize=10)
+                ax.set_title(f"NLL of each objective's iterates: {what}", fontsize=10)
                 ax.legend(fontsize=7)
                 ax.grid(alpha=0.3)
             fig.tight_layout()
@@ -331,11 +366,44 @@ class Nav2DResult(ExperimentResult):
 
 
 def run(config: Config | None = None, *, progress: bool = True) -> Nav2DResult:
-    """Run the Sec. 5.1 experiment and check the paper's claims."""
+    """Run the Sec. 5.1 experiment under both protocols and check the paper's claims."""
     config = Config() if config is None else config
     world = build_world(config)
     data = DecisionSet([Demonstration(world.graph, p) for p in world.examples])
-    runs = {m: _optimise_and_track(data, m, config, progress) for m in METHODS}
+    runs = {
+        "algorithm1": {m: _algorithm1(data, m, config, progress) for m in METHODS},
+        "adaptive": {m: _optimise_and_track(data, m, config, progress) for m in METHODS},
+    }
+    summary = {
+        "uniform_policy_nll": float(data.log_n_actions.sum()),
+        "protocols": {p: _summarise(data, r, config) for p, r in runs.items()},
+    }
+    return Nav2DResult(config, world, runs, summary)
+
+
+def _algorithm1(data: DecisionSet, method: str, config: Config, progress: bool) -> dict[str, Any]:
+    """Algorithm 1 as printed: ``w <- w * exp(-alpha g)`` with a fixed step, from ``w = 1``."""
+    objective = _OBJECTIVES[method]
+    w = np.ones(data.n_weights)
+    iterates, values = [], []
+    for _ in progress_iter(range(config.n_iter + 1), desc=f"nav2d {method}", enabled=progress):
+        loss, grad = objective(data, w)
+        iterates.append(w.copy())
+        values.append(loss)
+        w = w * np.exp(-np.clip(config.fixed_step * grad, -50, 50))
+    return {
+        "objective": values,
+        "nll": [gibbs_nll(data, v)[0] for v in iterates],
+        "weights": iterates[-1],
+        "message": f"{config.n_iter} fixed steps of size {config.fixed_step}",
+        "iterates": iterates,
+    }
+
+
+def _summarise(
+    data: DecisionSet, runs: dict[str, dict[str, Any]], config: Config
+) -> dict[str, Any]:
+    """Per-method curve statistics, tightness, bound order and the paper-claim checks."""
     summary: dict[str, Any] = {"methods": {}}
     for m, r in runs.items():
         nll = np.asarray(r["nll"])
@@ -429,6 +497,11 @@ def run(config: Config | None = None, *, progress: bool = True) -> Nav2DResult:
             "holds": "yes" if q["soft_backup"]["levels_off"] else "no",
         },
         {
+            "claim": "(our addition) soft backup's NLL drifts the least of the approximations",
+            "ours": "final - min: " + ", ".join(f"{m} {q[m]['drift']:.4g}" for m in approx),
+            "holds": "yes" if min(approx, key=lambda m: q[m]["drift"]) == "soft_backup" else "no",
+        },
+        {
             "claim": "perceptron and replacement NLLs drift up from their minimum",
             "ours": ", ".join(
                 f"{m}: final - min = {q[m]['drift']:.4g} ({100 * q[m]['relative_drift']:.2g}%)"
@@ -450,4 +523,4 @@ def run(config: Config | None = None, *, progress: bool = True) -> Nav2DResult:
             "holds": "yes" if summary["paper_order_nll_le_softbackup"] else "no (l~ <= l)",
         },
     ]
-    return Nav2DResult(config, world, runs, summary)
+    return summary
