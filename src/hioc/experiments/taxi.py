@@ -44,6 +44,7 @@ from hioc.gibbs import DecisionSet, GibbsIOC, decisions_from_path, gibbs_policy
 from hioc.graph import Graph
 from hioc.value_features import ValueFeatures
 from hioc.worlds.roads import (
+    BASIC_FEATURES,
     DEFAULT_DRIVERS,
     RoadNetwork,
     TripSteps,
@@ -176,6 +177,7 @@ class Result(ExperimentResult):
     data: dict[str, Any]
     table1: list[dict[str, Any]]
     scores: list[ModelScore]
+    weights: dict[str, Any]
     significance: dict[str, Any]
     error_reduction: dict[str, float]
     seconds: float
@@ -208,6 +210,7 @@ class Result(ExperimentResult):
             "rows": rows,
             "significance": self.significance,
             "error_reduction": self.error_reduction,
+            "iohc_weights": self.weights,
             "seconds": self.seconds,
         }
 
@@ -278,6 +281,9 @@ class Result(ExperimentResult):
                     f"closes {100 * test['gap_closed']:.0f}% of the gap from Gibbs to the Oracle."
                 )
             )
+        for feats, w in self.weights.items():
+            vw = ", ".join(f"{k} {v:+.3g}" for k, v in w["value_weights"].items())
+            lines.append(f"* IOHC ({feats}) value weights: {vw}.")
         lines += ["", "## Table 1: states of an MDP whose state is the last K segments", ""]
         headers = ["K", "Paper (Pittsburgh)"] + [t["name"] for t in self.table1]
         t1 = []
@@ -530,7 +536,22 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         for name, w in ((f"Gibbs ({feats})", w_gibbs), (f"IOHC ({feats})", model.weights_)):
             probs = gibbs_policy(test_data, w)
             record(name, np.concatenate(probs), fit_s)
-        fitted[feats] = model
+        fitted[feats] = {
+            "value_weights": dict(zip(vf.names, model.value_weights_.tolist(), strict=True)),
+            "basic_cost_weights": dict(
+                zip(
+                    BASIC_FEATURES, model.cost_weights_[: len(BASIC_FEATURES)].tolist(), strict=True
+                )
+            ),
+            "gibbs_basic_cost_weights": dict(
+                zip(
+                    BASIC_FEATURES,
+                    model.stage_results_["stage1"].x[: len(BASIC_FEATURES)].tolist(),
+                    strict=True,
+                )
+            ),
+            "train_nll": float(model.loss_),
+        }
 
     # MaxEnt IOC (Full), if the estimator is available.
     if config.maxent:
@@ -598,6 +619,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         },
         table1=table1,
         scores=scores,
+        weights=fitted,
         significance=significance,
         error_reduction=reduction,
         seconds=time.perf_counter() - t_start,
