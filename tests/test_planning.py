@@ -147,12 +147,26 @@ def test_infinite_horizon_matches_linear_algebra_or_diverges(case):
     np.testing.assert_allclose(visits, ref, atol=1e-8, rtol=1e-7)
 
 
-def test_serial_and_parallel_sweeps_agree(rng):
-    graph = hioc.Graph.from_grid((25, 25), rng.uniform(4, 6, (25, 25, 1)), connectivity=8)
-    costs = graph.edge_costs(np.ones(1))
-    a = soft_cost_to_go(graph, costs, 0, parallel=False, tol=1e-12).values
-    b = soft_cost_to_go(graph, costs, 0, parallel=True, tol=1e-12).values
-    np.testing.assert_allclose(a, b, atol=1e-10)
+@pytest.mark.parametrize("parallel", [False, True])
+def test_log_space_fallback_when_paths_are_astronomically_many(parallel):
+    """A chain of 1,000 diamonds has 2**1000 equal paths: J - V = 1000 log 2 = 693 leaves float range.
+
+    The scaled solver hands over to log-space sweeps, which must give the exact value
+    V(start) = 1000 (2c - log 2) (each diamond: two 2-edge branches of cost 2c).
+    """
+    n_diamonds, c = 1000, 0.3
+    tails, heads = [], []
+    for i in range(n_diamonds):  # diamond i: node 3i -> {3i+1, 3i+2} -> 3i+3
+        a = 3 * i
+        tails += [a, a, a + 1, a + 2]
+        heads += [a + 1, a + 2, a + 3, a + 3]
+    n = 3 * n_diamonds + 1
+    graph = hioc.Graph.from_edges(n, tails, heads, np.ones((len(tails), 1)))
+    soft = soft_cost_to_go(graph, np.full(graph.n_edges, c), n - 1, parallel=parallel)
+    assert soft._ordered is None  # the log-space path was taken
+    assert soft.values[0] == pytest.approx(n_diamonds * (2 * c - np.log(2)), rel=1e-10)
+    visits = expected_edge_visits(graph, np.full(graph.n_edges, c), 0, n - 1, values=soft)
+    np.testing.assert_allclose(visits, 0.5, atol=1e-9)  # each branch of each diamond: half
 
 
 def test_long_horizon_tends_to_infinite_horizon(rng):

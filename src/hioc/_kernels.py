@@ -47,11 +47,11 @@ def tree_accumulate(order, next_node, next_edge, edge_values, out):
             out[s, j] = edge_values[e, j] + out[t, j]
 
 
-@njit(cache=True)
-def soft_sweep_serial(indptr, heads, costs, order, goal, values):
-    """One Gauss-Seidel soft Bellman sweep over ``order`` in place; returns max |change|."""
+@njit(cache=True, inline="always")
+def _soft_update_range(indptr, heads, costs, order, goal, values, lo, hi):
+    """Gauss-Seidel soft Bellman updates of ``order[lo:hi]`` in place; returns max |change|."""
     delta = 0.0
-    for i in range(order.size):
+    for i in range(lo, hi):
         s = order[i]
         if s == goal:
             continue
@@ -63,6 +63,12 @@ def soft_sweep_serial(indptr, heads, costs, order, goal, values):
                 delta = d
         values[s] = new
     return delta
+
+
+@njit(cache=True)
+def soft_sweep_serial(indptr, heads, costs, order, goal, values):
+    """One Gauss-Seidel soft Bellman sweep over ``order`` in place; returns max |change|."""
+    return _soft_update_range(indptr, heads, costs, order, goal, values, 0, order.size)
 
 
 @njit(cache=True, parallel=True)
@@ -80,18 +86,11 @@ def soft_sweep_parallel(indptr, heads, costs, order, goal, values, block, n_thre
     for t in prange(n_threads):
         d_t = 0.0
         for b in range(t, n_blocks, n_threads):
-            end = min(n, (b + 1) * block)
-            for i in range(b * block, end):
-                s = order[i]
-                if s == goal:
-                    continue
-                new = _softmin_out(indptr, heads, costs, values, s)
-                old = values[s]
-                if new != old:
-                    d = abs(new - old)
-                    if d > d_t:
-                        d_t = d
-                values[s] = new
+            d = _soft_update_range(
+                indptr, heads, costs, order, goal, values, b * block, min(n, (b + 1) * block)
+            )
+            if d > d_t:
+                d_t = d
         deltas[t] = d_t
     return deltas.max()
 

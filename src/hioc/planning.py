@@ -450,8 +450,8 @@ def _sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, ov
         delta = float(K.sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative))
         deltas.append(delta)
         if not np.isfinite(delta) or x.max(initial=0.0) > overflow:
-            if _rate(deltas, 3) >= 1.0 and omega == 1.0:
-                _raise_divergence(sweep, deltas)
+            # Out of float range: whether Z is infinite or only astronomically large, the caller's
+            # log-space iteration finds out.
             return deltas, None, omega
         if delta == 0.0:
             return deltas, 0.0, omega
