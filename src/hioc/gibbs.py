@@ -442,11 +442,14 @@ class DecisionSet:
 
     # -- construction helpers
     def _check_reachable(self) -> None:
+        adjacency: dict[int, sp.csr_matrix] = {}
         for g, (graph, goal) in enumerate(self._groups):
-            rev_indptr, _, rev_tails = graph.reverse
-            adj = sp.csr_matrix(
-                (np.ones(graph.n_edges), rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
-            )
+            if id(graph) not in adjacency:
+                rev_indptr, _, rev_tails = graph.reverse
+                adjacency[id(graph)] = sp.csr_matrix(
+                    (np.ones(graph.n_edges), rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
+                )
+            adj = adjacency[id(graph)]
             reach = np.zeros(graph.n_nodes, dtype=bool)
             reach[breadth_first_order(adj, goal, directed=True, return_predecessors=False)] = True
             acts = self._group_actions[g]
