@@ -296,6 +296,24 @@ def test_learnt_dijkstra_limits_keep_values_exact(scale):
         fun(data, w)
 
 
+def test_single_action_decisions_and_sparse_node_features():
+    """A decision with one candidate (log alpha = -inf in Algorithm 2) and sparse node features."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    # 0 -> 1 -> 2 -> 3 (goal), detours 0 -> 4 -> 3 and 1 -> 4; node 2 has a single out-edge.
+    tails, heads = [0, 1, 2, 0, 4, 1], [1, 2, 3, 4, 3, 4]
+    feats = sp.random(5, 6, density=0.5, random_state=3, format="csr") + sp.eye(5, 6)
+    graph = hioc.Graph.from_edges(5, tails, heads, node_features=feats)
+    data = DecisionSet([hioc.Demonstration(graph, np.array([0, 1, 2, 3]))])
+    assert data.offsets[-1] - data.offsets[-2] == 1  # node 2: one action
+    w = rng.uniform(0.2, 2.0, 6)
+    for fun in LOSSES:
+        loss, grad = fun(data, w)
+        assert np.isfinite(loss)
+        np.testing.assert_allclose(grad, _finite_difference(fun, data, w), rtol=1e-6, atol=1e-7)
+
+
 def test_generalised_actions_short_trajectories():
     """Actions as two-edge paths (Sec. 2.2): policy sums to one, gradient matches FD."""
     graph, _, rng = _instance(3)

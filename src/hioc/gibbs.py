@@ -353,6 +353,14 @@ class DecisionSet:
         ``f_v(o, a)`` of every action.
     trajectory : array of int, shape (n_decisions,)
         Trajectory index of every decision.
+
+    Notes
+    -----
+    Every evaluation runs one Dijkstra per distinct (graph, goal), bounded by a distance limit
+    learnt from the previous evaluation on this set (1.5 times the largest cost-to-go it needed);
+    when a needed node lies beyond the limit, the limit widens and the search reruns, so results
+    never depend on the cache. Reuse one ``DecisionSet`` across calls (``GibbsIOC.fit`` accepts one)
+    to benefit from it.
     """
 
     def __init__(self, trajectories: Any, value_features: ValueFeatures | None = None) -> None:
