@@ -429,15 +429,16 @@ class DecisionSet:
                 self._groups.append((dec.graph, dec.goal))
             group_of[i] = keys[key]
         self.group = group_of
+        n_groups = len(self._groups)
         act_group = group_of[self.action_decision]
-        self._group_actions = [np.flatnonzero(act_group == g) for g in range(len(self._groups))]
-        self._group_decisions = [np.flatnonzero(group_of == g) for g in range(len(self._groups))]
+        self._group_actions = _split_by(act_group, n_groups)
+        self._group_decisions = _split_by(group_of, n_groups)
         # Edges of every action, flattened, with their owning action.
         lengths = np.array([a.size for dec in decisions for a in dec.actions], dtype=np.int64)
         self._action_edges = np.concatenate([a for dec in decisions for a in dec.actions])
         self._edge_owner = np.repeat(np.arange(self.n_actions_total), lengths)
         owner_group = self.group[self.action_decision[self._edge_owner]]
-        self._group_edges = [np.flatnonzero(owner_group == g) for g in range(len(self._groups))]
+        self._group_edges = _split_by(owner_group, n_groups)
         # Nodes whose cost-to-go is needed: action ends and decision nodes, per (graph, goal).
         self._group_query = [
             np.unique(np.concatenate([self.ends[a], self.nodes[d]]))
@@ -684,16 +685,16 @@ class _PathUnion:
     def build(cls, graph: Graph, goal: int, pred: np.ndarray, query: np.ndarray) -> _PathUnion:
         marked = np.zeros(graph.n_nodes, dtype=bool)
         marked[goal] = True
-        frontier = np.unique(query[query != goal])
+        frontier = query[query != goal]
         found = [np.array([goal]), frontier]
         marked[frontier] = True
-        while frontier.size:  # one step along every path at once
+        while frontier.size:  # one step along every path at once (repeats removed at the end)
             step = pred[frontier]
-            step = np.unique(step[~marked[step]])
+            step = step[~marked[step]]
             marked[step] = True
             found.append(step)
             frontier = step
-        nodes = np.sort(np.concatenate(found))
+        nodes = np.unique(np.concatenate(found))
         succ = pred[nodes]
         is_goal = nodes == goal
         parent = np.searchsorted(nodes, np.where(is_goal, goal, succ))
@@ -762,6 +763,13 @@ def shortest_path_tree(graph: Graph, costs: Any, goal: int) -> CostToGo:
     reachable = np.flatnonzero(reach)
     order = reachable[np.lexsort((depth[reachable], values[reachable]))]
     return CostToGo(values, next_node, next_edge, order.astype(np.int64), depth, goal)
+
+
+def _split_by(labels: np.ndarray, n: int) -> list[np.ndarray]:
+    """Indices of every label ``0..n-1`` in ``labels`` (sorted within each), in O(len log len)."""
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels, minlength=n)
+    return np.split(order, np.cumsum(counts)[:-1])
 
 
 @dataclass
