@@ -226,7 +226,8 @@ class Result(ExperimentResult):
             f"{data['test_decisions']} test turn decisions with {data['mean_options']:.2f} options "
             f"on average ({data['train_decisions']} training decisions). The paper used private "
             "Pittsburgh taxi data (55,000 withheld turns); our drivers are simulated, so the "
-            "Oracle row (the simulator's own next-turn distribution) bounds what a model can reach.",
+            "Oracle row (the simulator's own next-turn distribution given the destination and the "
+            "driver's type, which the models do not know) shows how much is left to learn.",
             "",
             "## Table 2: turn prediction",
             "",
