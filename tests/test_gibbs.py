@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 import hioc
 from hioc.errors import (
+    HiocError,
     InvalidDemonstrationError,
     InvalidParameterError,
     NoPathError,
@@ -500,8 +501,10 @@ def test_negative_cost_features_and_not_fitted(tmp_path):
         GibbsIOC().predict_proba([])
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a model")
-    with pytest.raises(InvalidParameterError, match="cannot read a GibbsIOC model"):
+    with pytest.raises(HiocError, match="is not a saved hioc model"):
         GibbsIOC.load(bad)
+    with pytest.raises(InvalidParameterError, match="no saved model"):
+        GibbsIOC.load(tmp_path / "missing.npz")
 
 
 # ------------------------------------------------------------------------------------- the docs

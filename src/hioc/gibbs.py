@@ -52,7 +52,6 @@ trajectories that are chains of decisions ending at the goal.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +61,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
+from hioc._io import load_model, save_model
 from hioc._validation import check_choice, check_param
 from hioc.errors import (
     InvalidDemonstrationError,
@@ -87,8 +87,6 @@ __all__ = [
     "shortest_path_tree",
     "soft_backup_loss",
 ]
-
-FORMAT_VERSION = 1
 
 
 # ------------------------------------------------------------------------------------ data model
@@ -1312,7 +1310,7 @@ class GibbsIOC:
 
     # -- persistence
     def save(self, path: str | Path) -> Path:
-        """Write the fitted model to a versioned ``.npz`` (arrays) with JSON metadata.
+        """Write the fitted model to a versioned ``.npz`` with a JSON header (``hioc._io``).
 
         Value features are stored by their ``get_config()`` (the built-in ones have one); others
         must be passed again to :meth:`load`.
@@ -1320,10 +1318,7 @@ class GibbsIOC:
         self._check_fitted()
         params = {k: v for k, v in self.get_params().items() if k != "value_features"}
         vf = self.value_features
-        meta = {
-            "format": "hioc.GibbsIOC",
-            "version": FORMAT_VERSION,
-            "params": params,
+        extra = {
             "value_features": None if vf is None else vf.get_config(),
             "has_value_features": vf is not None,
             "n_value_features": self.n_value_features_,
@@ -1331,13 +1326,7 @@ class GibbsIOC:
             "loss": self.loss_,
             "history": self.history_,
         }
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = (
-                path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
-            )
-        np.savez(path, weights=self.weights_, meta=np.array(json.dumps(meta, default=float)))
-        return path
+        return save_model(path, "GibbsIOC", params, {"weights": self.weights_}, extra)
 
     @classmethod
     def load(cls, path: str | Path, *, value_features: ValueFeatures | None = None) -> GibbsIOC:
@@ -1348,22 +1337,9 @@ class GibbsIOC:
         value_features : ValueFeatures, optional
             Needed when the saved model's value features had no config (user-defined ones).
         """
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                weights = np.asarray(z["weights"], dtype=np.float64)
-                meta = json.loads(str(z["meta"]))
-        except (OSError, KeyError, ValueError) as exc:
-            raise InvalidParameterError(
-                f"cannot read a GibbsIOC model from {str(path)!r} ({exc}); give a file written by "
-                "GibbsIOC.save."
-            ) from exc
-        if meta.get("format") != "hioc.GibbsIOC" or meta.get("version", 0) > FORMAT_VERSION:
-            raise InvalidParameterError(
-                f"{str(path)!r} holds format {meta.get('format')!r} version "
-                f"{meta.get('version')!r}; "
-                f"this hioc reads hioc.GibbsIOC up to version {FORMAT_VERSION}."
-            )
+        header, arrays = load_model(path, "GibbsIOC")
+        meta = header["extra"]
+        weights = np.asarray(arrays["weights"], dtype=np.float64)
         if value_features is None and meta["has_value_features"]:
             if meta["value_features"] is None:
                 raise InvalidParameterError(
@@ -1371,7 +1347,7 @@ class GibbsIOC:
                     "saved; pass them again: GibbsIOC.load(path, value_features=...)."
                 )
             value_features = value_features_from_config(meta["value_features"])
-        model = cls(value_features=value_features, **meta["params"])
+        model = cls(value_features=value_features, **header["params"])
         k = int(meta["n_value_features"])
         model.weights_ = weights
         model.value_weights_ = weights[:k]
