@@ -30,7 +30,6 @@ from hioc.gibbs import (
     gibbs_policy,
     optimal_feature_counts,
     perceptron_loss,
-    shortest_path_tree,
     soft_backup_loss,
 )
 from hioc.planning import cost_to_go
@@ -141,17 +140,6 @@ def test_fstar_from_one_tree_equals_dijkstra_per_action(seed, node_features):
         # w_c . F*(o, a) = C(o, a) + J(T(o, a))
         assert np.isclose(f @ wc, costs[a].sum() + nx.dijkstra_path_length(G, end, goal))
         np.testing.assert_allclose(f, ref, rtol=1e-9, atol=1e-12)
-
-
-@SETTINGS
-@given(seeds)
-def test_shortest_path_tree_equals_planning_cost_to_go(seed):
-    graph, _, rng = _instance(seed)
-    costs = graph.edge_costs(rng.uniform(0.0, 2.0, graph.n_features))
-    goal = int(rng.integers(graph.n_nodes))
-    ours, ref = shortest_path_tree(graph, costs, goal), cost_to_go(graph, costs, goal)
-    for name in ("values", "next_node", "next_edge", "order", "depth"):
-        np.testing.assert_array_equal(getattr(ours, name), getattr(ref, name), err_msg=name)
 
 
 # ------------------------------------------------------------------------------------ the bounds

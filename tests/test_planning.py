@@ -66,6 +66,24 @@ def test_tree_accumulate_sums_features_along_shortest_paths(case):
         assert acc[s].sum() == pytest.approx(tree.values[s])
 
 
+@SETTINGS
+@given(small_graphs(max_nodes=8))
+def test_tree_depth_and_order(case):
+    graph, seed = case
+    costs = _costs(graph, seed, 0.0, 1.0)
+    costs[::3] = 0.0  # zero-cost ties
+    goal = seed % graph.n_nodes
+    tree = cost_to_go(graph, costs, goal)
+    position = {int(s): i for i, s in enumerate(tree.order)}
+    for s in range(graph.n_nodes):
+        if not np.isfinite(tree.values[s]):
+            assert tree.depth[s] == -1 and s not in position
+            continue
+        assert tree.depth[s] == len(tree.path(s)) - 1
+        if s != goal:
+            assert position[int(tree.next_node[s])] < position[s]
+
+
 def test_zero_cost_ties_keep_successors_first():
     # 0 -> 1 -> 2 (goal), all costs zero: J ties everywhere at 0.
     graph = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 1)))

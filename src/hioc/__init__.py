@@ -14,6 +14,14 @@ from hioc.errors import (
     NoPathError,
     NotFittedError,
 )
+from hioc.gibbs import (
+    Decision,
+    DecisionSet,
+    GibbsIOC,
+    decisions_from_path,
+    gibbs_nll,
+    gibbs_policy,
+)
 from hioc.graph import Demonstration, Graph
 from hioc.maxent import MaxEntIOC, maxent_objective
 from hioc.planning import (
@@ -33,8 +41,11 @@ __version__ = "0.1.0"
 __all__ = [
     "ConvergenceError",
     "CostToGo",
+    "Decision",
+    "DecisionSet",
     "Demonstration",
     "DivergenceError",
+    "GibbsIOC",
     "Graph",
     "HiocError",
     "InvalidDemonstrationError",
@@ -46,7 +57,10 @@ __all__ = [
     "SoftCostToGo",
     "__version__",
     "cost_to_go",
+    "decisions_from_path",
     "expected_edge_visits",
+    "gibbs_nll",
+    "gibbs_policy",
     "maxent_objective",
     "most_likely_path",
     "path_log_probability",

@@ -71,7 +71,7 @@ from hioc.errors import (
 )
 from hioc.graph import Demonstration, Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
-from hioc.planning import CostToGo, check_costs
+from hioc.planning import check_costs, cost_to_go, reversed_adjacency
 from hioc.value_features import ValueFeatures, value_features_from_config
 
 __all__ = [
@@ -84,7 +84,6 @@ __all__ = [
     "gibbs_policy",
     "optimal_feature_counts",
     "perceptron_loss",
-    "shortest_path_tree",
     "soft_backup_loss",
 ]
 
@@ -594,11 +593,7 @@ class DecisionSet:
         for g, (graph, goal) in enumerate(self._groups):
             if id(graph) not in graph_costs:
                 costs = check_costs(graph, graph.edge_costs(wc))
-                rev_indptr, rev_edges, rev_tails = graph.reverse
-                adj = sp.csr_matrix(
-                    (costs[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
-                )
-                graph_costs[id(graph)] = (costs, adj)
+                graph_costs[id(graph)] = (costs, reversed_adjacency(graph, costs))
             _, adj = graph_costs[id(graph)]
             query = self._group_query[g]
             limit = self._limits[g]
@@ -729,40 +724,6 @@ class _PathUnion:
         np.add.at(visits, self.edge[keep], total[:u][keep])
 
 
-def shortest_path_tree(graph: Graph, costs: Any, goal: int) -> CostToGo:
-    """The same :class:`hioc.planning.CostToGo` as :func:`hioc.planning.cost_to_go`, built faster.
-
-    One scipy Dijkstra on the reversed graph; the tree depths come from pointer jumping (every node
-    doubles the reach of its ancestor pointer, ``O(N log depth)``) instead of a level-by-level sweep
-    over the unresolved nodes (``O(N depth)``: ~10 s on a 320,000-node road graph of depth 1,100,
-    against 0.15 s for the Dijkstra itself). Same values, successors, depths and order.
-    """
-    c = check_costs(graph, costs)
-    goal = _node_id(graph, goal, "goal")
-    rev_indptr, rev_edges, rev_tails = graph.reverse
-    adj = sp.csr_matrix((c[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2)
-    values, pred = dijkstra(adj, directed=True, indices=goal, return_predecessors=True)
-    reach = np.isfinite(values)
-    next_node = np.where(reach, pred, -1).astype(np.int64)
-    next_node[goal] = -1
-    nodes = np.flatnonzero(next_node >= 0)
-    next_edge = np.full(graph.n_nodes, -1, dtype=np.int64)
-    next_edge[nodes] = graph.edge_ids(nodes, next_node[nodes])
-    # Pointer jumping: anc[v] is an ancestor of v, dist[v] the number of edges to it.
-    anc = np.where(next_node >= 0, next_node, np.arange(graph.n_nodes))
-    dist = (next_node >= 0).astype(np.int64)
-    while True:
-        jump = anc[anc]
-        if np.array_equal(jump, anc):
-            break
-        dist = dist + dist[anc]
-        anc = jump
-    depth = np.where(reach, dist, -1)
-    reachable = np.flatnonzero(reach)
-    order = reachable[np.lexsort((depth[reachable], values[reachable]))]
-    return CostToGo(values, next_node, next_edge, order.astype(np.int64), depth, goal)
-
-
 def _split_by(labels: np.ndarray, n: int) -> list[np.ndarray]:
     """Indices of every label ``0..n-1`` in ``labels`` (sorted within each), in O(len log len)."""
     order = np.argsort(labels, kind="stable")
@@ -796,7 +757,7 @@ def optimal_feature_counts(
     array of float, shape (n, d)
         Cost features along every action and then along the shortest path from its end.
     """
-    tree = shortest_path_tree(graph, costs, goal)
+    tree = cost_to_go(graph, costs, goal)
     if graph.feature_kind == "edge":
         per_edge = graph.edge_features
     else:

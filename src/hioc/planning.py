@@ -46,6 +46,7 @@ __all__ = [
     "expected_edge_visits",
     "most_likely_path",
     "path_log_probability",
+    "reversed_adjacency",
     "sample_paths",
     "soft_cost_to_go",
     "soft_policy",
@@ -140,6 +141,16 @@ class CostToGo:
         return out.reshape((self.values.size, *edge_values.shape[1:]))
 
 
+def reversed_adjacency(graph: Graph, costs: np.ndarray) -> sp.csr_matrix:
+    """The reversed graph as a scipy CSR matrix with ``costs`` (E,) as weights, for csgraph searches.
+
+    Row ``v`` holds the in-edges of ``v``, so a search from the goal on it gives costs *to* the goal.
+    Explicit zeros stay edges (scipy treats stored zeros in CSR input as zero-cost edges).
+    """
+    rev_indptr, rev_edges, rev_tails = graph.reverse
+    return sp.csr_matrix((costs[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2)
+
+
 def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     """Hard cost-to-go to ``goal`` by Dijkstra on the reversed graph (scipy.sparse.csgraph).
 
@@ -157,11 +168,9 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     """
     c = check_costs(graph, costs)
     goal = check_node(graph, goal, "goal")
-    rev_indptr, rev_edges, rev_tails = graph.reverse
-    reversed_adj = sp.csr_matrix(
-        (c[rev_edges], rev_tails, rev_indptr), shape=(graph.n_nodes, graph.n_nodes)
+    values, pred = dijkstra(
+        reversed_adjacency(graph, c), directed=True, indices=goal, return_predecessors=True
     )
-    values, pred = dijkstra(reversed_adj, directed=True, indices=goal, return_predecessors=True)
     reach = np.isfinite(values)
     next_node = np.where(reach, pred, -1).astype(np.int64)
     next_node[goal] = -1
