@@ -219,8 +219,11 @@ def run(config: Config, *, progress: bool = True) -> Result:
     bytes_read = ordered.heads.size * (4 + 8 + 8) + ordered.indptr.nbytes
     bound = bytes_read / bandwidth
     y = np.ones(ordered.order.size)
+    rhs = np.zeros_like(y)
+    rhs[0] = 1.0
     t_lin, _ = best_of(
-        lambda: K.linear_sweep(ordered.indptr, ordered.heads, ordered.coef, y, 1.0), reps
+        lambda: K.sor_sweep(ordered.indptr, ordered.heads, ordered.coef, rhs, y, 1.0, False, True),
+        reps,
     )
     values = tree.values.copy()
     t_log, _ = best_of(lambda: K.soft_sweep_serial(graph.indptr, graph.heads, costs, tree.order, goal, values), reps)  # fmt: skip

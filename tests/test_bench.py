@@ -1,0 +1,17 @@
+"""The planning benchmark runs end to end on a small graph and its numpy baselines agree with hioc."""
+
+from __future__ import annotations
+
+from hioc.bench.planning import Config, run
+
+
+def test_planning_benchmark_small(tmp_path):
+    result = run(Config(nodes=3000, k=8, repeats=1), progress=False)
+    rows = {r["name"]: r for r in result.rows}
+    assert rows["problem"]["nodes"] == 3000
+    assert rows["soft values to 1e-08"]["max_abs_difference"] < 1e-6
+    assert rows["expected visits"]["max_abs_difference"] < 1e-8
+    assert rows["one MaxEnt gradient"]["max_abs_gradient_difference"] < 1e-5
+    assert rows["divergence detected (node costs 0.5-2)"]["detected"]
+    paths = result.write(tmp_path)
+    assert all(p.stat().st_size > 0 for p in paths)
