@@ -38,7 +38,7 @@ import numpy as np
 from scipy import stats
 
 from hioc._progress import progress
-from hioc.errors import InvalidParameterError
+from hioc.errors import HiocError, InvalidParameterError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import DecisionSet, GibbsIOC, decisions_from_path, gibbs_policy
 from hioc.graph import Graph
@@ -181,6 +181,7 @@ class Result(ExperimentResult):
     significance: dict[str, Any]
     error_reduction: dict[str, float]
     seconds: float
+    failures: list[str] = field(default_factory=list)
     figure_data: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def row(self, model: str) -> ModelScore:
@@ -211,6 +212,7 @@ class Result(ExperimentResult):
             "significance": self.significance,
             "error_reduction": self.error_reduction,
             "iohc_weights": self.weights,
+            "failures": self.failures,
             "seconds": self.seconds,
         }
 
@@ -258,9 +260,10 @@ class Result(ExperimentResult):
                 rows,
             )
         )
-        notes = [s for s in self.scores if s.note]
+        notes = [f"* {s.model}: {s.note}" for s in self.scores if s.note]
+        notes += [f"* {f}" for f in self.failures]
         if notes:
-            lines += [""] + [f"* {s.model}: {s.note}" for s in notes]
+            lines += ["", *notes]
         sig = self.significance
         lines += ["", "## IOHC against Gibbs", ""]
         for feats in ("Basic", "Full"):
@@ -497,6 +500,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     test_steps = test_all.subset(test_mask)
     chosen = test_steps.chosen
     scores: list[ModelScore] = []
+    failures: list[str] = []
     per_decision: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     cand_probs: dict[str, np.ndarray] = {}
 
@@ -556,7 +560,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
 
     # MaxEnt IOC (Full), if the estimator is available.
     if config.maxent:
-        _maxent_row(config, net, graphs["Full"], train, test_steps, record, progress)
+        _maxent_row(config, graphs["Full"], train, test_steps, record, failures, progress)
 
     # Oracle: the simulator's own next-turn distribution, per (destination, driver type).
     t0 = time.perf_counter()
@@ -621,6 +625,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         table1=table1,
         scores=scores,
         weights=fitted,
+        failures=failures,
         significance=significance,
         error_reduction=reduction,
         seconds=time.perf_counter() - t_start,
@@ -657,7 +662,7 @@ def _decisions(
     return out
 
 
-def _maxent_row(config, net, full_graph, train, test_steps, record, progress_on) -> None:
+def _maxent_row(config, full_graph, train, test_steps, record, failures, progress_on) -> None:
     try:
         from hioc.maxent import MaxEntIOC
         from hioc.planning import soft_policy
@@ -669,22 +674,33 @@ def _maxent_row(config, net, full_graph, train, test_steps, record, progress_on)
     demos = [Demonstration(full_graph, t.segments) for t in train]
     # MaxEntIOC minimises the *mean* NLL per trip, Gibbs/IOHC the summed NLL per decision (Eq. 3):
     # dividing lambda by the number of trips gives both the same weight of regulariser per datum.
-    model = MaxEntIOC(
-        l2=float(config.l2) / len(demos),
-        optimizer="lbfgs",
-        positive=True,
-        max_iter=config.max_iter,
-        progress=progress_on,
-    ).fit(demos)
+    try:
+        model = MaxEntIOC(
+            l2=float(config.l2) / len(demos),
+            optimizer="lbfgs",
+            positive=True,
+            max_iter=config.max_iter,
+            progress=progress_on,
+        ).fit(demos)
+        costs = full_graph.edge_costs(model.weights_)
+        probs = np.empty(test_steps.cand_edge.size)
+        for goal in np.unique(test_steps.goal):
+            pol = soft_policy(full_graph, costs, int(goal))
+            for i in np.flatnonzero(test_steps.goal == goal):
+                lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
+                probs[lo:hi] = pol[test_steps.cand_edge[lo:hi]]
+    except HiocError as err:  # e.g. the partition function diverges: report, keep the other rows
+        failures.append(f"MaxEnt IOC (Full) could not be fitted: {type(err).__name__}: {err}")
+        return
     fit_s = time.perf_counter() - t0
-    costs = full_graph.edge_costs(model.weights_)
-    probs = np.empty(test_steps.cand_edge.size)
-    for goal in np.unique(test_steps.goal):
-        pol = soft_policy(full_graph, costs, int(goal))
-        for i in np.flatnonzero(test_steps.goal == goal):
-            lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
-            probs[lo:hi] = pol[test_steps.cand_edge[lo:hi]]
-    record("MaxEnt IOC (Full)", probs, fit_s)
+    n_iter = len(getattr(model, "history_", [])) - 1
+    record(
+        "MaxEnt IOC (Full)",
+        probs,
+        fit_s,
+        note=f"L-BFGS stopped after {n_iter} iterations at mean NLL {float(model.loss_):.4g} per "
+        "trip (infinite horizon, soft policy to the destination)",
+    )
 
 
 def _table1_entry(net: RoadNetwork) -> dict[str, Any]:
