@@ -54,3 +54,14 @@ def test_a_file_that_is_not_osm_is_a_clear_error(tmp_path):
 def test_a_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(InvalidParameterError, match="does not exist"):
         read_osm(tmp_path / "nowhere.osm.pbf")
+
+
+def test_an_extract_without_drivable_roads_is_a_clear_error(monkeypatch):
+    # pyrosm answers None when an extract has no drivable way (e.g. only footpaths or buildings).
+    import pyrosm
+
+    from hioc.errors import InvalidGraphError
+
+    monkeypatch.setattr(pyrosm.OSM, "get_network", lambda self, **kwargs: None)
+    with pytest.raises(InvalidGraphError, match="holds no drivable roads"):
+        read_osm(helsinki_path())
