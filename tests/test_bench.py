@@ -12,6 +12,7 @@ def test_planning_benchmark_small(tmp_path):
     assert rows["soft values to 1e-08"]["max_abs_difference"] < 1e-6
     assert rows["expected visits"]["max_abs_difference"] < 1e-8
     assert rows["one MaxEnt gradient"]["max_abs_gradient_difference"] < 1e-5
+    assert rows["one MaxEnt gradient, warm-started (inside a fit)"]["nll_difference_to_cold"] < 1e-6
     assert rows["divergence detected (node costs 0.5-2)"]["detected"]
     paths = result.write(tmp_path)
     assert all(p.stat().st_size > 0 for p in paths)

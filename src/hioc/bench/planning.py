@@ -24,7 +24,7 @@ from hioc import _kernels as K
 from hioc.errors import DivergenceError
 from hioc.experiments._base import ExperimentResult, markdown_table, to_jsonable
 from hioc.graph import Demonstration, Graph
-from hioc.maxent import maxent_objective
+from hioc.maxent import _group, _objective, maxent_objective
 from hioc.planning import _Ordered, cost_to_go, expected_edge_visits, soft_cost_to_go
 from hioc.roadmap import sample_roadmap
 
@@ -281,6 +281,24 @@ def run(config: Config, *, progress: bool = True) -> Result:
                    max_abs_gradient_difference=float(np.max(np.abs(ngrad - grad))),
                    nll_difference=float(abs(nnll - nll)))  # fmt: skip
     _emit(rows, row, progress)
+
+    # Inside a fit every evaluation after the first is warm-started from the previous soft values
+    # (no Dijkstra, the renumbered graph reused): time the next step at weights 5% larger.
+    groups = _group([demo])
+    warm: dict = {}
+    _objective(weights, groups, 1, 0.0, None, config.tol, warm)
+    first = warm.copy()
+
+    def warm_step():
+        warm.clear()
+        warm.update(first)
+        return _objective(1.05 * weights, groups, 1, 0.0, None, config.tol, warm)
+
+    t_warm, (wnll, _) = best_of(warm_step, reps)
+    cold_nll = maxent_objective(1.05 * weights, [demo], tol=config.tol)[0]
+    _emit(rows, {"name": "one MaxEnt gradient, warm-started (inside a fit)", "seconds": t_warm,
+                 "nll_difference_to_cold": float(abs(wnll - cold_nll)),
+                 "note": "previous soft values as the start; no Dijkstra"}, progress)  # fmt: skip
 
     # Divergence is detected, not returned as a wrong number: node costs in [0.5, 2] as in DESIGN.md.
     cheap = graph.edge_costs(np.array([0.5, 1.5 / (config.cost_high - config.cost_low)]))
