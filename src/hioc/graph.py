@@ -87,15 +87,16 @@ class Graph:
         self.n_nodes: int = int(n_nodes)
         self.indptr: np.ndarray = indptr.astype(np.int64, copy=False)
         self.heads: np.ndarray = heads.astype(_INDEX, copy=False)
-        keys = self._keys_of(self.tails, self.heads)
         if n_edges > 1:
-            steps = np.diff(keys)
-            if np.any(steps < 0):
+            # Within a row (same tail), heads must strictly increase: sorted and no parallel edges.
+            same_row = self.tails[1:] == self.tails[:-1]
+            steps = np.diff(self.heads.astype(np.int64))
+            if np.any(same_row & (steps < 0)):
                 raise InvalidGraphError(
                     "heads must be sorted increasingly within each row; build the graph with "
                     "Graph.from_edges, which sorts them."
                 )
-            dup = np.flatnonzero(steps == 0)
+            dup = np.flatnonzero(same_row & (steps == 0))
             if dup.size:
                 e = int(dup[0])
                 raise InvalidGraphError(
@@ -103,7 +104,6 @@ class Graph:
                     f"{int(self.tails[e])} to node {int(self.heads[e])}. Merge them into one edge "
                     "(for example keep the cheaper one)."
                 )
-        self._keys = keys
 
         if (edge_features is None) == (node_features is None):
             raise InvalidGraphError(
@@ -364,6 +364,11 @@ class Graph:
         rev_indptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(self.heads, minlength=self.n_nodes), out=rev_indptr[1:])
         return rev_indptr, order, self.tails[order]
+
+    @cached_property
+    def _keys(self) -> np.ndarray:
+        """``tail * N + head`` of every edge, increasing (edge lookups by binary search)."""
+        return self._keys_of(self.tails, self.heads)
 
     def _keys_of(self, tails: np.ndarray, heads: np.ndarray) -> np.ndarray:
         return tails.astype(np.int64) * self.n_nodes + heads.astype(np.int64)
