@@ -120,14 +120,14 @@ class Config:
 
     osm: Path | None = None
     n_trips: int = 6000
-    n_destinations: int = 40
+    n_destinations: int = 100
     test_fraction: float = 0.2
     min_decisions: int = 2
     oracle_samples: int = 300
     noise: float = 0.7
     markov_alpha: float = 0.5
     l2: float = 1.0
-    max_iter: int = 60
+    max_iter: int = 200
     maxent: bool = True
     table1_city: int = 305
     seed: int = 0
@@ -556,6 +556,14 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
                 )
             ),
             "train_nll": float(model.loss_),
+            "stages": {
+                name: {
+                    "iterations": len(res.history) - 1,
+                    "converged": bool(res.converged),
+                    "message": str(res.message),
+                }
+                for name, res in model.stage_results_.items()
+            },
         }
 
     # MaxEnt IOC (Full), if the estimator is available.
