@@ -46,6 +46,7 @@ from hioc.value_features import ValueFeatures
 from hioc.worlds.roads import (
     BASIC_FEATURES,
     DEFAULT_DRIVERS,
+    TURN_TYPES,
     RoadNetwork,
     TripSteps,
     count_history_states,
@@ -753,6 +754,7 @@ def _figure_data(net, train, test, test_steps, cand_probs) -> dict[str, Any]:
         "goal": int(trip[-1]),
         "state": state,
         "candidates": net.graph.heads[test_steps.cand_edge[lo:hi]],
+        "turns": [TURN_TYPES[t] for t in net.turn[test_steps.cand_edge[lo:hi]]],
         "chosen": int(test_steps.chosen[best]),
         "probs": {m: cand_probs[m][lo:hi] / cand_probs[m][lo:hi].sum() for m in models},
     }
@@ -770,6 +772,10 @@ def _plot(fd: dict[str, Any], path: Path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.8), gridspec_kw={"width_ratios": [1.2, 1, 1.1]})
     colors = plt.cm.tab10(np.arange(10))
     cand_colors = plt.cm.Set1(np.arange(9))
+    labels = [
+        f"{j + 1}: {kind}" + (" (taken)" if j == fd["chosen"] else "")
+        for j, kind in enumerate(fd["turns"])
+    ]
 
     def draw_base(ax):
         ax.add_collection(LineCollection(lines, colors="0.8", linewidths=0.8))
@@ -807,7 +813,7 @@ def _plot(fd: dict[str, Any], path: Path) -> None:
             arrowprops={"arrowstyle": "-|>", "color": cand_colors[j], "lw": 2},
         )
         ax.annotate(
-            f"option {j + 1}" + (" (taken)" if j == fd["chosen"] else ""),
+            labels[j],
             pl[-1],
             xytext=(4, 4),
             textcoords="offset points",
@@ -834,7 +840,7 @@ def _plot(fd: dict[str, Any], path: Path) -> None:
             vals,
             width,
             color=cand_colors[j],
-            label=f"option {j + 1}" + (" (taken)" if j == fd["chosen"] else ""),
+            label=labels[j],
             edgecolor="k" if j == fd["chosen"] else "none",
         )
     ax.set_xticks(x, [m.replace(" (Full)", "\n(Full)") for m in models], fontsize=9)
