@@ -66,6 +66,23 @@ def test_road_history_features_match_the_generic_value_features():
     assert n_on > 0  # U-turns are always candidates, and they revisit the road and a junction
 
 
+def test_ablation_graphs_drop_exactly_the_turn_features():
+    from hioc.worlds.roads import BASIC_FEATURES, grid_city
+
+    net = grid_city(6, rng=np.random.default_rng(0))
+    graphs = taxi._without_turn_features(net)
+    turn_cols = [i for i, n in enumerate(BASIC_FEATURES) if n.startswith("turn_")]
+    other = [i for i in range(len(BASIC_FEATURES)) if i not in turn_cols]
+    basic = graphs["Basic"].edge_features
+    assert np.all(basic[:, turn_cols] == 0)
+    np.testing.assert_array_equal(basic[:, other], net.graph.edge_features[:, other])
+    full = graphs["Full"].edge_features.toarray()
+    ref = net.full_graph().edge_features.toarray()
+    ref[:, turn_cols] = 0.0
+    np.testing.assert_array_equal(full, ref)
+    assert net.graph.edge_features[:, turn_cols].sum() == net.n_transitions  # original untouched
+
+
 def test_config_validation():
     with pytest.raises(InvalidParameterError, match="'n_trips' parameter of taxi.Config"):
         taxi.Config(n_trips=0)

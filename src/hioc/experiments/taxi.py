@@ -85,6 +85,9 @@ PAPER_TABLE2: dict[str, tuple[float, float]] = {
 
 MODEL_ORDER: tuple[str, ...] = (*PAPER_TABLE2, "Oracle")
 
+#: Suffix of the ablation rows (Gibbs and IOHC without turn-type features).
+NO_TURNS = ", no turn features"
+
 
 @dataclass(frozen=True)
 class Config:
@@ -113,6 +116,8 @@ class Config:
         L-BFGS iterations per stage of every fit.
     maxent : bool
         Fit the MaxEnt IOC (Full) row (needs :class:`hioc.MaxEntIOC`).
+    ablation : bool
+        Fit Gibbs and IOHC again without the turn-type features (the paper's feature list).
     table1_city : int
         Side of a generated grid city for Table 1 at the paper's size (0: skip; 305 gives about
         315,000 directed segments).
@@ -130,13 +135,21 @@ class Config:
     l2: float = 1.0
     max_iter: int = 200
     maxent: bool = True
+    ablation: bool = True
     table1_city: int = 305
     seed: int = 0
 
     @classmethod
     def quick(cls) -> Config:
         """The small variant CI runs (well under 2 minutes on 2 cores)."""
-        return cls(n_trips=500, n_destinations=15, oracle_samples=60, max_iter=25, table1_city=0)
+        return cls(
+            n_trips=500,
+            n_destinations=15,
+            oracle_samples=60,
+            max_iter=25,
+            ablation=False,
+            table1_city=0,
+        )
 
     def __post_init__(self) -> None:
         for name in ("n_trips", "n_destinations", "oracle_samples", "max_iter", "min_decisions"):
@@ -178,6 +191,7 @@ class Result(ExperimentResult):
     data: dict[str, Any]
     table1: list[dict[str, Any]]
     scores: list[ModelScore]
+    ablation_scores: list[ModelScore]
     weights: dict[str, Any]
     significance: dict[str, Any]
     error_reduction: dict[str, float]
@@ -210,6 +224,7 @@ class Result(ExperimentResult):
             "data": self.data,
             "table1": self.table1,
             "rows": rows,
+            "ablation_rows": [asdict(s) for s in self.ablation_scores],
             "significance": self.significance,
             "error_reduction": self.error_reduction,
             "iohc_weights": self.weights,
@@ -267,7 +282,7 @@ class Result(ExperimentResult):
             lines += ["", *notes]
         sig = self.significance
         lines += ["", "## IOHC against Gibbs", ""]
-        for feats in ("Basic", "Full"):
+        for feats in self.significance:
             red = self.error_reduction.get(feats)
             test = sig.get(feats)
             if red is None or test is None:
@@ -289,6 +304,35 @@ class Result(ExperimentResult):
         for feats, w in self.weights.items():
             vw = ", ".join(f"{k} {v:+.3g}" for k, v in w["value_weights"].items())
             lines.append(f"* IOHC ({feats}) value weights: {vw}.")
+        if self.ablation_scores:
+            rows = []
+            for s in [*self.ablation_scores, self.row("Oracle")]:
+                paper = PAPER_TABLE2.get(s.model.replace(NO_TURNS, ""))
+                rows.append(
+                    [
+                        s.model,
+                        f"{100 * s.accuracy:.1f}%",
+                        f"{s.log_probability:.3f}",
+                        "" if paper is None else f"{100 * paper[0]:.1f}%",
+                        "" if paper is None else f"{paper[1]:.3f}",
+                    ]
+                )
+            lines += [
+                "",
+                "## Ablation: Gibbs and IOHC without the turn-type features",
+                "",
+                "The Basic features above include the turn type (straight, right, left, U-turn). "
+                "The paper lists only road characteristics (length, speed limit, road category, "
+                "lanes); without turn types a U-turn looks like any other move to the cost model, "
+                "and the value features (a U-turn re-drives the road and returns to a junction "
+                "already met) carry that information instead. The IOHC-against-Gibbs lines above "
+                f"marked '{NO_TURNS.strip(', ')}' test these rows.",
+                "",
+                markdown_table(
+                    ["Model", "Accuracy", "Log probability", "Paper accuracy", "Paper log prob."],
+                    rows,
+                ),
+            ]
         lines += ["", "## Table 1: states of an MDP whose state is the last K segments", ""]
         headers = ["K", "Paper (Pittsburgh)"] + [t["name"] for t in self.table1]
         t1 = []
@@ -519,53 +563,36 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     markov = markov_edge_probabilities(g, train_steps.chosen_edge, config.markov_alpha)
     record("Markov model", markov[test_steps.cand_edge], time.perf_counter() - t0)
 
-    # Gibbs and IOHC, Basic and Full: one three-stage fit each, Gibbs = its stage 1.
+    # Gibbs and IOHC, Basic and Full: one three-stage fit each, Gibbs = its stage 1. With
+    # ``ablation``, again without the turn-type features (the paper lists only road characteristics).
     vf = road_value_features(net)
     graphs = {"Basic": g, "Full": net.full_graph()}
+    variants = [("", graphs)]
+    if config.ablation:
+        variants.append((NO_TURNS, _without_turn_features(net)))
     fitted: dict[str, Any] = {}
-    for feats, graph in graphs.items():
-        t0 = time.perf_counter()
-        train_dec = _decisions(graph, train, min_options=1, keep=train_steps.decision)
-        data = DecisionSet(train_dec, vf)
-        model = GibbsIOC(
-            value_features=vf,
-            l2=float(config.l2),
-            optimizer="lbfgs",
-            max_iter=config.max_iter,
-            progress=progress,
-        ).fit(data)
-        fit_s = time.perf_counter() - t0
-        test_dec = _decisions(graph, test, min_options=1, keep=test_mask)
-        test_data = DecisionSet(test_dec, vf)
-        k = model.n_value_features_
-        w_gibbs = np.concatenate([np.zeros(k), model.stage_results_["stage1"].x])
-        for name, w in ((f"Gibbs ({feats})", w_gibbs), (f"IOHC ({feats})", model.weights_)):
-            probs = gibbs_policy(test_data, w)
-            record(name, np.concatenate(probs), fit_s)
-        fitted[feats] = {
-            "value_weights": dict(zip(vf.names, model.value_weights_.tolist(), strict=True)),
-            "basic_cost_weights": dict(
-                zip(
-                    BASIC_FEATURES, model.cost_weights_[: len(BASIC_FEATURES)].tolist(), strict=True
-                )
-            ),
-            "gibbs_basic_cost_weights": dict(
-                zip(
-                    BASIC_FEATURES,
-                    model.stage_results_["stage1"].x[: len(BASIC_FEATURES)].tolist(),
-                    strict=True,
-                )
-            ),
-            "train_nll": float(model.loss_),
-            "stages": {
-                name: {
-                    "iterations": len(res.history) - 1,
-                    "converged": bool(res.converged),
-                    "message": str(res.message),
-                }
-                for name, res in model.stage_results_.items()
-            },
-        }
+    for suffix, variant in variants:
+        for feats, graph in variant.items():
+            label = feats + suffix
+            t0 = time.perf_counter()
+            train_dec = _decisions(graph, train, min_options=1, keep=train_steps.decision)
+            data = DecisionSet(train_dec, vf)
+            model = GibbsIOC(
+                value_features=vf,
+                l2=float(config.l2),
+                optimizer="lbfgs",
+                max_iter=config.max_iter,
+                progress=progress,
+            ).fit(data)
+            fit_s = time.perf_counter() - t0
+            test_dec = _decisions(graph, test, min_options=1, keep=test_mask)
+            test_data = DecisionSet(test_dec, vf)
+            k = model.n_value_features_
+            w_gibbs = np.concatenate([np.zeros(k), model.stage_results_["stage1"].x])
+            for name, w in ((f"Gibbs ({label})", w_gibbs), (f"IOHC ({label})", model.weights_)):
+                probs = gibbs_policy(test_data, w)
+                record(name, np.concatenate(probs), fit_s)
+            fitted[label] = _weights_summary(model, vf)
 
     # MaxEnt IOC (Full), if the estimator is available.
     if config.maxent:
@@ -592,10 +619,13 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         note=f"Monte Carlo with {config.oracle_samples} noise draws per destination and driver "
         "type (knows the driver type; not conditioned on the trip so far)",
     )
-    scores.sort(key=lambda s: MODEL_ORDER.index(s.model))
+    ablation_scores = [s for s in scores if s.model not in MODEL_ORDER]
+    scores = sorted(
+        (s for s in scores if s.model in MODEL_ORDER), key=lambda s: MODEL_ORDER.index(s.model)
+    )
 
     significance, reduction = {}, {}
-    for feats in ("Basic", "Full"):
+    for feats in [f + suffix for suffix, _ in variants for f in ("Basic", "Full")]:
         cg, lg = per_decision[f"Gibbs ({feats})"]
         ci, li = per_decision[f"IOHC ({feats})"]
         significance[feats] = _paired_test(cg, ci, lg, li)
@@ -633,6 +663,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         },
         table1=table1,
         scores=scores,
+        ablation_scores=ablation_scores,
         weights=fitted,
         failures=failures,
         significance=significance,
@@ -710,6 +741,41 @@ def _maxent_row(config, full_graph, train, test_steps, record, failures, progres
         note=f"L-BFGS stopped after {n_iter} iterations at mean NLL {float(model.loss_):.4g} per "
         "trip (infinite horizon, soft policy to the destination)",
     )
+
+
+def _weights_summary(model: GibbsIOC, vf: ValueFeatures) -> dict[str, Any]:
+    """Learned value weights, Basic cost weights (IOHC and its Gibbs stage) and convergence."""
+    nb = len(BASIC_FEATURES)
+    return {
+        "value_weights": dict(zip(vf.names, model.value_weights_.tolist(), strict=True)),
+        "basic_cost_weights": dict(
+            zip(BASIC_FEATURES, model.cost_weights_[:nb].tolist(), strict=True)
+        ),
+        "gibbs_basic_cost_weights": dict(
+            zip(BASIC_FEATURES, model.stage_results_["stage1"].x[:nb].tolist(), strict=True)
+        ),
+        "train_nll": float(model.loss_),
+        "stages": {
+            name: {
+                "iterations": len(res.history) - 1,
+                "converged": bool(res.converged),
+                "message": str(res.message),
+            }
+            for name, res in model.stage_results_.items()
+        },
+    }
+
+
+def _without_turn_features(net: RoadNetwork) -> dict[str, Graph]:
+    """Basic and Full graphs with the four turn-type columns set to zero (ablation)."""
+    cols = [BASIC_FEATURES.index(f"turn_{kind}") for kind in TURN_TYPES]
+    ef = net.graph.edge_features.copy()
+    ef[:, cols] = 0.0
+    full = net.full_graph().edge_features.tocsc(copy=True)
+    for c in cols:
+        full.data[full.indptr[c] : full.indptr[c + 1]] = 0.0
+    full.eliminate_zeros()
+    return {"Basic": net.graph.with_features(ef), "Full": net.graph.with_features(full.tocsr())}
 
 
 def _table1_entry(net: RoadNetwork) -> dict[str, Any]:
