@@ -166,7 +166,7 @@ def test_infinite_horizon_matches_linear_algebra_or_diverges(case):
 
 
 @pytest.mark.parametrize("parallel", [False, True])
-def test_log_space_fallback_when_paths_are_astronomically_many(parallel):
+def test_log_space_fallback_when_paths_are_astronomically_many(parallel, monkeypatch):
     """A chain of 1,000 diamonds has 2**1000 equal paths: J - V = 1000 log 2 = 693 leaves float range.
 
     The scaled solver hands over to log-space sweeps, which must give the exact value
@@ -180,6 +180,8 @@ def test_log_space_fallback_when_paths_are_astronomically_many(parallel):
         heads += [a + 1, a + 2, a + 3, a + 3]
     n = 3 * n_diamonds + 1
     graph = hioc.Graph.from_edges(n, tails, heads, np.ones((len(tails), 1)))
+    # Exercise the threaded kernels too, though the graph is small.
+    monkeypatch.setattr(hioc._kernels, "PARALLEL_MIN_SIZE", 0 if parallel else 10**12)
     soft = soft_cost_to_go(graph, np.full(graph.n_edges, c), n - 1, parallel=parallel)
     assert soft._ordered is None  # the log-space path was taken
     assert soft.values[0] == pytest.approx(n_diamonds * (2 * c - np.log(2)), rel=1e-10)

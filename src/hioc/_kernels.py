@@ -8,10 +8,37 @@ terms, so no ``exp`` ever sees a positive argument.
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 from numba import njit, prange
 
 _INF = np.inf
+
+PARALLEL_MIN_SIZE = 200_000
+"""Inputs smaller than this (largest array) run the serial build of a threaded kernel: waking the
+threads costs more than the work, and far more on a busy machine."""
+
+
+class _Threaded:
+    """A kernel compiled twice, threaded (``prange`` over threads) and serial, picked by input size."""
+
+    def __init__(self, fn):
+        self.parallel = njit(cache=True, parallel=True)(fn)
+        serial = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial")
+        serial.__qualname__ = fn.__qualname__ + "_serial"  # its own on-disk cache entry
+        serial.__doc__ = fn.__doc__
+        self.serial = njit(cache=True)(serial)
+        self.__doc__ = fn.__doc__
+        self.__name__ = fn.__name__
+
+    def __call__(self, *args):
+        size = max((a.size for a in args if isinstance(a, np.ndarray)), default=0)
+        return (self.parallel if size >= PARALLEL_MIN_SIZE else self.serial)(*args)
+
+
+def _threaded(fn):
+    return _Threaded(fn)
 
 
 @njit(cache=True, inline="always")
@@ -95,7 +122,7 @@ def soft_sweep_parallel(indptr, heads, costs, order, goal, values, block, n_thre
     return deltas.max()
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def soft_sweep_jacobi(indptr, heads, costs, goal, src, dst):
     """Synchronous sweep ``dst = B(src)`` over all nodes (the finite-horizon recursion)."""
     n = indptr.size - 1
@@ -106,7 +133,7 @@ def soft_sweep_jacobi(indptr, heads, costs, goal, src, dst):
             dst[s] = _softmin_out(indptr, heads, costs, src, s)
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def hard_sweep_jacobi(indptr, heads, costs, goal, src, dst, choice):
     """Min-plus sweep ``dst(s) = min_e c_e + src(t)`` with the argmin edge in ``choice`` (-1: none)."""
     n = indptr.size - 1
@@ -126,7 +153,7 @@ def hard_sweep_jacobi(indptr, heads, costs, goal, src, dst, choice):
         choice[s] = arg
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def edge_policy(indptr, heads, costs, goal, v_head, out):
     """``out[e] = exp(-(c_e + v_head[t])) / sum_{e'=(s,t')} exp(-(c_e' + v_head[t']))``, e = (s, t).
 
@@ -175,7 +202,7 @@ def visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, visits):
     return delta
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def visit_step(
     rev_indptr, rev_edges, rev_tails, costs, goal, v_tail, v_head, occ, nxt, edge_visits
 ):
@@ -240,7 +267,7 @@ def sample_step(indptr, heads, costs, v_head, nodes, uniforms, out_edges):
 # through memory and every node sees fresh values of the nodes closer to the goal.
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def ordered_row_counts(indptr, heads, order, rank, counts):
     """Number of out-edges of every ordered node whose head reaches the goal (goal row: 0)."""
     for i in prange(order.size):
@@ -253,7 +280,7 @@ def ordered_row_counts(indptr, heads, order, rank, counts):
         counts[i] = n
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads, new_edges, coef):
     """Fill the renumbered CSR: heads as ranks, original edge ids, and the coefficients a_e."""
     for i in prange(1, order.size):
@@ -270,7 +297,7 @@ def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads,
                 pos += 1
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def ordered_coef(indptr, heads, edges, costs, phi, coef):
     """Coefficients ``a_e = exp(phi(i) - c_e - phi(t))`` of a renumbered graph for new costs."""
     for i in prange(1, indptr.size - 1):
@@ -328,7 +355,7 @@ def transpose_csr(indptr, cols, n_cols, t_indptr, t_cols, t_perm):
             fill[c] = pos + 1
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def ordered_policy(indptr, heads, coef, y, pi):
     """``pi_e = a_e y(t) / sum_{e' in row} a_e' y(t')``: the soft policy on the renumbered graph."""
     for i in prange(1, indptr.size - 1):
@@ -341,7 +368,7 @@ def ordered_policy(indptr, heads, coef, y, pi):
             pi[e] /= acc
 
 
-@njit(cache=True, parallel=True)
+@_threaded
 def scatter_visits(indptr, new_edges, pi, occupancy, out):
     """``out[original edge] = occupancy(tail) * pi_e`` for every edge of the renumbered graph."""
     for i in prange(1, indptr.size - 1):

@@ -514,7 +514,7 @@ def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
     """Gauss-Seidel soft Bellman sweeps in log space (in place); returns (deltas, error bound)."""
     deltas: list[float] = []
     for sweep in range(1, max_sweeps + 1):
-        if parallel and numba.get_num_threads() > 1:
+        if parallel and numba.get_num_threads() > 1 and graph.n_edges >= K.PARALLEL_MIN_SIZE:
             delta = K.soft_sweep_parallel(
                 graph.indptr, graph.heads, c, order, goal, values, 256, numba.get_num_threads()
             )
