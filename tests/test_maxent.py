@@ -171,6 +171,8 @@ def test_errors_name_the_problem(tmp_path):
         hioc.MaxEntIOC(init=[1.0]).fit([demo])
     with pytest.raises(hioc.DivergenceError, match="starting weights"):
         hioc.MaxEntIOC(init=[1e-3, 0.0, 0.0]).fit([demo])
+    with pytest.raises(hioc.InvalidDemonstrationError, match="more than horizon=1, .* at least 2"):
+        hioc.MaxEntIOC(horizon=1).fit([demo])
     with pytest.raises(hioc.NotFittedError, match="call fit"):
         hioc.MaxEntIOC().costs(graph)
     with pytest.raises(hioc.InvalidParameterError, match="no saved model"):

@@ -75,9 +75,21 @@ def maxent_objective(
     model's domain: negative edge costs, or an infinite partition function (infinite horizon).
     """
     w = np.asarray(weights, dtype=np.float64)
-    return _objective(
-        w, _group(_check_demos(demos, "maxent_objective")), len(demos), l2, horizon, tol
-    )
+    demos = _check_horizon_fits(_check_demos(demos, "maxent_objective"), horizon)
+    return _objective(w, _group(demos), len(demos), l2, horizon, tol)
+
+
+def _check_horizon_fits(demos: list[Demonstration], horizon: int | None) -> list[Demonstration]:
+    """A demonstration longer than the horizon has probability zero: refuse it rather than fit."""
+    if horizon is not None:
+        for i, d in enumerate(demos):
+            if d.edges.size > horizon:
+                raise InvalidDemonstrationError(
+                    f"demonstration {i} has {d.edges.size} edges, more than horizon={horizon}, so "
+                    "it has probability zero under the model; raise the horizon to at least "
+                    f"{max(x.edges.size for x in demos)} or pass horizon=None."
+                )
+    return demos
 
 
 def _objective(w, groups, n_demos, l2, horizon, tol, warm=None):
@@ -232,7 +244,7 @@ class MaxEntIOC:
     def fit(self, demos: Sequence[Demonstration]) -> MaxEntIOC:
         """Fit the cost weights to demonstrations (each may have its own graph, start and goal)."""
         self._validate_params()
-        demos = _check_demos(demos, type(self).__name__)
+        demos = _check_horizon_fits(_check_demos(demos, type(self).__name__), self.horizon)
         d = demos[0].graph.n_features
         w0 = np.ones(d) if self.init is None else np.asarray(self.init, dtype=np.float64)
         if w0.shape != (d,) or not np.all(np.isfinite(w0)):
