@@ -33,6 +33,21 @@ def test_uniform_guess_scores_its_expected_accuracy():
     assert logp == pytest.approx(np.mean(-np.log(sizes)))
 
 
+def test_paired_test_by_hand():
+    # IOHC alone right on decisions 1 and 2, Gibbs alone on decision 3: 2 of 3 discordant pairs,
+    # two-sided binomial p = P(X <= 1 or X >= 2 | n=3, 1/2) = 1.
+    cg, ci = np.array([1.0, 0.0, 0.0, 1.0]), np.array([1.0, 1.0, 1.0, 0.0])
+    lg, li = np.log([0.9, 0.4, 0.3, 0.6]), np.log([0.9, 0.6, 0.7, 0.4])
+    out = taxi.paired_test(cg, ci, lg, li)
+    assert (out["iohc_only"], out["gibbs_only"]) == (2, 1)
+    assert out["mcnemar_p"] == pytest.approx(1.0)
+    assert out["gibbs_error"] == pytest.approx(0.5) and out["iohc_error"] == pytest.approx(0.25)
+    assert out["mean_logp_diff"] == pytest.approx(np.mean(li - lg))
+    # Seven discordant pairs all for IOHC: p = 2 / 2**7.
+    out = taxi.paired_test(np.zeros(7), np.ones(7), np.zeros(7), np.ones(7))
+    assert out["mcnemar_p"] == pytest.approx(2 / 2**7)
+
+
 def test_turn_metrics_refuses_mismatched_input():
     with pytest.raises(InvalidParameterError, match="same, non-empty set of decisions"):
         taxi.turn_metrics([np.array([1.0])], np.array([0, 0]))

@@ -64,6 +64,7 @@ __all__ = [
     "Result",
     "RoadHistoryFeatures",
     "markov_edge_probabilities",
+    "paired_test",
     "road_value_features",
     "run",
     "turn_metrics",
@@ -477,14 +478,31 @@ def road_value_features(network: RoadNetwork) -> RoadHistoryFeatures:
     return RoadHistoryFeatures(network.road, network.end)
 
 
-def _paired_test(credit_g: np.ndarray, credit_i: np.ndarray, lp_g: np.ndarray, lp_i: np.ndarray):
+def paired_test(
+    credit_g: np.ndarray, credit_i: np.ndarray, lp_g: np.ndarray, lp_i: np.ndarray
+) -> dict[str, Any]:
+    """Paired comparison of IOHC with Gibbs on the same decisions (all arrays shape (M,)).
+
+    McNemar's exact test on top-1 correctness (a two-sided binomial test on the decisions that only
+    one of the two models gets right) and a paired t-test on the log-probabilities.
+
+    Parameters
+    ----------
+    credit_g, credit_i : array of float
+        Top-1 credit of every decision under Gibbs and IOHC (1 = right, see :func:`turn_metrics`).
+    lp_g, lp_i : array of float
+        Log-probability of the actual next segment under Gibbs and IOHC.
+    """
     right_g, right_i = credit_g >= 0.999, credit_i >= 0.999
     iohc_only = int(np.sum(right_i & ~right_g))
     gibbs_only = int(np.sum(right_g & ~right_i))
     n_disc = iohc_only + gibbs_only
     p_mc = float(stats.binomtest(iohc_only, n_disc, 0.5).pvalue) if n_disc else 1.0
     diff = lp_i - lp_g
-    p_t = float(stats.ttest_rel(lp_i, lp_g).pvalue) if np.any(diff != 0) else 1.0
+    if np.ptp(diff) == 0:  # constant difference: no spread, the t statistic is 0 or infinite
+        p_t = 1.0 if diff[0] == 0 else 0.0
+    else:
+        p_t = float(stats.ttest_rel(lp_i, lp_g).pvalue)
     return {
         "gibbs_error": float(1 - credit_g.mean()),
         "iohc_error": float(1 - credit_i.mean()),
@@ -604,7 +622,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     drivers = np.array([t.driver for t in test])[test_steps.trip]
     pairs = sorted(set(zip(test_steps.goal.tolist(), drivers.tolist(), strict=True)))
     orng = np.random.default_rng([config.seed, 1])
-    for goal, d in progress_iter(pairs, progress, "oracle"):
+    for goal, d in _progress_iter(pairs, progress, "oracle"):
         p = oracle_turn_probabilities(
             net, drivers_used[d], goal, n_samples=config.oracle_samples, rng=orng
         )
@@ -628,7 +646,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     for feats in [f + suffix for suffix, _ in variants for f in ("Basic", "Full")]:
         cg, lg = per_decision[f"Gibbs ({feats})"]
         ci, li = per_decision[f"IOHC ({feats})"]
-        significance[feats] = _paired_test(cg, ci, lg, li)
+        significance[feats] = paired_test(cg, ci, lg, li)
         err_g, err_i = 1 - cg.mean(), 1 - ci.mean()
         reduction[feats] = float((err_g - err_i) / err_g) if err_g > 0 else 0.0
         err_o = 1 - per_decision["Oracle"][0].mean()
@@ -675,7 +693,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     return result
 
 
-def progress_iter(items: list, enabled: bool, desc: str):
+def _progress_iter(items: list, enabled: bool, desc: str) -> Any:
     """``items`` wrapped in a progress bar (on a terminal)."""
     return progress(items, total=len(items), desc=desc, enabled=enabled)
 
