@@ -94,6 +94,12 @@ NO_TURNS = ", no turn features"
 class Config:
     """Settings of the taxi turn-prediction experiment.
 
+    The defaults fit every model on the Helsinki extract (about 1,000 directed segments) in about
+    three minutes on 2 cores. On a larger extract the cost grows with the network: simulating
+    ``n_trips`` trips takes one Dijkstra each, the oracle ``3 * n_destinations * oracle_samples``,
+    and every Gibbs/IOHC evaluation one per destination, so lower ``n_destinations`` and
+    ``oracle_samples`` for a whole city.
+
     Attributes
     ----------
     osm : Path or None
