@@ -105,10 +105,13 @@ def test_config_validation():
         taxi.Config(test_fraction=1.0)
 
 
-pyrosm = pytest.importorskip("pyrosm")
+@pytest.fixture(scope="module")
+def pyrosm():
+    """The ``roads`` extra; the tests below read .osm.pbf files."""
+    return pytest.importorskip("pyrosm")
 
 
-def test_not_an_osm_file_is_a_clear_error(tmp_path):
+def test_not_an_osm_file_is_a_clear_error(tmp_path, pyrosm):
     bad = tmp_path / "city.osm.pbf"
     bad.write_bytes(b"\x00\x01 definitely not protobuf")
     with pytest.raises(InvalidParameterError, match="could not read"):
@@ -116,7 +119,7 @@ def test_not_an_osm_file_is_a_clear_error(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
+def quick(tmp_path_factory, pyrosm):
     result = taxi.run(taxi.Config.quick(), progress=False)
     out = tmp_path_factory.mktemp("taxi")
     paths = result.write(out)
@@ -167,7 +170,7 @@ def test_quick_run_orders_the_models_sensibly(quick):
     assert 0.0 <= sig["mcnemar_p"] <= 1.0 and 0.0 <= sig["ttest_p"] <= 1.0
 
 
-def test_any_osm_extract_works():
+def test_any_osm_extract_works(pyrosm):
     # pyrosm's other bundled extract (a different part of Helsinki), read through --osm.
     path = pyrosm.get_data("test_pbf")
     config = taxi.Config(
