@@ -374,3 +374,23 @@ def test_warm_start_reaches_the_same_fixed_point(rng):
     # Divergent costs are detected from a warm start too.
     with pytest.raises(hioc.DivergenceError):
         soft_cost_to_go(graph, graph.edge_costs([0.1, 0.1]), goal, warm_start=first)
+
+
+def test_warm_start_far_below_the_solution_converges_without_false_divergence():
+    """Costs twice the warm start's: y = exp(phi - V) must fall to ~1e-70 from its start at 1.
+
+    Regression: measuring the change relative to the new value made these sweeps look divergent.
+    """
+    graph = hioc.Graph.from_grid((40, 40), np.ones((40, 40, 1)), connectivity=8)
+    goal = 0
+    warm = soft_cost_to_go(graph, graph.edge_costs([3.0]), goal)
+    costs = graph.edge_costs([6.0])
+    hot = soft_cost_to_go(graph, costs, goal, warm_start=warm)
+    assert hot.hard is None  # the warm solve itself converged
+    cold = soft_cost_to_go(graph, costs, goal)
+    np.testing.assert_allclose(hot.values, cold.values, rtol=1e-9)
+    np.testing.assert_allclose(
+        expected_edge_visits(graph, costs, 1599, goal, values=hot),
+        expected_edge_visits(graph, costs, 1599, goal, values=cold),
+        atol=1e-8,
+    )

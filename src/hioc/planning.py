@@ -317,10 +317,20 @@ def soft_cost_to_go(
     if horizon is None and _usable_warm_start(warm_start, graph, goal):
         prior = warm_start._ordered
         ordered = prior.reweighted(c, warm_start.values[prior.order])
-        y, deltas, error = _solve_linear(ordered, tol, max_sweeps)
-        # y = exp(phi - V) must stay well inside float range both ways; else start cold.
-        if y is not None and y.min() > 1e-200:
-            return _linear_result(graph, goal, ordered, y, deltas, error, None)
+        # Start from below, as the cold start does: the old shortest-path tree's paths, priced at
+        # the new costs, cost at least J >= V, so y0 = exp(phi - C_tree) <= y = exp(phi - V).
+        # (From above, stale values of the nodes farther out would dominate every sum and the
+        # error would shrink by only one edge weight per sweep.)
+        with np.errstate(under="ignore"):
+            y0 = np.exp(ordered.phi - prior.tree.accumulate(c)[ordered.order])
+        if y0.min() > 1e-200:
+            try:
+                y, deltas, error = _solve_linear(ordered, tol, max_sweeps, y0)
+            except (DivergenceError, ConvergenceError):
+                y = None  # let the cold start decide: its divergence test is the proven one
+            # y = exp(phi - V) must stay well inside float range both ways; else start cold.
+            if y is not None and y.min() > 1e-200:
+                return _linear_result(graph, goal, ordered, y, deltas, error, None)
     hard = cost_to_go(graph, c, goal)
     if horizon is not None:
         return _soft_finite(graph, c, goal, horizon, hard)
@@ -378,6 +388,7 @@ class _Ordered:
     coef: np.ndarray
     y: np.ndarray | None = None
     omega: float | None = None
+    tree: CostToGo | None = field(default=None, repr=False)
     _transpose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
@@ -413,7 +424,7 @@ class _Ordered:
         K.ordered_fill(
             graph.indptr, graph.heads, costs, order, rank, hard.values, indptr, heads, edges, coef
         )
-        return cls(order, indptr, heads, edges, hard.values[order], coef)
+        return cls(order, indptr, heads, edges, hard.values[order], coef, tree=hard)
 
     def reweighted(self, costs: np.ndarray, phi: np.ndarray) -> _Ordered:
         """The same renumbered structure with new costs and potential ``phi`` (R,), in rank order."""
@@ -421,16 +432,19 @@ class _Ordered:
         K.ordered_coef(self.indptr, self.heads, self.edges, costs, phi, coef)
         return _Ordered(
             self.order, self.indptr, self.heads, self.edges, phi, coef,
-            omega=self.omega, _transpose=self._transpose,
+            omega=self.omega, tree=self.tree, _transpose=self._transpose,
         )  # fmt: skip
 
 
 _OVERFLOW = 1e250  # y = exp(J - V) beyond this hands over to the log-space iteration
 
 
-def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int):
-    """Solve the scaled system for ``y``; returns (y or None on overflow, deltas, error bound)."""
-    y = np.ones(ordered.order.size)
+def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int, y0: np.ndarray | None = None):
+    """Solve the scaled system for ``y`` from ``y0`` (default: ones, the Dijkstra start).
+
+    Returns (y or None on overflow, deltas, error bound).
+    """
+    y = np.ones(ordered.order.size) if y0 is None else y0
     rhs = np.zeros_like(y)
     rhs[0] = 1.0  # the goal's row has no entries: y(goal) = 1
     deltas, error, ordered.omega = _sor(
@@ -453,29 +467,32 @@ def _sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, ov
     :func:`_check_progress`.
     """
     deltas: list[float] = []
+    recent: list[float] = []  # the changes since omega last changed: the rates are read off these
     relaxed = omega is not None
     omega = 1.0 if omega is None else float(omega)
     for sweep in range(1, max_sweeps + 1):
         delta = float(K.sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative))
         deltas.append(delta)
+        recent.append(delta)
         if not np.isfinite(delta) or x.max(initial=0.0) > overflow:
             # Out of float range: whether Z is infinite or only astronomically large, the caller's
             # log-space iteration finds out.
             return deltas, None, omega
         if delta == 0.0:
             return deltas, 0.0, omega
-        if omega > 1.0 and len(deltas) >= 3 and deltas[-1] > deltas[-2] > deltas[-3]:
-            omega = 1.0  # over-relaxation is unstable here
-        if sweep == 5 and not relaxed:
-            r = _rate(deltas, 3)
+        if omega > 1.0 and len(recent) >= 3 and recent[-1] > recent[-2] > recent[-3]:
+            omega, recent = 1.0, []  # over-relaxation is unstable here: plain sweeps from now on
+            continue
+        if len(recent) == 5 and not relaxed:
+            r = _rate(recent, 3)
             if r < 1.0:
                 omega, relaxed = 1.0 + 0.5 * (2.0 / (1.0 + np.sqrt(1.0 - r)) - 1.0), True
-        rate = _rate(deltas, 1)
+        rate = _rate(recent, 1)
         if rate < 1.0:
             error = delta * rate / (1.0 - rate)
             if error <= tol and delta <= tol:
                 return deltas, float(error), omega
-        _check_progress(sweep, deltas, tol, max_sweeps)
+        _check_progress(len(recent), recent, tol, max_sweeps - (sweep - len(recent)))
     _raise_stalled(tol, max_sweeps, deltas)
 
 
@@ -717,11 +734,17 @@ def _visits_ordered(graph: Graph, ordered: _Ordered, p0: np.ndarray, tol: float,
     t_pi = pi[t_perm]
     rhs = p0[ordered.order]
     mass = rhs.sum()
-    occupancy = rhs.copy()
-    try:
-        _sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
-             backwards=True, relative=False, omega=ordered.omega)  # fmt: skip
-    except (DivergenceError, ConvergenceError):
+    # The backward solve's relaxation usually suits the forward system too; if it does not, plain
+    # Gauss-Seidel always converges here (the policy is absorbing at the goal).
+    for omega in dict.fromkeys([ordered.omega or 1.0, 1.0]):
+        occupancy = rhs.copy()
+        try:
+            _sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
+                 backwards=True, relative=False, omega=omega)  # fmt: skip
+            break
+        except (DivergenceError, ConvergenceError):
+            continue
+    else:
         _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass)
     out = np.zeros(graph.n_edges)
     K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
