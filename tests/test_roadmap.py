@@ -147,6 +147,23 @@ def test_covariance_and_kernel():
     assert c.sum() == 1000 and np.all(np.abs(c - 1000 * s / s.sum()) < 1)
 
 
+@pytest.mark.parametrize(
+    ("lower", "upper", "match"),
+    [
+        ([0.0, 0.0], [0.0, 0.0], r"joint 0 has lower limit 0 >= upper limit 0 \(a zero range\)"),
+        ([-1.0, 0.5], [1.0, 0.5], r"joint 1 .* zero range\); the upper limit must exceed"),
+        ([-1.0, 2.0], [1.0, 1.0], r"joint 1 .* negative range"),
+        ([-1.0, np.nan], [1.0, 1.0], r"lower must be finite"),
+        ([-1.0, 0.0], [1.0], r"same number of joints; got 2 and 1"),
+        (["a", "b"], [1.0, 1.0], r"lower must be a 1-D array of joint values"),
+    ],
+)
+def test_joint_variances_refuse_empty_or_bad_ranges(lower, upper, match):
+    # A zero range would divide by zero (NaN variances, or a NaN-free but degenerate Gaussian).
+    with pytest.raises(InvalidParameterError, match=match):
+        joint_variances(lower, upper)
+
+
 def test_sample_statistics_match_the_truncated_mixture():
     # Each waypoint's samples are N(w_i, s_i Sigma) cut to the box, a product of truncated normals.
     lower, upper = np.array([-1.5, -3.0]), np.array([1.5, 4.0])

@@ -205,9 +205,52 @@ def joint_variances(lower: Any, upper: Any) -> np.ndarray:
 
     ``Sigma_jj = r_j / max_j r_j`` with ``r_j = min(upper_j - lower_j, 2 pi)``: proportional to the
     joint's range of motion, capped at 2 pi, and 1 for the widest joint.
+
+    Raises
+    ------
+    InvalidParameterError
+        ``lower`` or ``upper`` is not a finite (D,) array, or a joint has ``upper <= lower`` (a zero
+        range would give NaN variances).
     """
-    ranges = np.minimum(np.asarray(upper, float) - np.asarray(lower, float), MAX_JOINT_RANGE)
+    lo = _as_joint_vector(lower, "lower")
+    hi = _as_joint_vector(upper, "upper")
+    if lo.size != hi.size:
+        raise InvalidParameterError(
+            f"lower and upper must have the same number of joints; got {lo.size} and {hi.size}."
+        )
+    _check_ordered(lo, hi)
+    ranges = np.minimum(hi - lo, MAX_JOINT_RANGE)
     return ranges / ranges.max()
+
+
+def _as_joint_vector(value: Any, name: str) -> np.ndarray:
+    """``value`` as a finite float array (D,), D >= 1, or an InvalidParameterError naming it."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(
+            f"{name} must be a 1-D array of joint values, shape (D,); got {value!r}."
+        ) from None
+    if a.ndim != 1 or a.size < 1:
+        raise InvalidParameterError(
+            f"{name} must be a 1-D array of joint values, shape (D,); got shape {a.shape}."
+        )
+    if not np.all(np.isfinite(a)):
+        raise InvalidParameterError(f"{name} must be finite; got {a.tolist()}.")
+    return a
+
+
+def _check_ordered(lo: np.ndarray, hi: np.ndarray) -> None:
+    """Every joint needs a range of motion: upper strictly above lower."""
+    bad = np.flatnonzero(hi <= lo)
+    if bad.size:
+        j = int(bad[0])
+        what = "a zero range" if hi[j] == lo[j] else "a negative range"
+        raise InvalidParameterError(
+            f"joint {j} has lower limit {lo[j]:.6g} >= upper limit {hi[j]:.6g} ({what}); the "
+            "upper limit must exceed the lower limit of every joint (lower < upper). Drop a fixed "
+            "joint from the configuration or give it a range."
+        )
 
 
 def waypoint_scales(n_waypoints: int, sigma: float) -> np.ndarray:
@@ -257,19 +300,7 @@ def edge_lengths(graph: Graph, *, chunk: int = 1 << 20) -> np.ndarray:
 def _check_limits(start: Any, goal: Any, lower: Any, upper: Any) -> tuple[np.ndarray, ...]:
     arrays = {}
     for name, value in (("start", start), ("goal", goal), ("lower", lower), ("upper", upper)):
-        try:
-            a = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidParameterError(
-                f"{name} must be a 1-D array of joint values, shape (D,); got {value!r}."
-            ) from None
-        if a.ndim != 1 or a.size < 1:
-            raise InvalidParameterError(
-                f"{name} must be a 1-D array of joint values, shape (D,); got shape {a.shape}."
-            )
-        if not np.all(np.isfinite(a)):
-            raise InvalidParameterError(f"{name} must be finite; got {a.tolist()}.")
-        arrays[name] = a
+        arrays[name] = _as_joint_vector(value, name)
     d = arrays["start"].size
     for name, a in arrays.items():
         if a.size != d:
@@ -278,13 +309,7 @@ def _check_limits(start: Any, goal: Any, lower: Any, upper: Any) -> tuple[np.nda
                 f"{name} has {a.size}."
             )
     lo, hi = arrays["lower"], arrays["upper"]
-    bad = np.flatnonzero(hi <= lo)
-    if bad.size:
-        j = int(bad[0])
-        raise InvalidParameterError(
-            f"joint {j} has lower limit {lo[j]:.6g} >= upper limit {hi[j]:.6g}; every joint needs "
-            "lower < upper."
-        )
+    _check_ordered(lo, hi)
     for name in ("start", "goal"):
         q = arrays[name]
         out = np.flatnonzero((q < lo) | (q > hi))
