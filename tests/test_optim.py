@@ -56,3 +56,18 @@ def test_bad_starts_raise():
         exponentiated_gradient(quadratic, np.array([0.0, 1.0, 1.0]))
     with pytest.raises(hioc.DivergenceError, match="infinite at the starting weights"):
         lbfgs(walled, np.array([0.0, 1.0, 1.0]))
+
+
+def test_eg_validates_its_parameters_and_reports_a_stall():
+    with pytest.raises(
+        hioc.InvalidParameterError, match="'step' parameter of exponentiated_gradient"
+    ):
+        exponentiated_gradient(quadratic, np.ones(3), step=-1.0)
+    with pytest.raises(hioc.InvalidParameterError, match="'max_iter' parameter"):
+        exponentiated_gradient(quadratic, np.ones(3), max_iter=0)
+
+    def kink(w):  # |w - 1|: at w = 1 no step lowers the loss along the (sub)gradient
+        return float(np.abs(w - 1.0).sum()), np.sign(w - 1.0) + (w == 1.0)
+
+    res = exponentiated_gradient(kink, np.ones(1), step=0.5, max_iter=5)
+    assert not res.converged and "step underflow" in res.message

@@ -394,3 +394,104 @@ def test_warm_start_far_below_the_solution_converges_without_false_divergence():
         expected_edge_visits(graph, costs, 1599, goal, values=cold),
         atol=1e-8,
     )
+
+
+@pytest.mark.parametrize("target_rho", [0.95, 0.99, 0.998])
+def test_near_divergent_band_matches_linear_algebra(target_rho):
+    """Spectral radius just below one: the hardest convergent case, still within tol of exact."""
+    rng = np.random.default_rng(int(target_rho * 1000))
+    graph = random_graph(rng, 7, 0.7)
+    costs = rng.uniform(0.0, 1.0, graph.n_edges)
+    goal = 0
+    _, _, rho = linear_partition(graph, costs, goal)
+    costs = costs + np.log(rho / target_rho)  # scales exp(-c) so the spectral radius is the target
+    assert costs.min() >= 0
+    Z, _, rho = linear_partition(graph, costs, goal)
+    assert rho == pytest.approx(target_rho)
+    soft = soft_cost_to_go(graph, costs, goal, tol=1e-10)
+    reach = Z > 0
+    np.testing.assert_allclose(soft.values[reach], -np.log(Z[reach]), atol=1e-8)
+
+
+def test_visits_are_linear_in_the_start_mass(rng):
+    graph = hioc.Graph.from_grid((7, 7), rng.uniform(2.5, 3.5, (7, 7, 1)), connectivity=8)
+    costs = graph.edge_costs(np.ones(1))
+    for horizon in (None, 15):
+        a = expected_edge_visits(graph, costs, 48, 0, horizon)
+        b = expected_edge_visits(graph, costs, 6, 0, horizon)
+        mass = np.zeros(graph.n_nodes)
+        mass[48], mass[6] = 2.0, 3.0
+        np.testing.assert_allclose(
+            expected_edge_visits(graph, costs, mass, 0, horizon), 2 * a + 3 * b, atol=1e-9
+        )
+
+
+def test_soft_policy_equals_the_enumerated_ratio(rng):
+    """pi(e | s) = exp(V(s) - c_e - V(t)) with V from brute-force enumeration (finite horizon)."""
+    graph = random_graph(rng, 5, 0.6)
+    costs = rng.uniform(0.2, 1.5, graph.n_edges)
+    goal, horizon = 0, 4
+
+    def v(s, h):
+        paths = list(enumerate_paths(graph, s, goal, h))
+        return -np.log(sum(np.exp(-costs[p].sum()) for p in paths)) if paths else np.inf
+
+    pi = soft_policy(graph, costs, goal, horizon)
+    for e in range(graph.n_edges):
+        s, t = int(graph.tails[e]), int(graph.heads[e])
+        if s == goal or not np.isfinite(v(s, horizon)):
+            assert pi[e] == 0.0
+        else:
+            assert pi[e] == pytest.approx(np.exp(v(s, horizon) - costs[e] - v(t, horizon - 1)))
+
+
+def test_precomputed_values_are_checked_against_graph_and_costs(rng):
+    g1 = hioc.Graph.from_grid((5, 5), np.ones((5, 5, 1)) * 3.0, connectivity=8)
+    g2 = hioc.Graph.from_grid((5, 5), np.ones((5, 5, 1)) * 3.0, connectivity=8)
+    c = g1.edge_costs([1.0])
+    soft = soft_cost_to_go(g1, c, 0)
+    with pytest.raises(hioc.InvalidParameterError, match="another graph"):
+        soft_cost_to_go(g2, c, 0, warm_start=soft)
+    with pytest.raises(hioc.InvalidParameterError, match="another graph"):
+        expected_edge_visits(g2, c, 24, 0, values=soft)
+    with pytest.raises(hioc.InvalidParameterError, match="other costs"):
+        expected_edge_visits(g1, 5 * c, 24, 0, values=soft)
+    with pytest.raises(hioc.InvalidParameterError, match="warm_start must be a SoftCostToGo"):
+        soft_cost_to_go(g1, c, 0, warm_start=soft.values)
+
+
+def test_iteration_limits_raise_convergence_errors():
+    graph = hioc.Graph.from_grid((10, 10), np.ones((10, 10, 1)) * 2.5, connectivity=8)
+    c = graph.edge_costs([1.0])
+    with pytest.raises(hioc.ConvergenceError, match="did not reach tol=1e-08 in 1 sweeps"):
+        soft_cost_to_go(graph, c, 0, max_sweeps=1)
+    with pytest.raises(hioc.ConvergenceError, match="had not reached the goal after 2 steps"):
+        sample_paths(graph, c, 99, 0, 3, np.random.default_rng(0), max_length=2)
+    with pytest.raises(hioc.ConvergenceError, match="did not settle in 1 passes"):
+        expected_edge_visits(graph, c, 99, 0, max_sweeps=1)
+
+
+def test_more_bad_arguments_raise():
+    graph = hioc.Graph.from_grid((4, 4), np.ones((4, 4, 1)) * 3.0, connectivity=8)
+    c = graph.edge_costs([1.0])
+    tree = cost_to_go(graph, c, 0)
+    with pytest.raises(hioc.InvalidParameterError, match="start node -1 is not a node"):
+        tree.path(-1)
+    with pytest.raises(hioc.InvalidParameterError, match=r"one row per edge; got \(3,\)"):
+        tree.accumulate(np.ones(3))
+    with pytest.raises(hioc.InvalidParameterError, match="max_sweeps must be a positive int"):
+        soft_cost_to_go(graph, c, 0, max_sweeps=0)
+    with pytest.raises(hioc.InvalidParameterError, match="tol must be a positive float"):
+        soft_cost_to_go(graph, c, 0, tol=True)
+    with pytest.raises(hioc.InvalidParameterError, match="tol must be a positive float"):
+        expected_edge_visits(graph, c, 15, 0, tol=-1.0)
+    with pytest.raises(hioc.InvalidParameterError, match="needs a finite horizon"):
+        soft_policy(graph, c, 0, remaining=3)
+    with pytest.raises(hioc.InvalidParameterError, match=r"remaining must be an int in 0..5"):
+        soft_cost_to_go(graph, c, 0, horizon=5).at(99)
+    with pytest.raises(hioc.InvalidParameterError, match="max_length must be a positive int"):
+        sample_paths(graph, c, 15, 0, 2, np.random.default_rng(0), max_length=0)
+    with pytest.raises(hioc.InvalidParameterError, match="node -1 is not a node"):
+        graph.successors(-1)
+    with pytest.raises(hioc.InvalidGraphError, match="features must be numeric"):
+        hioc.Graph.from_edges(2, [0], [1], [["a"]])

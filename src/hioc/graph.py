@@ -184,7 +184,7 @@ class Graph:
         indptr = np.zeros(n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(tails, minlength=n_nodes), out=indptr[1:])
         if features is not None:
-            features = np.asarray(features, dtype=np.float64)
+            features = _as_float_array("features", features)
             if features.ndim == 1:
                 features = features[:, None]
             if features.shape[0] != tails.size:
@@ -386,6 +386,14 @@ class Graph:
 
     def successors(self, node: int) -> np.ndarray:
         """Heads of the out-edges of ``node``."""
+        if (
+            isinstance(node, bool)
+            or not isinstance(node, (int, np.integer))
+            or not (0 <= node < self.n_nodes)
+        ):
+            raise InvalidParameterError(
+                f"node {node!r} is not a node of the graph (ids 0..{self.n_nodes - 1})."
+            )
         return self.heads[self.indptr[node] : self.indptr[node + 1]]
 
     # ------------------------------------------------------------------ costs and features
@@ -525,12 +533,21 @@ def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
         )
 
 
+def _as_float_array(name: str, values: Any) -> np.ndarray:
+    try:
+        return np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidGraphError(
+            f"{name} must be numeric; could not read it as floats ({exc})."
+        ) from exc
+
+
 def _check_features(name: str, features: Any, n_rows: int) -> np.ndarray | sp.csr_matrix:
     if sp.issparse(features):
         features = sp.csr_matrix(features, dtype=np.float64)
         values = features.data
     else:
-        features = np.asarray(features, dtype=np.float64)
+        features = _as_float_array(name, features)
         if features.ndim == 1:
             features = features[:, None]
         values = features

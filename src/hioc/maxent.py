@@ -26,6 +26,7 @@ import numpy as np
 from hioc._io import load_model, save_model
 from hioc._validation import check_choice, check_param
 from hioc.errors import (
+    ConvergenceError,
     DivergenceError,
     InvalidDemonstrationError,
     InvalidParameterError,
@@ -110,11 +111,12 @@ def _objective(w, groups, n_demos, l2, horizon, tol, warm=None):
                 graph, costs, goal, horizon, tol=tol,
                 warm_start=None if warm is None else warm.get(key),
             )  # fmt: skip
-        except DivergenceError:
+            visits = expected_edge_visits(graph, costs, starts, goal, horizon, values=soft, tol=tol)
+        except (DivergenceError, ConvergenceError):
+            # Z infinite, or too close to it to solve: outside the model's domain for the optimiser.
             return np.inf, np.full_like(w, np.nan)
         if warm is not None and horizon is None:
             warm[key] = soft
-        visits = expected_edge_visits(graph, costs, starts, goal, horizon, values=soft, tol=tol)
         # sum over the group's demos of C(path) - V(start)
         nll += float(demo_features @ w - starts @ np.where(starts > 0, soft.values, 0.0))
         grad += demo_features - graph.feature_counts(visits)

@@ -19,6 +19,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from hioc._progress import progress_bar
+from hioc._validation import check_param
 from hioc.errors import DivergenceError, InvalidParameterError
 
 __all__ = ["OptimizeResult", "exponentiated_gradient", "lbfgs"]
@@ -103,6 +104,9 @@ def exponentiated_gradient(
     w = np.array(w0, dtype=np.float64)
     if w.ndim != 1:
         raise InvalidParameterError(f"w0 must be a 1-D array; got shape {w.shape}.")
+    check_param("exponentiated_gradient", "step", step, float, 0.0, None)
+    check_param("exponentiated_gradient", "max_iter", max_iter, int, 1, None, closed="left")
+    check_param("exponentiated_gradient", "tol", tol, float, 0.0, None, closed="left")
     pos = np.ones(w.size, dtype=bool) if positive is None else np.asarray(positive, dtype=bool)
     if pos.shape != w.shape:
         raise InvalidParameterError(f"positive must have shape {w.shape}; got {pos.shape}.")
@@ -129,7 +133,8 @@ def exponentiated_gradient(
                 break
             step *= 0.5
         else:
-            converged, message = True, "no step decreases the loss (step underflow)"
+            # Stalled, not converged: not even a tiny step lowers the loss (a kink, or noise).
+            converged, message = False, "no step decreases the loss (step underflow)"
             break
         decrease = loss - new_loss
         w, loss, grad = trial, new_loss, new_grad

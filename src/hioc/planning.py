@@ -106,6 +106,8 @@ class CostToGo:
     depth : array of int, shape (N,)
         Number of edges on every node's shortest path; -1 where unreachable.
     goal : int
+    n_edges : int
+        E, the number of edges of the graph (the length :meth:`accumulate` expects).
     """
 
     values: np.ndarray
@@ -114,9 +116,19 @@ class CostToGo:
     order: np.ndarray
     depth: np.ndarray
     goal: int
+    n_edges: int
 
     def path(self, start: int) -> np.ndarray:
         """Node sequence of the shortest path from ``start`` to the goal."""
+        n = self.values.size
+        if (
+            isinstance(start, bool)
+            or not isinstance(start, (int, np.integer))
+            or not 0 <= start < n
+        ):
+            raise InvalidParameterError(
+                f"start node {start!r} is not a node of the graph (ids 0..{n - 1})."
+            )
         if not np.isfinite(self.values[start]):
             raise NoPathError(
                 f"the goal {self.goal} cannot be reached from node {start}; pick a start in the "
@@ -134,6 +146,11 @@ class CostToGo:
         in :attr:`order` (no search per node).
         """
         edge_values = np.asarray(edge_values, dtype=np.float64)
+        if edge_values.ndim not in (1, 2) or edge_values.shape[0] != self.n_edges:
+            raise InvalidParameterError(
+                f"edge_values must have shape ({self.n_edges},) or ({self.n_edges}, k), one row per "
+                f"edge; got {edge_values.shape}."
+            )
         flat = edge_values.reshape(edge_values.shape[0], -1)
         out = np.full((self.values.size, flat.shape[1]), np.nan)
         # One pass in `order`, where every node comes after its successor.
@@ -183,7 +200,9 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     # By (J, depth): a successor has J no larger and depth one less, so it always comes first, even
     # across zero-cost ties; the goal (J = 0, depth 0) is first.
     order = reachable[np.lexsort((depth[reachable], values[reachable]))]
-    return CostToGo(values, next_node, next_edge, order.astype(np.int64), depth, goal)
+    return CostToGo(
+        values, next_node, next_edge, order.astype(np.int64), depth, goal, graph.n_edges
+    )
 
 
 def _tree_depth(next_node: np.ndarray, reach: np.ndarray) -> np.ndarray:
@@ -228,6 +247,9 @@ class SoftCostToGo:
         contraction rate of the last sweeps; below the requested ``tol`` on return.
     hard : CostToGo or None
         The Dijkstra solution used as the start; None when warm-started from earlier soft values.
+    graph : Graph
+        The graph solved on; ``costs`` (E,) the costs solved for. Functions that accept precomputed
+        ``values=`` check both, so values are never reused for another graph or other costs.
     """
 
     values: np.ndarray
@@ -239,11 +261,21 @@ class SoftCostToGo:
     error_bound: float
     hard: CostToGo | None
     _ordered: _Ordered | None = field(default=None, repr=False)
+    graph: Graph | None = field(default=None, repr=False)
+    costs: np.ndarray | None = field(default=None, repr=False)
 
     def at(self, remaining: int) -> np.ndarray:
         """``V_h`` for ``remaining`` steps left (the full values for an infinite horizon)."""
         if self.by_horizon is None:
             return self.values
+        if (
+            isinstance(remaining, bool)
+            or not isinstance(remaining, (int, np.integer))
+            or not (0 <= remaining <= self.horizon)
+        ):
+            raise InvalidParameterError(
+                f"remaining must be an int in 0..{self.horizon} (the horizon); got {remaining!r}."
+            )
         return self.by_horizon[remaining]
 
 
@@ -312,8 +344,7 @@ def soft_cost_to_go(
     c = check_costs(graph, costs)
     goal = check_node(graph, goal, "goal")
     horizon = _check_horizon(horizon)
-    if not (isinstance(tol, (float, int)) and tol > 0):
-        raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
+    _check_iteration(tol, max_sweeps)
     if horizon is None and _usable_warm_start(warm_start, graph, goal):
         prior = warm_start._ordered
         ordered = prior.reweighted(c, warm_start.values[prior.order])
@@ -330,19 +361,32 @@ def soft_cost_to_go(
                 y = None  # let the cold start decide: its divergence test is the proven one
             # y = exp(phi - V) must stay well inside float range both ways; else start cold.
             if y is not None and y.min() > 1e-200:
-                return _linear_result(graph, goal, ordered, y, deltas, error, None)
+                return _linear_result(graph, c, goal, ordered, y, deltas, error, None)
     hard = cost_to_go(graph, c, goal)
     if horizon is not None:
         return _soft_finite(graph, c, goal, horizon, hard)
     ordered = _Ordered.build(graph, c, hard)
     y, deltas, error = _solve_linear(ordered, tol, max_sweeps)
     if y is not None:
-        return _linear_result(graph, goal, ordered, y, deltas, error, hard)
+        return _linear_result(graph, c, goal, ordered, y, deltas, error, hard)
     # The scaled partition function left float range (J - V > ~575: astronomically many near-optimal
     # paths): iterate in log space from the Dijkstra start instead.
     values = hard.values.copy()
     deltas, error = _solve_log_space(graph, c, goal, hard.order, values, tol, max_sweeps, parallel)
-    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard)
+    return SoftCostToGo(
+        values, goal, None, None, len(deltas), deltas[-1], error, hard, None, graph, c
+    )
+
+
+def _check_iteration(tol: Any, max_sweeps: Any) -> None:
+    if isinstance(tol, bool) or not isinstance(tol, (float, int, np.floating)) or not tol > 0:
+        raise InvalidParameterError(f"tol must be a positive float; got {tol!r}.")
+    if (
+        isinstance(max_sweeps, bool)
+        or not isinstance(max_sweeps, (int, np.integer))
+        or max_sweeps < 1
+    ):
+        raise InvalidParameterError(f"max_sweeps must be a positive int; got {max_sweeps!r}.")
 
 
 def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bool:
@@ -351,6 +395,11 @@ def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bo
     if not isinstance(warm, SoftCostToGo):
         raise InvalidParameterError(
             f"warm_start must be a SoftCostToGo; got {type(warm).__name__}."
+        )
+    if warm.graph is not graph:
+        raise InvalidParameterError(
+            "warm_start holds soft values of another graph; warm-start only from an earlier "
+            "soft_cost_to_go of this same Graph object."
         )
     ordered = warm._ordered
     return (
@@ -363,11 +412,13 @@ def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bo
     )
 
 
-def _linear_result(graph, goal, ordered, y, deltas, error, hard) -> SoftCostToGo:
+def _linear_result(graph, costs, goal, ordered, y, deltas, error, hard) -> SoftCostToGo:
     values = np.full(graph.n_nodes, np.inf)
     values[ordered.order] = ordered.phi - np.log(y)
     ordered.y = y
-    return SoftCostToGo(values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered)
+    return SoftCostToGo(
+        values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered, graph, costs
+    )
 
 
 @dataclass(eq=False)
@@ -456,25 +507,41 @@ def _solve_linear(ordered: _Ordered, tol: float, max_sweeps: int, y0: np.ndarray
 
 def _sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, overflow=np.inf,
          omega: float | None = None):  # fmt: skip
-    """Iterate SOR sweeps on ``x = rhs + C x`` in place until the estimated error is below ``tol``.
+    """SOR sweeps on ``x = rhs + C x`` in place until the estimated error is below ``tol``.
 
-    The first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever the spectral radius of C
-    is below one). From their contraction rate r the relaxation moves halfway to the classical optimum
-    2 / (1 + sqrt(1 - r)); if the changes then grow three sweeps running, it drops back to 1 for good.
-    A known good ``omega`` (the backward solve's, for the forward pass on the same graph) skips the
-    warm-up. The error bound is ``delta * r / (1 - r)``. Returns ``(deltas, error, omega)``, with
-    ``error = None`` when ``x`` passed ``overflow``; raises DivergenceError / ConvergenceError as
-    :func:`_check_progress`.
+    See :func:`_iterate`; returns ``(deltas, error, omega)`` with ``error = None`` when ``x`` passed
+    ``overflow``.
+    """
+
+    def sweep(w: float) -> float:
+        return float(K.sor_sweep(indptr, cols, coef, rhs, x, w, backwards, relative))
+
+    return _iterate(sweep, tol, max_sweeps, omega=omega, relax=True,
+                    out_of_range=lambda: x.max(initial=0.0) > overflow)  # fmt: skip
+
+
+def _iterate(sweep, tol, max_sweeps, *, omega=None, relax=True, out_of_range=None):
+    """Run ``sweep(omega) -> largest change`` until the estimated error is below ``tol``.
+
+    With ``relax``, the first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever the
+    spectral radius is below one); from their contraction rate r the relaxation moves halfway to the
+    classical optimum 2 / (1 + sqrt(1 - r)), and if the changes then grow three sweeps running it
+    drops back to 1 for good. A known good ``omega`` (the backward solve's, for the forward pass on
+    the same graph) skips the warm-up. The error bound is ``delta * r / (1 - r)``, r the last
+    contraction. Returns ``(deltas, error, omega)``; ``error`` is None when ``out_of_range()`` says the
+    iterate left float range. Raises DivergenceError / ConvergenceError (see :func:`_check_progress`).
     """
     deltas: list[float] = []
     recent: list[float] = []  # the changes since omega last changed: the rates are read off these
-    relaxed = omega is not None
+    relaxed = omega is not None or not relax
     omega = 1.0 if omega is None else float(omega)
-    for sweep in range(1, max_sweeps + 1):
-        delta = float(K.sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative))
+    for sweep_no in range(1, max_sweeps + 1):
+        delta = sweep(omega)
         deltas.append(delta)
         recent.append(delta)
-        if not np.isfinite(delta) or x.max(initial=0.0) > overflow:
+        if not np.isfinite(delta) or (out_of_range is not None and out_of_range()):
+            if out_of_range is None:
+                _raise_divergence(sweep_no, deltas)
             # Out of float range: whether Z is infinite or only astronomically large, the caller's
             # log-space iteration finds out.
             return deltas, None, omega
@@ -492,7 +559,7 @@ def _sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, ov
             error = delta * rate / (1.0 - rate)
             if error <= tol and delta <= tol:
                 return deltas, float(error), omega
-        _check_progress(len(recent), recent, tol, max_sweeps - (sweep - len(recent)))
+        _check_progress(len(recent), recent, tol, max_sweeps - (sweep_no - len(recent)))
     _raise_stalled(tol, max_sweeps, deltas)
 
 
@@ -529,26 +596,17 @@ def _raise_stalled(tol: float, max_sweeps: int, deltas: list[float]) -> None:
 
 def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
     """Gauss-Seidel soft Bellman sweeps in log space (in place); returns (deltas, error bound)."""
-    deltas: list[float] = []
-    for sweep in range(1, max_sweeps + 1):
-        if parallel and numba.get_num_threads() > 1 and graph.n_edges >= K.PARALLEL_MIN_SIZE:
-            delta = K.soft_sweep_parallel(
+    threaded = parallel and numba.get_num_threads() > 1 and graph.n_edges >= K.PARALLEL_MIN_SIZE
+
+    def sweep(_omega: float) -> float:
+        if threaded:
+            return float(K.soft_sweep_parallel(
                 graph.indptr, graph.heads, c, order, goal, values, 256, numba.get_num_threads()
-            )
-        else:
-            delta = K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values)
-        deltas.append(float(delta))
-        if not np.isfinite(delta):
-            _raise_divergence(sweep, deltas)
-        if delta == 0.0:
-            return deltas, 0.0
-        rate = _rate(deltas, 1)
-        if rate < 1.0:
-            error = delta * rate / (1.0 - rate)
-            if error <= tol and delta <= tol:
-                return deltas, float(error)
-        _check_progress(sweep, deltas, tol, max_sweeps)
-    _raise_stalled(tol, max_sweeps, deltas)
+            ))  # fmt: skip
+        return float(K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values))
+
+    deltas, error, _ = _iterate(sweep, tol, max_sweeps, relax=False)
+    return deltas, error
 
 
 def _raise_divergence(sweep: int, deltas: list[float], rate: float | None = None) -> None:
@@ -574,7 +632,9 @@ def _soft_finite(
     by_h[0, goal] = 0.0
     for h in range(1, horizon + 1):
         K.soft_sweep_jacobi(graph.indptr, graph.heads, c, goal, by_h[h - 1], by_h[h])
-    return SoftCostToGo(by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, hard)
+    return SoftCostToGo(
+        by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, hard, None, graph, c
+    )
 
 
 def _soft(graph: Graph, costs: Any, goal: int, horizon: int | None, values: SoftCostToGo | None):
@@ -586,6 +646,14 @@ def _soft(graph: Graph, costs: Any, goal: int, horizon: int | None, values: Soft
         return c, soft_cost_to_go(graph, c, goal, horizon)
     if horizon is None and isinstance(values, SoftCostToGo):
         horizon = values.horizon  # the precomputed values say which distribution is meant
+    if isinstance(values, SoftCostToGo) and (
+        values.graph is not graph or not np.array_equal(values.costs, c)
+    ):
+        raise InvalidParameterError(
+            "values were computed for "
+            + ("another graph" if values.graph is not graph else "other costs")
+            + "; pass the SoftCostToGo of this graph and these costs, or leave values=None."
+        )
     if not isinstance(values, SoftCostToGo) or values.goal != goal or values.horizon != horizon:
         raise InvalidParameterError(
             "values must be the SoftCostToGo of the same goal and horizon "
@@ -613,6 +681,11 @@ def soft_policy(
     Rows of the goal and of nodes that cannot reach it are zero; every other row sums to one.
     """
     c, soft = _soft(graph, costs, goal, horizon, values)
+    if soft.horizon is None and remaining is not None:
+        raise InvalidParameterError(
+            f"remaining={remaining!r} needs a finite horizon; the infinite-horizon policy does not "
+            "depend on the steps left. Pass horizon=T or leave remaining=None."
+        )
     if soft.horizon is None:
         v_head = soft.values
     else:
@@ -685,6 +758,7 @@ def expected_edge_visits(
     recomputing it.
     """
     c, soft = _soft(graph, costs, goal, horizon, values)
+    _check_iteration(tol, max_sweeps)
     p0 = _start_mass(graph, start)
     _check_reachable(soft, p0)
     mass = p0.sum()
@@ -788,6 +862,14 @@ def sample_paths(
     p0 = np.zeros(graph.n_nodes)
     p0[start] = 1.0
     _check_reachable(soft, p0)
+    if max_length is not None and (
+        isinstance(max_length, bool)
+        or not isinstance(max_length, (int, np.integer))
+        or max_length < 1
+    ):
+        raise InvalidParameterError(
+            f"max_length must be a positive int or None; got {max_length!r}."
+        )
     limit = soft.horizon if soft.horizon is not None else (max_length or 100 * graph.n_nodes)
     trails = [[start] for _ in range(n)]
     if start == soft.goal:
