@@ -44,3 +44,17 @@ def test_lists_and_help(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["--version"])
     assert exc.value.code == 0
+
+
+def test_show_and_bench_print_only_json_under_json(tmp_path, capsys):
+    assert cli.main(["show", "roadmap-2d", "--quick", "--json", "--out", str(tmp_path / "s")]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["files"] and captured.err == ""
+    code = cli.main(
+        ["bench", "planning", "--nodes", "2000", "--k", "6", "--repeats", "1", "--json",
+         "--out", str(tmp_path / "b")]
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    rows = json.loads(captured.out)["rows"]
+    assert code == 0 and captured.err == ""
+    assert rows[0]["nodes"] == 2000 and rows[0]["k"] == 6

@@ -78,7 +78,7 @@ class Result(ExperimentResult):
         rows = [
             ["true cost (best possible)", self.nll["true"]],
             ["MaxEnt IOC (fitted)", self.nll["fitted"]],
-            ["uniform random walk", self.nll["random_walk"]],
+            ["uniform random walk (not conditioned on reaching the goal)", self.nll["random_walk"]],
         ]
         return "\n".join(
             [
