@@ -85,6 +85,7 @@ def problems(draw):
     upper = np.array([draw(st.floats(0.0, 8.0)) for _ in range(d)]) + 0.5
     u = np.array([[draw(st.floats(0.0, 1.0)) for _ in range(d)] for _ in range(2)])
     start, goal = (np.clip(lower + v * (upper - lower), lower, upper) for v in u)
+    assume(not np.array_equal(start, goal))  # refused by sample_roadmap (tested below)
     n_nodes = draw(st.integers(40, 400))
     k = draw(st.integers(4, 8))
     m = draw(st.integers(2, 25))
@@ -350,7 +351,21 @@ ARGS = (np.zeros(2), np.ones(2), -np.full(2, 3.0), np.full(2, 3.0))
     [
         ({"k": 0}, r"The 'k' parameter of sample_roadmap must be an int in \[1, inf\). Got 0 inst"),
         ({"k": 2.5}, r"'k' parameter of sample_roadmap must be an int"),
-        ({"n_nodes": 5, "k": 5}, r"'n_nodes' parameter of sample_roadmap must be an int in \[6, "),
+        ({"n_nodes": 5, "k": 5, "n_waypoints": 3}, r"'n_nodes' .* must be an int in \[6, inf"),
+        # One rule, max(k + 1, n_waypoints + 2), whichever of the two binds.
+        (
+            {"n_nodes": 5, "k": 2},
+            r"^The 'n_nodes' parameter of sample_roadmap must be an int in \[23, inf\)\. Got 5 "
+            r"instead\. .*max\(k \+ 1, n_waypoints \+ 2\) = max\(3, 23\)",
+        ),
+        (
+            {"n_nodes": 10, "k": 20},
+            r"^The 'n_nodes' parameter of sample_roadmap must be an int in \[23, inf\)\. Got 10 ",
+        ),
+        (
+            {"n_nodes": 10, "k": 20, "n_waypoints": 3},
+            r"must be an int in \[21, inf\)\. Got 10 instead\. .* = max\(21, 5\)",
+        ),
         ({"n_waypoints": 1}, r"'n_waypoints' parameter .* in \[2, inf\)\. Got 1 instead"),
         ({"sigma": 0.0}, r"'sigma' parameter of sample_roadmap must be a float in \(0, inf\)"),
         ({"rng": 3}, r"'rng' parameter of sample_roadmap must be a numpy.random.Generator"),
@@ -380,6 +395,23 @@ def test_bad_configurations(which, value, match):
         args[which] = np.array(value)
     with pytest.raises(InvalidParameterError, match=match):
         sample_roadmap(*args, n_nodes=50, k=4, rng=np.random.default_rng(0))
+
+
+def test_start_equal_to_goal_is_refused():
+    # project_demonstration refuses start == goal; the roadmap of such a task is refused up front.
+    with pytest.raises(InvalidParameterError, match=r"start and goal are the same configuration"):
+        sample_roadmap(np.ones(2), np.ones(2), *ARGS[2:], n_nodes=50, k=4,
+                       rng=np.random.default_rng(0))  # fmt: skip
+
+
+def test_smallest_allowed_roadmap_is_accepted():
+    # n_nodes = max(k + 1, n_waypoints + 2) is the boundary of the rule, on both of its sides.
+    for k, m in ((4, 21), (30, 5)):
+        n = max(k + 1, m + 2)
+        rm = sample_roadmap(*ARGS, n_nodes=n, k=k, n_waypoints=m, rng=np.random.default_rng(0))
+        assert rm.n_nodes == n
+        with pytest.raises(InvalidParameterError, match=rf"\[{n}, inf\)\. Got {n - 1} instead"):
+            sample_roadmap(*ARGS, n_nodes=n - 1, k=k, n_waypoints=m, rng=np.random.default_rng(0))
 
 
 def test_too_sparse_roadmap_raises_no_path():

@@ -308,6 +308,12 @@ def _check_limits(start: Any, goal: Any, lower: Any, upper: Any) -> tuple[np.nda
                 f"start, goal, lower and upper must all have D = {d} joints (the size of start); "
                 f"{name} has {a.size}."
             )
+    if np.array_equal(arrays["start"], arrays["goal"]):
+        raise InvalidParameterError(
+            f"start and goal are the same configuration ({arrays['start'].tolist()}): the straight "
+            "line of Algorithm 1 has zero length and no demonstration can be projected between "
+            "two equal end nodes. Pass a goal different from the start."
+        )
     lo, hi = arrays["lower"], arrays["upper"]
     _check_ordered(lo, hi)
     for name in ("start", "goal"):
@@ -492,7 +498,8 @@ def sample_roadmap(
     lower, upper : array of float, shape (D,)
         Joint limits; every node lies in ``[lower, upper]``.
     n_nodes : int
-        M, the total number of nodes, start and goal included (paper: 210,000).
+        M, the total number of nodes, start and goal included (paper: 210,000); at least
+        ``max(k + 1, n_waypoints + 2)``.
     k : int
         Number of nearest neighbours each node is joined to (paper: 15).
     n_waypoints : int
@@ -510,14 +517,25 @@ def sample_roadmap(
     Raises
     ------
     InvalidParameterError
-        Bad parameters, or a start or goal outside the joint limits.
+        Bad parameters, a start or goal outside the joint limits, or a start equal to the goal.
     NoPathError
         The start and goal ended in different connected parts of the graph: raise ``k`` or
         ``n_nodes``.
     """
     k = check_param(_OWNER, "k", k, int, 1, None, closed="left")
     n_waypoints = check_param(_OWNER, "n_waypoints", n_waypoints, int, 2, None, closed="left")
-    n_nodes = check_param(_OWNER, "n_nodes", n_nodes, int, max(k + 1, 2), None, closed="left")
+    # One rule for n_nodes: more than k (every node needs k other nodes to join), and the start, the
+    # goal and on average one sample per waypoint Gaussian (Algorithm 1 draws M - 2 >= m samples).
+    min_nodes = max(k + 1, n_waypoints + 2)
+    try:
+        n_nodes = check_param(_OWNER, "n_nodes", n_nodes, int, min_nodes, None, closed="left")
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(
+            f"{exc} A roadmap needs max(k + 1, n_waypoints + 2) = max({k + 1}, "
+            f"{n_waypoints + 2}) = {min_nodes} nodes: more than k for the k nearest neighbours, "
+            "and the start, the goal and one sample per waypoint. Raise n_nodes or lower k or "
+            "n_waypoints."
+        ) from None
     if sigma is None:
         sigma = default_sigma(n_waypoints)
     sigma = float(check_param(_OWNER, "sigma", sigma, float, 0, None))
