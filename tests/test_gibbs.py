@@ -379,6 +379,39 @@ def test_predict_score_save_load(tmp_path):
     assert GibbsIOC.load(p2, value_features=fn).value_features is fn
 
 
+def _underflow_instance(chosen: int = 1) -> DecisionSet:
+    """Star 0 -> 1 (goal) cheap, 0 -> 2 -> 1 costly; by default the costly action is taken."""
+    g = hioc.Graph.from_edges(3, [0, 0, 2], [1, 2, 1], [[1.0], [1.0], [800.0]])
+    actions = (g.edge_ids([0], [1]), g.edge_ids([0], [2]))
+    return DecisionSet([[Decision(g, goal=1, node=0, actions=actions, chosen=chosen)]])
+
+
+def test_log_likelihood_in_log_space_where_the_probability_underflows():
+    data = _underflow_instance()
+    w = np.array([1.0])
+    # By hand: E = (1, 1 + 800) so log p(chosen) = -801 - log(e^-1 + e^-801) = -800 - log1p(e^-800).
+    expected = -800.0 - np.log1p(np.exp(-800.0))
+    # Fitted on the cheap choice, the weight only grows (w >= 1), so p(costly) underflows.
+    model = GibbsIOC(max_iter=1).fit(_underflow_instance(chosen=0))
+    assert model.weights_[0] >= 1.0
+    ll = model.log_likelihood(data)
+    assert np.all(np.isfinite(ll)), ll
+    np.testing.assert_allclose(ll.sum(), -gibbs_nll(data, model.weights_)[0], rtol=1e-12)
+    assert np.isclose(model.score(data), ll.mean())
+    assert gibbs_policy(data, w)[0][1] == 0.0  # the probability itself underflows
+    np.testing.assert_allclose(gibbs_policy(data, w, log=True)[0], [0.0, expected], atol=1e-12)
+
+
+@SETTINGS
+@given(seeds)
+def test_log_policy_is_the_log_of_the_policy(seed):
+    _graph, demos, rng = _instance(seed)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    w = _weights(data, rng)
+    for p, log_p in zip(gibbs_policy(data, w), gibbs_policy(data, w, log=True), strict=True):
+        np.testing.assert_allclose(np.exp(log_p), p, rtol=1e-12)
+
+
 # ------------------------------------------------------------------------------------- bad input
 def _line_graph():
     # 0 -> 1 -> 2 (goal), 0 -> 3 (a sink that cannot reach the goal)

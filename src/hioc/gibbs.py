@@ -797,7 +797,7 @@ def _energies(data: DecisionSet, ev: _Evaluation, wv: np.ndarray) -> np.ndarray:
     return value + ev.action_cost + ev.end_value
 
 
-def gibbs_policy(data: DecisionSet, w: Any) -> list[np.ndarray]:
+def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.ndarray]:
     """The Gibbs / IOHC policy ``p(a | o)`` of Eq. 1 and 2 at every decision.
 
     Parameters
@@ -805,14 +805,21 @@ def gibbs_policy(data: DecisionSet, w: Any) -> list[np.ndarray]:
     data : DecisionSet
     w : array, shape (k + d,)
         ``(w_v; w_c)``.
+    log : bool, default False
+        Return ``log p(a | o) = -E~(o, a) - log sum_a' exp(-E~(o, a'))``, computed in log space
+        from the energies (a segment log-sum-exp), so it stays finite where ``p`` underflows to 0.
 
     Returns
     -------
-    list of arrays, one per decision, each of shape (n_actions,) summing to one.
+    list of arrays, one per decision, each of shape (n_actions,): probabilities summing to one, or
+    their logarithms with ``log=True``.
     """
     wv, wc = data.split_weights(w)
     ev = data._evaluate(wc)
-    _, p = _segment_logsumexp_neg(_energies(data, ev, wv), data.offsets)
+    energies = _energies(data, ev, wv)
+    lse, p = _segment_logsumexp_neg(energies, data.offsets)
+    if log:
+        return data.split(-energies - np.repeat(lse, np.diff(data.offsets)))
     return data.split(p)
 
 
@@ -1257,13 +1264,15 @@ class GibbsIOC:
         )
 
     def log_likelihood(self, trajectories: Any) -> np.ndarray:
-        """``log p(a_t | o_t)`` of every demonstrated decision, shape (n_decisions,)."""
+        """``log p(a_t | o_t)`` of every demonstrated decision, shape (n_decisions,).
+
+        Computed in log space (``gibbs_policy(..., log=True)``): finite wherever the energies are,
+        even where ``p`` itself underflows to 0.
+        """
         self._check_fitted()
         data = self._data(trajectories)
-        probs = gibbs_policy(data, self.weights_)
-        return np.log(
-            np.array([p[dec.chosen] for p, dec in zip(probs, data.decisions, strict=True)])
-        )
+        log_p = np.concatenate(gibbs_policy(data, self.weights_, log=True))
+        return log_p[data.chosen]
 
     def score(self, trajectories: Any) -> float:
         """Average log-probability of the demonstrated decisions (the paper's Table 2 metric)."""
