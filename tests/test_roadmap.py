@@ -433,8 +433,15 @@ def test_projection_errors():
         project_demonstration(rm, bad)
     with pytest.raises(InvalidParameterError, match=r"'gamma' parameter .* \[0, inf\)\. Got -1"):
         project_demonstration(rm, np.zeros((5, 2)), gamma=-1.0)
-    with pytest.raises(InvalidParameterError, match=r"'goal' parameter .* Got 100 instead"):
+    # Node ids are checked by hioc.planning.check_node, as everywhere else in the library.
+    with pytest.raises(InvalidParameterError, match=r"^goal node 100 is not a node of the graph "
+                       r"\(ids 0\.\.99\)\.$"):  # fmt: skip
         project_demonstration(rm, np.zeros((5, 2)), goal=100)
+    with pytest.raises(InvalidParameterError, match=r"^start node -1 is not a node of the graph"):
+        project_demonstration(rm, np.zeros((5, 2)), start=-1)
+    for bad_id in (1.0, True, "3"):
+        with pytest.raises(InvalidParameterError, match=r"^start must be an int node id; got"):
+            project_demonstration(rm, np.zeros((5, 2)), start=bad_id)
     with pytest.raises(InvalidParameterError, match=r"same node"):
         project_demonstration(rm, np.zeros((5, 2)), goal=rm.start_node)
     no_pos = Graph.from_edges(2, [0, 1], [1, 0], node_features=np.ones((2, 1)))

@@ -45,6 +45,7 @@ from scipy.spatial import cKDTree
 from hioc._validation import check_param
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
 from hioc.graph import Demonstration, Graph
+from hioc.planning import check_node
 
 __all__ = [
     "DEFAULT_GAMMA",
@@ -663,17 +664,7 @@ def project_demonstration(
         start = roadmap.start_node if roadmap is not None else _nearest(pos, traj[0])
     if goal is None:
         goal = roadmap.goal_node if roadmap is not None else _nearest(pos, traj[-1])
-    for name, node in (("start", start), ("goal", goal)):
-        if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
-            raise InvalidParameterError(
-                f"The '{name}' parameter of {owner} must be an int node id. Got {node!r} instead."
-            )
-        if not 0 <= node < graph.n_nodes:
-            raise InvalidParameterError(
-                f"The '{name}' parameter of {owner} must be a node id in [0, {graph.n_nodes - 1}]. "
-                f"Got {node} instead."
-            )
-    start, goal = int(start), int(goal)
+    start, goal = check_node(graph, start, "start"), check_node(graph, goal, "goal")
     if start == goal:
         raise InvalidParameterError(
             f"start and goal are the same node ({start}); a projected path needs two distinct "
