@@ -452,12 +452,39 @@ def test_bad_actions():
         Decision(g, 2, 1, (e12,), 0, history=np.array([0]))
 
 
-def test_goal_unreachable_from_an_action_end():
+def test_goal_unreachable_from_an_explicit_action_end():
     g = _line_graph()
-    with pytest.raises(NoPathError, match="cannot be reached from node 3"):
-        DecisionSet([decisions_from_path(g, [0, 1, 2])])
+    actions = (g.edge_ids([0], [1]), g.edge_ids([0], [3]))
+    with pytest.raises(
+        NoPathError, match=r"goal 2 cannot be reached from node 3, where action 1 .* at node 0"
+    ):
+        DecisionSet([[Decision(g, 2, 0, actions, 0)]])
     with pytest.raises(NoPathError, match="cannot be reached from node 3"):
         optimal_feature_counts(g, np.ones(3), 2, [int(g.edge_ids([0], [3])[0])])
+
+
+def test_demonstrations_on_graphs_with_dead_ends_drop_the_dead_end_actions():
+    """A one-way cul-de-sac has J = inf (probability 0): from a path it is not an action."""
+    g = _line_graph()  # 0 -> 3 is a dead end
+    decs = decisions_from_path(g, [0, 1, 2])
+    assert [d.n_actions for d in decs] == [1, 1]
+    assert g.heads[decs[0].actions[decs[0].chosen][0]] == 1
+    # The same model as on the graph without the dead end (an independent reference).
+    clean = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 1)))
+    w = np.array([1.3])
+    ref = DecisionSet([hioc.Demonstration(clean, np.array([0, 1, 2]))])
+    data = DecisionSet([hioc.Demonstration(g, np.array([0, 1, 2]))])
+    assert gibbs_nll(data, w)[0] == pytest.approx(gibbs_nll(ref, w)[0])
+    model = GibbsIOC(max_iter=3).fit([hioc.Demonstration(g, np.array([0, 1, 2]))])
+    np.testing.assert_allclose(model.log_likelihood(data), [0.0, 0.0], atol=1e-12)
+    # A dead end beside a real choice: the choice keeps its two actions, the dead end goes.
+    g2 = hioc.Graph.from_edges(5, [0, 0, 0, 1, 4], [1, 3, 4, 2, 2], np.ones((5, 1)))
+    (d0, _) = decisions_from_path(g2, [0, 4, 2])
+    assert sorted(int(g2.heads[a[0]]) for a in d0.actions) == [1, 4]
+    assert int(g2.heads[d0.actions[d0.chosen][0]]) == 4
+    # Only when the demonstrated step itself cannot reach the goal is it an error.
+    with pytest.raises(NoPathError, match=r"goal 2 cannot be reached from node 3.*path step 0"):
+        decisions_from_path(g, [0, 3], goal=2)
 
 
 @pytest.mark.parametrize(

@@ -52,6 +52,7 @@ trajectories that are chains of decisions ending at the goal.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,7 +60,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, dijkstra
+from scipy.sparse.csgraph import breadth_first_order, connected_components, dijkstra
 
 from hioc._io import load_model, save_model
 from hioc._validation import check_choice, check_param
@@ -246,7 +247,11 @@ class Decision:
 def decisions_from_path(
     graph: Graph, nodes: Any, goal: int | None = None, *, info: dict[str, Any] | None = None
 ) -> list[Decision]:
-    """Turn a demonstrated node path into decisions whose actions are all out-edges (Eq. 1).
+    """Turn a demonstrated node path into decisions whose actions are the out-edges (Eq. 1).
+
+    Out-edges whose head cannot reach the goal (a one-way dead end) are left out of the action
+    set: there ``J = inf``, so the Gibbs policy gives them probability 0 anyway. ``chosen`` indexes
+    the remaining actions.
 
     Parameters
     ----------
@@ -260,6 +265,12 @@ def decisions_from_path(
     Returns
     -------
     list of Decision, length T (one per step; ``history`` is the path up to each step).
+
+    Raises
+    ------
+    NoPathError
+        When the goal cannot be reached from the end of a demonstrated step (that step, and so
+        the demonstration, would have probability zero).
     """
     nodes = np.asarray(nodes)
     if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
@@ -267,10 +278,11 @@ def decisions_from_path(
             f"a path must be a 1-D integer array of at least two nodes; got shape {nodes.shape}."
         )
     nodes = nodes.astype(np.int64)
-    goal = int(nodes[-1]) if goal is None else goal
+    goal = int(nodes[-1]) if goal is None else _node_id(graph, goal, "goal")
     if nodes.min() < 0 or nodes.max() >= graph.n_nodes:
         raise InvalidDemonstrationError(f"the path holds a node outside 0..{graph.n_nodes - 1}.")
     edges = graph.edge_ids(nodes[:-1], nodes[1:])
+    reach = _reaches_goal(graph, goal)
     out = []
     for t in range(nodes.size - 1):
         u = int(nodes[t])
@@ -281,9 +293,66 @@ def decisions_from_path(
                 f"of node {u}). Fix the path or project it onto the graph first."
             )
         lo, hi = int(graph.indptr[u]), int(graph.indptr[u + 1])
-        actions = tuple(np.array([e]) for e in range(lo, hi))
-        out.append(Decision(graph, goal, u, actions, int(edges[t]) - lo, nodes[: t + 1], info))
+        cand = np.arange(lo, hi)
+        ok = reach(graph.heads[cand])
+        chosen = int(edges[t]) - lo
+        if not ok[chosen]:
+            raise NoPathError(
+                f"the goal {goal} cannot be reached from node {int(nodes[t + 1])}, where the "
+                f"demonstrated action of path step {t} (edge {int(edges[t])}, from node {u}) "
+                "ends, so the demonstration has probability zero; end the path at its goal "
+                "(goal=None uses the last node), pass the goal it reaches, or connect node "
+                f"{int(nodes[t + 1])} to the goal."
+            )
+        actions = tuple(np.array([e]) for e in cand[ok])
+        chosen = int(np.count_nonzero(ok[:chosen]))
+        out.append(Decision(graph, goal, u, actions, chosen, nodes[: t + 1], info))
     return out
+
+
+# Strongly connected components of every graph seen (weakly keyed, so graphs are not kept alive):
+# an out-edge whose head shares the goal's component reaches the goal with no search.
+_COMPONENTS: weakref.WeakKeyDictionary[Graph, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def _reaches_goal(graph: Graph, goal: int) -> Any:
+    """A function ``nodes -> bool array``: which of ``nodes`` can reach ``goal`` along edges.
+
+    Heads in the goal's strongly connected component reach it (one component labelling per graph,
+    cached); only if some queried node lies outside it does a breadth-first search from the goal
+    on the reversed graph run (once per call of this function).
+    """
+    labels = _COMPONENTS.get(graph)
+    if labels is None:
+        adj = sp.csr_matrix(
+            (np.ones(graph.n_edges, dtype=np.int8), graph.heads, graph.indptr),
+            shape=(graph.n_nodes,) * 2,
+        )
+        labels = connected_components(adj, directed=True, connection="strong")[1]
+        _COMPONENTS[graph] = labels
+    goal_label = labels[goal]
+    mask: list[np.ndarray] = []
+
+    def query(nodes: np.ndarray) -> np.ndarray:
+        same = labels[nodes] == goal_label
+        if np.all(same):
+            return same
+        if not mask:
+            mask.append(_reach_mask(graph, goal))
+        return mask[0][nodes]
+
+    return query
+
+
+def _reach_mask(graph: Graph, goal: int) -> np.ndarray:
+    """Bool (N,): the nodes from which ``goal`` can be reached (BFS on the reversed graph)."""
+    rev_indptr, _, rev_tails = graph.reverse
+    adj = sp.csr_matrix(
+        (np.ones(graph.n_edges, dtype=np.int8), rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
+    )
+    reach = np.zeros(graph.n_nodes, dtype=bool)
+    reach[breadth_first_order(adj, goal, directed=True, return_predecessors=False)] = True
+    return reach
 
 
 def _node_id(graph: Graph, node: Any, name: str) -> int:
@@ -448,18 +517,10 @@ class DecisionSet:
 
     # -- construction helpers
     def _check_reachable(self) -> None:
-        adjacency: dict[int, sp.csr_matrix] = {}
         for g, (graph, goal) in enumerate(self._groups):
-            if id(graph) not in adjacency:
-                rev_indptr, _, rev_tails = graph.reverse
-                adjacency[id(graph)] = sp.csr_matrix(
-                    (np.ones(graph.n_edges), rev_tails, rev_indptr), shape=(graph.n_nodes,) * 2
-                )
-            adj = adjacency[id(graph)]
-            reach = np.zeros(graph.n_nodes, dtype=bool)
-            reach[breadth_first_order(adj, goal, directed=True, return_predecessors=False)] = True
             acts = self._group_actions[g]
-            bad = acts[~reach[self.ends[acts]]]
+            reach = _reaches_goal(graph, goal)
+            bad = acts[~reach(self.ends[acts])]
             if bad.size:
                 a = int(bad[0])
                 i = int(self.action_decision[a])
