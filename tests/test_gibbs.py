@@ -94,18 +94,39 @@ def _finite_difference(fun, data, w, eps=1e-6):
 seeds = st.integers(0, 2**31 - 1)
 
 
+def _reference_policy(decision: Decision, wv: np.ndarray, wc: np.ndarray, vf) -> np.ndarray:
+    """Eq. 2 computed independently: edge costs by hand, J by networkx Dijkstra."""
+    graph = decision.graph
+    if graph.feature_kind == "edge":
+        costs = np.asarray(graph.edge_features @ wc).ravel()
+    else:
+        costs = np.asarray(graph.node_features @ wc).ravel()[graph.heads]
+    G = nx.DiGraph()
+    G.add_nodes_from(range(graph.n_nodes))
+    for e in range(graph.n_edges):
+        G.add_edge(int(graph.tails[e]), int(graph.heads[e]), weight=float(costs[e]))
+    to_goal = nx.single_source_dijkstra_path_length(G.reverse(copy=True), decision.goal)
+    energy = np.array(
+        [costs[a].sum() + to_goal[int(graph.heads[a[-1]])] for a in decision.actions], dtype=float
+    )
+    if vf is not None:
+        energy += np.asarray(vf(decision)) @ wv
+    q = np.exp(-(energy - energy.min()))
+    return q / q.sum()
+
+
 # ---------------------------------------------------------------------------------- the policy
 @SETTINGS
 @given(seeds, st.booleans())
-def test_policy_sums_to_one_and_matches_brute_force(seed, node_features):
+def test_policy_matches_an_independent_dijkstra(seed, node_features):
     graph, demos, rng = _instance(seed, node_features=node_features)
     data = DecisionSet(demos, VALUE_FEATURES)
     w = _weights(data, rng)
     wv, wc = data.split_weights(w)
     costs = graph.edge_costs(wc)
     for dec, p in zip(data.decisions, gibbs_policy(data, w), strict=True):
-        assert np.isclose(p.sum(), 1.0) and np.all(p > 0)
-        # Eq. 2 by hand: energies from F* (brute force below) and the value features.
+        # Eq. 2 independently (networkx Dijkstra), and through F* (w_c . F* = C + J).
+        np.testing.assert_allclose(p, _reference_policy(dec, wv, wc, VALUE_FEATURES), rtol=1e-9)
         fstar = optimal_feature_counts(graph, costs, dec.goal, dec.actions)
         energy = VALUE_FEATURES(dec) @ wv + fstar @ wc
         q = np.exp(-(energy - energy.min()))
@@ -146,17 +167,21 @@ def test_fstar_from_one_tree_equals_dijkstra_per_action(seed, node_features):
 @SETTINGS
 @given(seeds)
 def test_theorem_3_2_almost_convexity(seed):
-    """h(w) <= l(w) <= h(w) + sum_t log|A_t| <= h(w) + |xi| log n, per trajectory (w_v = 0)."""
+    """h(w) <= l(w) <= h(w) + sum_t log|A_t| per trajectory (w_v = 0), Thm 3.2.
+
+    (The theorem states the weaker ``h + |xi| log n`` with ``n`` the largest action set, which
+    follows from this one since ``|A_t| <= n``.)
+    """
     graph, demos, rng = _instance(seed)
-    n = int(graph.out_degree.max())
     for demo in demos:
         data = DecisionSet([demo])
         w = _weights(data, rng)
         h = perceptron_loss(data, w)[0]
         l = gibbs_nll(data, w)[0]
         assert h >= -1e-9
-        assert h - 1e-9 <= l <= h + data.log_n_actions.sum() + 1e-9
-        assert h + data.log_n_actions.sum() <= h + data.n_decisions * np.log(n) + 1e-9
+        # The bound's slack term from the graph itself, not from the DecisionSet's own arrays.
+        log_sizes = sum(np.log(graph.out_degree[u]) for u in demo.nodes[:-1])
+        assert h - 1e-9 <= l <= h + log_sizes + 1e-9
 
 
 @SETTINGS
@@ -304,7 +329,7 @@ def test_single_action_decisions_and_sparse_node_features():
 
 
 def test_generalised_actions_short_trajectories():
-    """Actions as two-edge paths (Sec. 2.2): policy sums to one, gradient matches FD."""
+    """Actions as two-edge paths (Sec. 2.2): policy matches networkx, gradient matches FD."""
     graph, _, rng = _instance(3)
     goal = graph.n_nodes - 1
     decisions = []
@@ -319,9 +344,12 @@ def test_generalised_actions_short_trajectories():
         decisions.append(
             Decision.from_node_paths(graph, goal, paths, int(rng.integers(len(paths))))
         )
-    data = DecisionSet(decisions, AngleHistory(1))
+    vf = AngleHistory(1)
+    data = DecisionSet(decisions, vf)
     w = _weights(data, rng)
-    assert all(np.isclose(p.sum(), 1) for p in gibbs_policy(data, w))
+    wv, wc = data.split_weights(w)
+    for dec, p in zip(decisions, gibbs_policy(data, w), strict=True):
+        np.testing.assert_allclose(p, _reference_policy(dec, wv, wc, vf), rtol=1e-9)
     np.testing.assert_allclose(
         gibbs_nll(data, w)[1], _finite_difference(gibbs_nll, data, w), rtol=1e-5, atol=1e-5
     )
