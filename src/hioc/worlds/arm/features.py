@@ -38,7 +38,7 @@ import scipy.sparse as sp
 from hioc._validation import check_choice, check_param
 from hioc.errors import InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances, scene_distances_numpy
-from hioc.worlds.arm.kinematics import _chain, _check_q
+from hioc.worlds.arm.kinematics import _as_float_array, _chain, _check_q
 from hioc.worlds.arm.scene import Scene
 
 __all__ = [
@@ -245,7 +245,7 @@ def _prepare(
         ref = np.zeros(arm.n_joints)
     else:
         ref = _check_q(start, arm.n_joints, "start", arm.name)[0]
-    up = np.asarray(upright, dtype=np.float64)
+    up = _as_float_array(upright, "upright", "(3,)")
     if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
         raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")
     return qq, ref, up

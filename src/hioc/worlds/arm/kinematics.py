@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from hioc._validation import check_param
-from hioc.errors import ConvergenceError, InvalidParameterError
+from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
 
 __all__ = [
     "Arm",
@@ -46,8 +46,68 @@ __all__ = [
 Convention = Literal["standard", "modified"]
 
 
+def _as_float_array(
+    value: object,
+    name: str,
+    expected: str,
+    error: type[InvalidParameterError] | type[InvalidDemonstrationError] = InvalidParameterError,
+) -> np.ndarray:
+    """``value`` as a float64 array, or ``error`` naming ``name`` and its ``expected`` shape.
+
+    The one conversion of every array the arm world takes from a user (configurations, positions,
+    frames, trajectories). Integers and floats pass (a float64 array is returned as it is);
+    strings, booleans, complex numbers, None and ragged nested lists are refused, where
+    ``numpy.asarray(value, dtype=float)`` raises a bare ``ValueError`` or ``TypeError`` or quietly
+    reads ``"1.5"`` and ``True`` as numbers. Shapes and finiteness are the caller's to check.
+    """
+    what = f"{name} must be an array of numbers of shape {expected}"
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise error(
+            f"{what}; got {_short(value)}, a nested sequence whose rows have different lengths. "
+            "Give every row the same length."
+        ) from None
+    if raw.dtype.kind in "iuf":
+        return raw.astype(np.float64, copy=False)
+    if raw.dtype.kind == "O" and not any(v is None for v in raw.flat):  # numpy reads None as NaN
+        try:
+            return raw.astype(np.float64)
+        except (TypeError, ValueError):
+            pass
+    raise error(
+        f"{what}; got {_short(value)} (numpy dtype {raw.dtype}), which is not numbers. Give "
+        "int or float values."
+    )
+
+
+def _short(value: object, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_frames(arm: Arm, frames: object) -> np.ndarray:
+    """Frames (B, n + 1, 4, 4) as returned by :func:`forward_kinematics`, finite, as float64."""
+    n = arm.n_joints
+    expected = f"(B, {n + 1}, 4, 4)"
+    arr = _as_float_array(frames, "frames", expected)
+    if arr.ndim != 4 or arr.shape[1:] != (n + 1, 4, 4):
+        raise InvalidParameterError(
+            f"frames must have shape {expected} for arm {arm.name!r} (the output of "
+            f"forward_kinematics: {n} link frames and the end-effector frame); got shape "
+            f"{arr.shape}."
+        )
+    if not np.all(np.isfinite(arr)):
+        b = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise InvalidParameterError(
+            f"frames holds NaN or inf (first in configuration {b}); compute them with "
+            "forward_kinematics from finite joint angles."
+        )
+    return arr
+
+
 def _as_matrix(value: object, shape: tuple[int, ...], what: str, owner: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    arr = _as_float_array(value, f"The '{what}' of {owner}", str(shape))
     if arr.shape != shape:
         raise InvalidParameterError(
             f"The '{what}' of {owner} must have shape {shape}; got shape {arr.shape}. "
@@ -285,7 +345,7 @@ def _check_rigid(value: object, what: str, owner: str) -> np.ndarray:
 
 
 def _check_q(q: object, n: int, name: str, arm_name: str) -> np.ndarray:
-    arr = np.asarray(q, dtype=np.float64)
+    arr = _as_float_array(q, f"{name} for arm {arm_name!r}", f"({n},) or (B, {n})")
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != n:
@@ -300,6 +360,14 @@ def _check_q(q: object, n: int, name: str, arm_name: str) -> np.ndarray:
             "finite joint angles."
         )
     return arr
+
+
+def _check_finite(arr: np.ndarray, name: str, row: str) -> None:
+    if not np.all(np.isfinite(arr)):
+        k = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise InvalidParameterError(
+            f"{name} holds NaN or inf (first in {row} {k}); give finite numbers."
+        )
 
 
 def dh_transforms(rows: np.ndarray, theta: np.ndarray, convention: Convention) -> np.ndarray:
@@ -409,6 +477,7 @@ def sphere_centers(arm: Arm, frames: np.ndarray) -> np.ndarray:
     -------
     array of float, shape (B, S, 3)
     """
+    frames = _check_frames(arm, frames)
     b = frames.shape[0]
     full = np.empty((b, arm.n_joints + 2, 4, 4))
     full[:, 0] = arm.base
@@ -552,30 +621,37 @@ def inverse_kinematics(
     check_param(owner, "tol", tol, float, 0.0, None)
     check_param(owner, "axis_tol", axis_tol, float, 0.0, None)
     check_param(owner, "max_step", max_step, float, 0.0, None)
-    pos = np.asarray(positions, dtype=np.float64)
-    pos = pos[None, :] if pos.ndim == 1 else pos
-    if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
+    if rng is not None and not isinstance(rng, np.random.Generator):
         raise InvalidParameterError(
-            "positions must be a finite array of shape (3,) or (B, 3); got shape "
-            f"{np.shape(positions)}."
+            f"The 'rng' parameter of {owner} must be a numpy.random.Generator or None. Got "
+            f"{rng!r} instead; pass numpy.random.default_rng(seed)."
         )
+    pos = _as_float_array(positions, "positions", "(3,) or (B, 3)")
+    pos = pos[None, :] if pos.ndim == 1 else pos
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise InvalidParameterError(
+            f"positions must be an array of shape (3,) or (B, 3), one world point (metres) per "
+            f"target; got shape {np.shape(positions)}."
+        )
+    _check_finite(pos, "positions", "target")
     b = pos.shape[0]
     if axes is not None and rotations is not None:
         raise InvalidParameterError("Give at most one of axes and rotations to inverse_kinematics.")
     ax = rots = None
     if axes is not None:
-        ax = np.asarray(axes, dtype=np.float64)
+        ax = _as_float_array(axes, "axes", f"(3,) or ({b}, 3)")
         if ax.shape not in ((3,), (b, 3)):
             raise InvalidParameterError(
                 f"axes must have shape (3,) or ({b}, 3); got shape {ax.shape}."
             )
         ax = np.broadcast_to(ax, (b, 3)).copy()
+        _check_finite(ax, "axes", "target")
         norms = np.linalg.norm(ax, axis=1)
         if not np.all(np.isfinite(norms)) or np.any(norms < 1e-12):
             raise InvalidParameterError("axes must be finite, non-zero 3-vectors, one per target.")
         ax /= norms[:, None]
     if rotations is not None:
-        rots = np.asarray(rotations, dtype=np.float64)
+        rots = _as_float_array(rotations, "rotations", f"(3, 3) or ({b}, 3, 3)")
         if rots.shape not in ((3, 3), (b, 3, 3)):
             raise InvalidParameterError(
                 f"rotations must have shape (3, 3) or ({b}, 3, 3); got shape {rots.shape}."

@@ -27,7 +27,7 @@ from hioc._validation import check_choice, check_param
 from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.features import DOWN, ArmFeatures, angle_deg, arm_features
-from hioc.worlds.arm.kinematics import Arm, _chain, inverse_kinematics
+from hioc.worlds.arm.kinematics import Arm, _as_float_array, _chain, inverse_kinematics
 from hioc.worlds.arm.robots import get_arm
 from hioc.worlds.arm.scene import Box, Scene
 
@@ -341,8 +341,8 @@ def interpolate(waypoints: object, n_points: int) -> np.ndarray:
 
 
 def _check_trajectory(traj: object, n_joints: int | None, name: str = "trajectory") -> np.ndarray:
-    arr = np.asarray(traj, dtype=np.float64)
     want = "n_joints" if n_joints is None else str(n_joints)
+    arr = _as_float_array(traj, name, f"(T, {want})", InvalidDemonstrationError)
     if arr.ndim != 2 or arr.shape[0] < 2 or (n_joints is not None and arr.shape[1] != n_joints):
         raise InvalidDemonstrationError(
             f"A {name} must be an array of shape (T, {want}) with T >= 2 points; got shape "

@@ -1,0 +1,147 @@
+"""Input checks of the arm world: bad arrays give hioc errors naming the argument and its shape.
+
+Every public function of :mod:`hioc.worlds.arm` that takes configurations, positions, frames or
+trajectories must refuse non-numeric input (strings, ragged lists, booleans, complex numbers, None)
+with an :class:`~hioc.errors.InvalidParameterError` (an :class:`~hioc.errors.InvalidDemonstrationError`
+for trajectories), never a raw numpy ``ValueError`` or ``TypeError``, and non-finite values with
+one as well, never a silent NaN.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hioc.errors import InvalidDemonstrationError, InvalidParameterError
+from hioc.worlds.arm import (
+    arm_features,
+    arm_quantities,
+    clearance,
+    evaluate_trajectory,
+    forward_kinematics,
+    interpolate,
+    inverse_kinematics,
+    jacobian,
+    make_task_scene,
+    scene_distances,
+    self_distances,
+    sphere_box_distances,
+    sphere_centers,
+    wam,
+)
+
+NON_NUMERIC = {
+    "strings": ["a"] * 7,
+    "ragged": [[0.0] * 7, [0.0] * 6],
+    "booleans": [True] * 7,
+    "complex": [1j] * 7,
+    "none": None,
+    "dict": {"q": 0.0},
+}
+
+
+@pytest.fixture(scope="module")
+def task_scene():
+    return make_task_scene("approach_right", "wam", seed=3)
+
+
+def _q_calls(ts):
+    arm, scene = ts.arm, ts.scene
+    return {
+        "forward_kinematics": lambda q: forward_kinematics(arm, q),
+        "jacobian": lambda q: jacobian(arm, q),
+        "check_configurations": lambda q: arm.check_configurations(q, "q"),
+        "clearance": lambda q: clearance(scene, q),
+        "arm_features": lambda q: arm_features(scene, q),
+        "arm_quantities": lambda q: arm_quantities(scene, q),
+        "arm_features start": lambda q: arm_features(scene, np.zeros(7), start=q),
+        "inverse_kinematics q0": lambda q: inverse_kinematics(arm, [0.5, 0, 0.3], q0=q),
+    }
+
+
+@pytest.mark.parametrize("kind", NON_NUMERIC)
+def test_configurations_must_be_numbers(task_scene, kind):
+    # Before: a raw ValueError "could not convert string to float: 'a'" (or TypeError for None).
+    for call, fn in _q_calls(task_scene).items():
+        if kind == "none" and call in ("arm_features start", "inverse_kinematics q0"):
+            continue  # None is their documented default
+        name = "start" if call == "arm_features start" else "q0" if "q0" in call else "q"
+        with pytest.raises(
+            InvalidParameterError,
+            match=rf"^{name} for arm 'wam' must be an array of numbers of shape \(7,\) or \(B, 7\)",
+        ):
+            fn(NON_NUMERIC[kind])
+
+
+@pytest.mark.parametrize("kind", ["strings", "ragged", "booleans", "none"])
+def test_ik_targets_must_be_numbers(kind):
+    arm = wam()
+    bad = {"strings": ["a"] * 3, "ragged": [[0.5, 0, 0.3], [0.5]], "booleans": [True] * 3}
+    value = bad.get(kind)
+    with pytest.raises(InvalidParameterError, match=r"^positions .* shape \(3,\) or \(B, 3\)"):
+        inverse_kinematics(arm, value)
+    if value is None:
+        return  # None is the default of axes and rotations
+    with pytest.raises(InvalidParameterError, match=r"^axes .* shape \(3,\) or \(1, 3\)"):
+        inverse_kinematics(arm, [0.5, 0, 0.3], axes=value)
+    with pytest.raises(InvalidParameterError, match=r"^rotations .* shape \(3, 3\) or \(1, 3, 3\)"):
+        inverse_kinematics(arm, [0.5, 0, 0.3], rotations=value)
+
+
+def test_ik_refuses_non_finite_targets_and_bad_rng():
+    arm = wam()
+    with pytest.raises(InvalidParameterError, match=r"^positions .* NaN or inf"):
+        inverse_kinematics(arm, [np.nan, 0.0, 0.3])
+    with pytest.raises(InvalidParameterError, match=r"^axes .* NaN or inf"):
+        inverse_kinematics(arm, [0.5, 0, 0.3], axes=[0.0, np.inf, 1.0])
+    with pytest.raises(InvalidParameterError, match=r"'rng' parameter of inverse_kinematics"):
+        inverse_kinematics(arm, [0.5, 0, 0.3], rng=0)
+
+
+@pytest.mark.parametrize("kind", ["strings", "ragged", "booleans", "none"])
+def test_trajectories_must_be_numbers(task_scene, kind):
+    bad = {
+        "strings": [["a"] * 7] * 3,
+        "ragged": [[0.0] * 7, [0.0] * 6],
+        "booleans": [[True] * 7] * 3,
+    }
+    value = bad.get(kind)
+    with pytest.raises(
+        InvalidDemonstrationError,
+        match=r"^trajectory must be an array of numbers of shape \(T, 7\)",
+    ):
+        evaluate_trajectory(task_scene, value)
+    with pytest.raises(
+        InvalidDemonstrationError, match=r"^waypoints must be an array of numbers of shape \(T, n"
+    ):
+        interpolate(value, 5)
+
+
+def test_frames_and_sphere_helpers_are_checked(task_scene):
+    arm, scene = task_scene.arm, task_scene.scene
+    frames = forward_kinematics(arm, np.zeros((2, 7)))
+    for fn in (lambda f: sphere_centers(arm, f), lambda f: scene_distances(scene, f)):
+        with pytest.raises(InvalidParameterError, match=r"^frames .* shape \(B, 8, 4, 4\)"):
+            fn([["a"]])
+        with pytest.raises(InvalidParameterError, match=r"^frames .* got shape \(2, 7, 4, 4\)"):
+            fn(frames[:, 1:])
+        bad = frames.copy()
+        bad[1, 3, 0, 3] = np.nan
+        with pytest.raises(InvalidParameterError, match=r"^frames .* NaN or inf"):
+            fn(bad)
+    centers = sphere_centers(arm, frames)
+    with pytest.raises(InvalidParameterError, match=r"^centers .* shape \(B, 24, 3\)"):
+        self_distances(arm, centers[:, :3])
+    with pytest.raises(InvalidParameterError, match=r"^centers .* NaN or inf"):
+        self_distances(arm, np.where(centers > 0.2, np.nan, centers))
+    box_c, box_h, box_r = scene.box_arrays
+    with pytest.raises(InvalidParameterError, match=r"^radii .* shape \(24,\)"):
+        sphere_box_distances(centers, arm.sphere_radii[:3], box_c, box_h, box_r)
+    with pytest.raises(InvalidParameterError, match=r"^box_halves .* shape \(K, 3\)"):
+        sphere_box_distances(centers, arm.sphere_radii, box_c, box_h[:, :2], box_r)
+    with pytest.raises(InvalidParameterError, match=r"^centers .* numbers"):
+        sphere_box_distances("x", arm.sphere_radii, box_c, box_h, box_r)
+    # The checked helpers still agree with the compiled scene kernel (its collision column).
+    sd = sphere_box_distances(centers, arm.sphere_radii, box_c, box_h, box_r)
+    both = np.minimum(sd.min(axis=(1, 2)), self_distances(arm, centers).min(axis=1))
+    np.testing.assert_allclose(both, scene_distances(scene, frames)[:, -1], rtol=0, atol=1e-12)
