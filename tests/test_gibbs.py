@@ -376,15 +376,16 @@ def test_fit_three_stages_and_history():
 @pytest.mark.parametrize("init", ["perceptron", "expert_augmentation", "soft_backup"])
 @pytest.mark.parametrize("optimizer", ["eg", "lbfgs"])
 def test_fit_from_each_surrogate_and_optimizer(init, optimizer):
-    _, demos, _ = _instance(5)
-    model = GibbsIOC(init=init, optimizer=optimizer, max_iter=25).fit(demos)
+    graph, demos, _ = _instance(5)
+    model = GibbsIOC(surrogate_init=init, optimizer=optimizer, max_iter=25).fit(demos)
     # Stage 1 starts where the surrogate stopped and only improves the NLL from there.
     x0 = model.stage_results_[f"init:{init}"].x
     at_init = gibbs_nll(DecisionSet(demos), np.maximum(x0, 1e-12))[0]
     assert model.loss_ <= at_init + 1e-9
     if init != "perceptron":  # the perceptron's minimiser is degenerate (w_c -> 0, footnote 2)
-        assert model.loss_ < GibbsIOC(max_iter=0).fit(demos).loss_
+        assert model.loss_ < gibbs_nll(DecisionSet(demos), np.ones(graph.n_features))[0]
     assert np.all(model.cost_weights_ >= 0)
+    assert model.history_[0] == {**model.history_[0], "iteration": 0, "stage": f"init:{init}"}
 
 
 def test_predict_score_save_load(tmp_path):
@@ -398,6 +399,8 @@ def test_predict_score_save_load(tmp_path):
     np.testing.assert_array_equal(model.predict(demos), again.predict(demos))
     assert np.isclose(model.score(demos), np.mean(model.log_likelihood(demos)))
     assert again.history_ == model.history_
+    for name in ("converged_", "n_iter_", "n_features_in_", "loss_"):
+        assert getattr(again, name) == getattr(model, name), name
     # User-defined value features cannot be saved: load needs them again.
     fn = FunctionValueFeatures(lambda d: np.zeros((d.n_actions, 1)), 1)
     custom = GibbsIOC(value_features=fn, max_iter=3).fit(demos)
@@ -554,9 +557,9 @@ def test_surrogates_need_chains_and_weights_need_shape():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"l2": -1}, r"The 'l2' parameter of GibbsIOC must be a float in \[0, inf\). Got -1"),
+        ({"l2": -1}, r"The 'l2' parameter of GibbsIOC must be a float in \[0.0, inf\). Got -1"),
         ({"optimizer": "sgd"}, "The 'optimizer' parameter of GibbsIOC must be one of"),
-        ({"init": "magic"}, "The 'init' parameter of GibbsIOC must be one of"),
+        ({"surrogate_init": "magic"}, "The 'surrogate_init' parameter of GibbsIOC must be one of"),
         ({"max_iter": 1.5}, "The 'max_iter' parameter of GibbsIOC must be an int"),
         ({"step": 0}, "The 'step' parameter of GibbsIOC must be a float in"),
         ({"value_features": "x"}, "The 'value_features' parameter of GibbsIOC"),
@@ -567,6 +570,67 @@ def test_hyperparameters_validated_at_fit(kwargs, match):
     model = GibbsIOC(**kwargs)  # __init__ only stores
     with pytest.raises(InvalidParameterError, match=match):
         model.fit(demos)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_iter": 0},
+        {"max_iter": -3},
+        {"tol": 0.0},
+        {"tol": -1e-3},
+        {"tol": float("nan")},
+        {"l2": -1.0},
+        {"step": 0.0},
+        {"optimizer": "adam"},
+    ],
+)
+def test_shared_hyperparameters_validated_like_maxent(kwargs):
+    """max_iter >= 1, tol in (0, inf), ...: the same check and message as hioc.MaxEntIOC."""
+    _, demos, _ = _instance(0)
+    with pytest.raises(InvalidParameterError) as ref:
+        hioc.MaxEntIOC(progress=False, **kwargs).fit(demos)
+    expected = str(ref.value).replace("MaxEntIOC", "GibbsIOC")
+    if "optimizer" in kwargs:  # the same choices, listed in each estimator's default-first order
+        expected = expected.replace("'lbfgs', 'eg'", "'eg', 'lbfgs'")
+    with pytest.raises(InvalidParameterError) as err:
+        GibbsIOC(**kwargs).fit(demos)
+    assert str(err.value) == expected
+
+
+def test_fitted_attributes_like_maxent():
+    _graph, demos, _ = _instance(3)
+    for kwargs in ({"max_iter": 1}, {"max_iter": 30}, {"value_features": VALUE_FEATURES}):
+        model = GibbsIOC(**kwargs).fit(demos)
+        stages = model.stage_results_.values()
+        assert model.history_[0]["iteration"] == 0
+        assert model.n_iter_ == sum(len(r.history) - 1 for r in stages)
+        assert model.converged_ == all(r.converged for r in stages)
+        assert model.n_features_in_ == model.weights_.size == model.n_value_features_ + 3
+    assert GibbsIOC(max_iter=1).fit(demos).n_iter_ == 1  # one stage, one step
+    assert not GibbsIOC(max_iter=1).fit(demos).converged_
+    assert GibbsIOC(max_iter=500, tol=1e-3).fit(demos).converged_
+
+
+def test_load_reads_files_of_the_old_kind(tmp_path):
+    """Files written with kind "GibbsIOC" and the parameter name `init` still load."""
+    from hioc._io import load_model, save_model
+
+    _, demos, _ = _instance(2)
+    model = GibbsIOC(max_iter=5).fit(demos)
+    path = model.save(tmp_path / "new.npz")
+    header, arrays = load_model(path, "hioc.GibbsIOC")
+    params = dict(header["params"])
+    params["init"] = params.pop("surrogate_init")
+    extra = {k: v for k, v in header["extra"].items() if k not in ("converged", "n_iter")}
+    old = save_model(tmp_path / "old.npz", "GibbsIOC", params, arrays, extra)
+    again = GibbsIOC.load(old)
+    assert again.surrogate_init is None and again.max_iter == 5
+    np.testing.assert_array_equal(again.weights_, model.weights_)
+    assert again.n_iter_ == model.n_iter_ and again.n_features_in_ == model.n_features_in_
+    assert again.converged_ is False  # not recorded in old files
+    with pytest.raises(HiocError, match="holds a 'hioc.GibbsIOC' model, not a 'hioc.MaxEntIOC'"):
+        hioc.MaxEntIOC.load(path)
 
 
 def test_negative_cost_features_and_not_fitted(tmp_path):

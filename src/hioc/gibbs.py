@@ -65,6 +65,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, dijk
 from hioc._io import load_model, save_model
 from hioc._validation import check_choice, check_param
 from hioc.errors import (
+    HiocError,
     InvalidDemonstrationError,
     InvalidParameterError,
     NoPathError,
@@ -1054,6 +1055,11 @@ def _suffix_sum(x: np.ndarray, data: DecisionSet) -> np.ndarray:
     return pre[last_idx] - pre + x
 
 
+def _count_iterations(history: list[dict[str, Any]]) -> int:
+    """Accepted iterations in a (multi-stage) history: every record but each stage's first."""
+    return sum(1 for h in history if int(h["iteration"]) > 0)
+
+
 _SURROGATES = {
     "perceptron": perceptron_loss,
     "expert_augmentation": expert_augmentation_loss,
@@ -1069,7 +1075,7 @@ class GibbsIOC:
     it is IOHC (Eq. 2). ``fit`` follows the three-stage strategy of Sec. 3:
 
     1. ``w_v = 0``; optimise ``w_c`` on the almost-convex Gibbs NLL (optionally started from the
-       minimiser of a convex surrogate of Sec. 4, ``init``);
+       minimiser of a convex surrogate of Sec. 4, ``surrogate_init``);
     2. ``w_c`` fixed; optimise the convex problem in ``w_v`` (with ``q_feature=True`` the fixed
        Q-values ``C + J`` of stage 1 enter as one more value feature with a positive weight, started
        at 1, so stage 2 can only improve on stage 1);
@@ -1077,31 +1083,36 @@ class GibbsIOC:
 
     Stages 2 and 3 run only when there are value features.
 
+    The hyperparameters follow :class:`hioc.MaxEntIOC` (same names, same validation messages);
+    the defaults that differ are ``optimizer="eg"`` (paper 000's Algorithm 1), ``max_iter=200`` and
+    ``tol=1e-7`` (first-order steps, see ``docs/gibbs.md``). MaxEntIOC's ``init`` (an array of start
+    weights) is ``cost_init`` here (one start value for every cost weight).
+
     Parameters
     ----------
     value_features : ValueFeatures, optional
         ``f_v(o, a)``; ``None`` gives plain Gibbs IOC.
-    l2 : float
+    l2 : float, default 0.0
         Regularisation ``lambda`` of Eq. 3.
-    optimizer : {"eg", "lbfgs"}
+    optimizer : {"eg", "lbfgs"}, default "eg"
         Exponentiated gradient (Algorithm 1) or L-BFGS-B. EG keeps cost weights strictly positive by
         multiplicative steps; value weights, which may be negative, take additive steps (the
         ``positive`` mask of :func:`hioc.optim.exponentiated_gradient`). L-BFGS bounds the cost
         weights below by 0 and leaves value weights free.
-    step : float
+    step : float, default 0.1
         Initial EG step size (adapted by backtracking).
-    max_iter : int
-        Iterations per stage.
-    tol : float
-        Relative loss decrease to stop a stage.
-    init : {None, "perceptron", "expert_augmentation", "soft_backup"}
-        Convex surrogate (Sec. 4) optimised first to start stage 1.
-    q_feature : bool
+    max_iter : int, default 200
+        Iterations per stage, at least 1.
+    tol : float, default 1e-7
+        Relative loss decrease to stop a stage, in (0, inf).
+    surrogate_init : {None, "perceptron", "expert_augmentation", "soft_backup"}, default None
+        Convex surrogate (Sec. 4) optimised first, from ``cost_init``, to start stage 1.
+    q_feature : bool, default False
         Use stage 1's fixed Q-values as a value feature in stage 2 (Sec. 3).
-    cost_init : float
+    cost_init : float, default 1.0
         Starting value of every cost weight (Algorithm 1 starts log-weights at 0, i.e. 1).
-    progress : bool
-        Progress bars on a terminal.
+    progress : bool, default True
+        Progress bars on a terminal (silent in CI and in pipes).
 
     Attributes
     ----------
@@ -1110,12 +1121,25 @@ class GibbsIOC:
     value_weights_ : array, shape (k,)
     cost_weights_ : array, shape (d,)
     history_ : list of dict
-        Every optimiser iteration of every stage (keys of :mod:`hioc.optim` plus ``stage``).
+        Every optimiser record of every stage, in order (keys of :mod:`hioc.optim` plus
+        ``stage``). Each stage starts with its ``iteration`` 0 record (the loss at the stage's
+        start), so ``history_[0]["iteration"] == 0``.
     stage_results_ : dict of str to OptimizeResult
+        Keys ``"init:<surrogate>"`` (with ``surrogate_init``), ``"stage1"``, ``"stage2"``,
+        ``"stage3"``.
     loss_ : float
         Final NLL (Eq. 3) on the training data.
+    converged_ : bool
+        Whether every stage met its stopping tolerance (rather than ``max_iter``).
+    n_iter_ : int
+        Accepted iterations over all stages (the records with ``iteration > 0``).
+    n_features_in_ : int
+        ``k + d``, the length of ``weights_``.
     n_value_features_, n_cost_features_ : int
     """
+
+    _KIND = "hioc.GibbsIOC"
+    _OLD_KINDS = ("GibbsIOC",)  # files written before the kind was namespaced
 
     def __init__(
         self,
@@ -1126,10 +1150,10 @@ class GibbsIOC:
         step: float = 0.1,
         max_iter: int = 200,
         tol: float = 1e-7,
-        init: str | None = None,
+        surrogate_init: str | None = None,
         q_feature: bool = False,
         cost_init: float = 1.0,
-        progress: bool = False,
+        progress: bool = True,
     ) -> None:
         self.value_features = value_features
         self.l2 = l2
@@ -1137,7 +1161,7 @@ class GibbsIOC:
         self.step = step
         self.max_iter = max_iter
         self.tol = tol
-        self.init = init
+        self.surrogate_init = surrogate_init
         self.q_feature = q_feature
         self.cost_init = cost_init
         self.progress = progress
@@ -1146,20 +1170,22 @@ class GibbsIOC:
     def get_params(self) -> dict[str, Any]:
         """Hyperparameters as given to ``__init__``."""
         names = (
-            "value_features l2 optimizer step max_iter tol init q_feature cost_init progress"
+            "value_features l2 optimizer step max_iter tol surrogate_init q_feature cost_init "
+            "progress"
         ).split()
         return {n: getattr(self, n) for n in names}
 
-    def _validate(self) -> None:
+    def _validate_params(self) -> None:
         name = type(self).__name__
-        check_param(name, "l2", self.l2, float, 0, None, closed="left")
+        # The same checks (and messages) as MaxEntIOC's for the shared hyperparameters.
+        check_param(name, "l2", self.l2, float, 0.0, None, closed="left")
         check_choice(name, "optimizer", self.optimizer, ("eg", "lbfgs"))
-        check_param(name, "step", self.step, float, 0, None)
-        check_param(name, "max_iter", self.max_iter, int, 0, None, closed="left")
-        check_param(name, "tol", self.tol, float, 0, None, closed="left")
-        check_choice(name, "init", self.init, (None, *_SURROGATES))
+        check_param(name, "max_iter", self.max_iter, int, 1, None, closed="left")
+        check_param(name, "tol", self.tol, float, 0.0, None)
+        check_param(name, "step", self.step, float, 0.0, None)
+        check_choice(name, "surrogate_init", self.surrogate_init, (None, *_SURROGATES))
         check_param(name, "q_feature", self.q_feature, bool)
-        check_param(name, "cost_init", self.cost_init, float, 0, None)
+        check_param(name, "cost_init", self.cost_init, float, 0.0, None)
         check_param(name, "progress", self.progress, bool)
         if self.value_features is not None and not isinstance(self.value_features, ValueFeatures):
             raise InvalidParameterError(
@@ -1181,7 +1207,7 @@ class GibbsIOC:
         -------
         self
         """
-        self._validate()
+        self._validate_params()
         data = self._data(trajectories)
         for graph, _ in data._groups:
             feats = graph.edge_features if graph.feature_kind == "edge" else graph.node_features
@@ -1204,14 +1230,14 @@ class GibbsIOC:
             return res.x
 
         wc = np.full(d, float(self.cost_init))
-        if self.init is not None:
-            surrogate = _SURROGATES[self.init]
+        if self.surrogate_init is not None:
+            surrogate = _SURROGATES[self.surrogate_init]
 
             def fun_init(wc_: np.ndarray) -> tuple[float, np.ndarray]:
                 loss, grad = surrogate(data, np.concatenate([np.zeros(k), wc_]))
                 return loss + 0.5 * l2 * float(wc_ @ wc_), grad[k:] + l2 * wc_
 
-            wc = run(f"init:{self.init}", fun_init, wc, np.ones(d, bool))
+            wc = run(f"init:{self.surrogate_init}", fun_init, wc, np.ones(d, bool))
             wc = np.maximum(wc, 1e-12) if self.optimizer == "eg" else wc
 
         # Stage 1: w_v = 0, the almost-convex Gibbs model (Thm 3.2).
@@ -1266,14 +1292,14 @@ class GibbsIOC:
         self.history_ = history
         self.stage_results_ = results
         self.loss_ = gibbs_nll(data, self.weights_, l2)[0]
+        self.converged_ = all(bool(r.converged) for r in results.values())
+        self.n_iter_ = _count_iterations(history)
+        self.n_features_in_ = k + d
         return self
 
     def _optimize(
         self, fun: Any, w0: np.ndarray, positive: np.ndarray, name: str
     ) -> OptimizeResult:
-        if self.max_iter == 0:
-            loss, _ = fun(w0)
-            return OptimizeResult(w0, float(loss), False, "max_iter=0", [])
         if self.optimizer == "eg":
             return exponentiated_gradient(
                 fun,
@@ -1355,21 +1381,36 @@ class GibbsIOC:
             "n_value_features": self.n_value_features_,
             "n_cost_features": self.n_cost_features_,
             "loss": self.loss_,
+            "converged": self.converged_,
+            "n_iter": self.n_iter_,
             "history": self.history_,
         }
-        return save_model(path, "GibbsIOC", params, {"weights": self.weights_}, extra)
+        return save_model(path, self._KIND, params, {"weights": self.weights_}, extra)
 
     @classmethod
     def load(cls, path: str | Path, *, value_features: ValueFeatures | None = None) -> GibbsIOC:
-        """Read a model written by :meth:`save`.
+        """Read a model written by :meth:`save` (also files of the older kind ``"GibbsIOC"``).
 
         Parameters
         ----------
         value_features : ValueFeatures, optional
             Needed when the saved model's value features had no config (user-defined ones).
         """
-        header, arrays = load_model(path, "GibbsIOC")
+        try:
+            header, arrays = load_model(path, cls._KIND)
+        except HiocError as err:
+            for kind in cls._OLD_KINDS:
+                try:
+                    header, arrays = load_model(path, kind)
+                    break
+                except HiocError:
+                    continue
+            else:
+                raise err from None
         meta = header["extra"]
+        params = dict(header["params"])
+        if "init" in params:  # older files: the surrogate was called `init`
+            params["surrogate_init"] = params.pop("init")
         weights = np.asarray(arrays["weights"], dtype=np.float64)
         if value_features is None and meta["has_value_features"]:
             if meta["value_features"] is None:
@@ -1378,7 +1419,7 @@ class GibbsIOC:
                     "saved; pass them again: GibbsIOC.load(path, value_features=...)."
                 )
             value_features = value_features_from_config(meta["value_features"])
-        model = cls(value_features=value_features, **header["params"])
+        model = cls(value_features=value_features, **params)
         k = int(meta["n_value_features"])
         model.weights_ = weights
         model.value_weights_ = weights[:k]
@@ -1388,6 +1429,9 @@ class GibbsIOC:
         model.history_ = meta["history"]
         model.stage_results_ = {}
         model.loss_ = float(meta["loss"])
+        model.converged_ = bool(meta.get("converged", False))
+        model.n_iter_ = int(meta.get("n_iter", _count_iterations(model.history_)))
+        model.n_features_in_ = int(weights.size)
         return model
 
     def __repr__(self) -> str:
