@@ -163,6 +163,44 @@ def test_fstar_from_one_tree_equals_dijkstra_per_action(seed, node_features):
         np.testing.assert_allclose(f, ref, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("kind", ["node", "edge"])
+def test_fstar_with_many_sparse_features_never_densifies_per_edge(kind):
+    """F* on 28k edges x 400 sparse features: no (E, d) array (90 MB here), exact values."""
+    import tracemalloc
+
+    import scipy.sparse as sp
+
+    base = hioc.Graph.from_grid((60, 60), np.ones((60, 60, 1)), scale_by_length=False)
+    d = 400
+    n_rows = base.n_nodes if kind == "node" else base.n_edges
+    feats = sp.random(n_rows, d, density=0.01, random_state=1, format="csr")
+    feats = (feats + sp.hstack([sp.csr_matrix((n_rows, d - 1)), np.ones((n_rows, 1))])).tocsr()
+    if kind == "node":
+        graph = base.with_features(node_features=feats)
+    else:
+        graph = base.with_features(feats)
+    wc = np.random.default_rng(2).uniform(0.5, 1.5, d)
+    costs = graph.edge_costs(wc)
+    goal, node = 60 * 59 + 59, 61
+    actions = [np.array([e]) for e in range(graph.indptr[node], graph.indptr[node + 1])]
+    cost_to_go(graph, costs, goal)  # warm the graph's cached structure outside the measurement
+    tracemalloc.start()
+    fstar = optimal_feature_counts(graph, costs, goal, actions)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < graph.n_edges * d * 8 / 10, f"peak {peak / 1e6:.1f} MB"
+    # Reference: per action, networkx Dijkstra and the features of the entered nodes / edges.
+    G = nx.DiGraph()
+    for e in range(graph.n_edges):
+        G.add_edge(int(graph.tails[e]), int(graph.heads[e]), weight=costs[e], e=e)
+    dense = feats.toarray()
+    for a, f in zip(actions, fstar, strict=True):
+        path = nx.dijkstra_path(G, int(graph.heads[a[0]]), goal)
+        edges = [int(a[0])] + [G.edges[u, v]["e"] for u, v in itertools.pairwise(path)]
+        rows = graph.heads[edges] if kind == "node" else edges
+        np.testing.assert_allclose(f, dense[rows].sum(axis=0), rtol=1e-9, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------------ the bounds
 @SETTINGS
 @given(seeds)

@@ -818,25 +818,60 @@ def optimal_feature_counts(
     -------
     array of float, shape (n, d)
         Cost features along every action and then along the shortest path from its end.
+
+    Notes
+    -----
+    The edges of every action and of its end's shortest path are gathered as visit counts, an
+    (n, E) sparse matrix, and multiplied by the features once. Node features are the cost of
+    entering a node, so along a path they are the sum over the entered nodes (the heads of its
+    edges): the counts are moved to the heads, (n, N), first. Neither (E, d) nor (N, d) is built,
+    so this stays small with millions of edges and sparse features.
     """
     tree = cost_to_go(graph, costs, goal)
-    if graph.feature_kind == "edge":
-        per_edge = graph.edge_features
-    else:
-        nf = graph.node_features
-        per_edge = (nf.toarray() if sp.issparse(nf) else nf)[graph.heads]
-    path = tree.accumulate(per_edge)  # (N, d)
-    out = np.empty((len(actions), graph.n_features))
-    for i, a in enumerate(actions):
-        a = np.atleast_1d(np.asarray(a, dtype=np.int64))
-        end = int(graph.heads[a[-1]])
-        if not np.isfinite(tree.values[end]):
-            raise NoPathError(
-                f"the goal {goal} cannot be reached from node {end}, where action {i} ends; drop "
-                "that action or connect its end to the goal."
+    acts = [np.atleast_1d(np.asarray(a)) for a in actions]
+    for i, a in enumerate(acts):
+        if (
+            a.ndim != 1
+            or a.size == 0
+            or not np.issubdtype(a.dtype, np.integer)
+            or a.min() < 0
+            or a.max() >= graph.n_edges
+        ):
+            raise InvalidDemonstrationError(
+                f"action {i} must be an edge id or a non-empty 1-D sequence of edge ids in "
+                f"0..{graph.n_edges - 1}; got {actions[i]!r}."
             )
-        out[i] = per_edge[a].sum(axis=0) + path[end]
-    return out
+    n = len(acts)
+    ends = np.array([int(graph.heads[a[-1]]) for a in acts], dtype=np.int64)
+    bad = np.flatnonzero(~np.isfinite(tree.values[ends]))
+    if bad.size:
+        i = int(bad[0])
+        raise NoPathError(
+            f"the goal {goal} cannot be reached from node {int(ends[i])}, where action {i} ends; "
+            "drop that action or connect its end to the goal."
+        )
+    rows = [np.repeat(np.arange(n), [a.size for a in acts])]
+    cols = [np.concatenate(acts).astype(np.int64)] if n else [np.zeros(0, np.int64)]
+    # Walk every end's shortest path at once, one step per pass (the tree's depth passes).
+    owner, at = np.arange(n), ends
+    while True:
+        live = at != goal
+        owner, at = owner[live], at[live]
+        if at.size == 0:
+            break
+        rows.append(owner)
+        cols.append(tree.next_edge[at].astype(np.int64))
+        at = tree.next_node[at]
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    ones = np.ones(r.size)
+    if graph.feature_kind == "edge":
+        visits = sp.csr_matrix((ones, (r, c)), shape=(n, graph.n_edges))
+        out = visits @ graph.edge_features
+    else:
+        entered = sp.csr_matrix((ones, (r, graph.heads[c])), shape=(n, graph.n_nodes))
+        out = entered @ graph.node_features
+    out = out.toarray() if sp.issparse(out) else np.asarray(out)
+    return out.astype(np.float64, copy=False).reshape(n, graph.n_features)
 
 
 # ------------------------------------------------------------------------------------- the kernels
