@@ -14,11 +14,13 @@ import pytest
 
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm import (
+    Arm,
     arm_features,
     arm_quantities,
     clearance,
     evaluate_trajectory,
     forward_kinematics,
+    get_arm,
     interpolate,
     inverse_kinematics,
     jacobian,
@@ -145,3 +147,56 @@ def test_frames_and_sphere_helpers_are_checked(task_scene):
     sd = sphere_box_distances(centers, arm.sphere_radii, box_c, box_h, box_r)
     both = np.minimum(sd.min(axis=(1, 2)), self_distances(arm, centers).min(axis=1))
     np.testing.assert_allclose(both, scene_distances(scene, frames)[:, -1], rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- the Arm record and IK options
+_PLANAR = {
+    "name": "planar",
+    "dh": [[0.3, 0, 0, 0], [0.2, 0, 0, 0]],
+    "convention": "standard",
+    "lower": [-3, -3],
+    "upper": [3, 3],
+    "sphere_frames": [3],
+    "sphere_centers": [[0, 0, 0]],
+    "sphere_radii": [0.02],
+}
+
+
+@pytest.mark.parametrize(
+    ("over", "match"),
+    [
+        ({"dh": [["a"] * 4] * 2}, r"^The 'dh' table of Arm 'planar' must be an array of numbers"),
+        ({"ee_spheres_from": "x"}, r"'ee_spheres_from' parameter of Arm 'planar' must be an int"),
+        # Before: silently truncated to 2, or every sphere counted as the hand.
+        ({"ee_spheres_from": 2.7}, r"'ee_spheres_from' .* an int in \[0, 3\] or None\. Got 2\.7"),
+        ({"ee_spheres_from": -5}, r"'ee_spheres_from' .* an int in \[0, 3\] or None\. Got -5"),
+        ({"elbow_frame": True}, r"'elbow_frame' of Arm 'planar' must be a link index in 1\.\.2"),
+        ({"name": 3}, r"'name' parameter of Arm must be a str\. Got 3"),
+    ],
+)
+def test_arm_definition_checks(over, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        Arm(**{**_PLANAR, **over})
+
+
+def test_functions_taking_an_arm_refuse_other_objects():
+    for fn in (
+        lambda: forward_kinematics("wam", np.zeros(7)),
+        lambda: jacobian("wam", np.zeros(7)),
+        lambda: sphere_centers("wam", np.zeros((1, 8, 4, 4))),
+        lambda: inverse_kinematics("wam", [0.5, 0.0, 0.3]),
+    ):
+        with pytest.raises(InvalidParameterError, match=r"needs an Arm; got str.*get_arm\('wam'\)"):
+            fn()
+    with pytest.raises(InvalidParameterError, match=r"Unknown arm \[\]; choose one of 'wam'"):
+        get_arm([])
+
+
+def test_ik_initial_guess_and_damping_are_checked():
+    arm = wam()
+    # Before: a raw numpy broadcast ValueError.
+    with pytest.raises(InvalidParameterError, match=r"^q0 .* one per target: \(7,\) or \(2, 7\)"):
+        inverse_kinematics(arm, [[0.5, 0, 0.3]] * 2, q0=np.zeros((3, 7)))
+    # Before: an infinite damping turned every step into NaN and blamed the joint angles.
+    with pytest.raises(InvalidParameterError, match=r"'damping' parameter .* finite float"):
+        inverse_kinematics(arm, [0.5, 0, 0.3], damping=float("inf"))

@@ -191,13 +191,14 @@ class Arm:
     source: str = ""
 
     def __post_init__(self) -> None:
+        check_param("Arm", "name", self.name, str)
         owner = f"Arm {self.name!r}"
         if self.convention not in ("standard", "modified"):
             raise InvalidParameterError(
                 f"The 'convention' parameter of {owner} must be one of 'standard', 'modified'. "
                 f"Got {self.convention!r} instead."
             )
-        dh = np.asarray(self.dh, dtype=np.float64)
+        dh = _as_float_array(self.dh, f"The 'dh' table of {owner}", "(n_joints, 4)")
         if dh.ndim != 2 or dh.shape[1] != 4 or dh.shape[0] < 2:
             raise InvalidParameterError(
                 f"The 'dh' table of {owner} must have shape (n_joints, 4) with n_joints >= 2, one "
@@ -238,14 +239,28 @@ class Arm:
                 f"The 'sphere_groups' of {owner} must be an integer array of shape ({s},); got "
                 f"shape {groups.shape}."
             )
-        ee_from = n if self.ee_spheres_from is None else int(self.ee_spheres_from)
+        ee_from = check_param(
+            owner,
+            "ee_spheres_from",
+            self.ee_spheres_from,
+            int,
+            0,
+            n + 1,
+            closed="both",
+            allow_none=True,
+        )
+        ee_from = n if ee_from is None else int(ee_from)
         if not np.any(frames >= ee_from):
             raise InvalidParameterError(
                 f"{owner} has no sphere on frames >= ee_spheres_from={ee_from}; the end-effector "
                 "needs at least one sphere."
             )
         elbow = (n + 1) // 2 if self.elbow_frame is None else self.elbow_frame
-        if not isinstance(elbow, int | np.integer) or not 1 <= elbow <= n:
+        if (
+            isinstance(elbow, bool)
+            or not isinstance(elbow, int | np.integer)
+            or not 1 <= elbow <= n
+        ):
             raise InvalidParameterError(
                 f"The 'elbow_frame' of {owner} must be a link index in 1..{n}; got {elbow!r}."
             )
@@ -331,6 +346,14 @@ class Arm:
     def __repr__(self) -> str:
         n, s = self.n_joints, self.n_spheres
         return f"Arm({self.name!r}, {n} joints, {self.convention} DH, {s} spheres)"
+
+
+def _check_arm(arm: object, owner: str) -> None:
+    if not isinstance(arm, Arm):
+        raise InvalidParameterError(
+            f"{owner} needs an Arm; got {type(arm).__name__}. Pass hioc.worlds.arm.get_arm('wam') "
+            "(or 'panda'), or an Arm of your own."
+        )
 
 
 def _check_rigid(value: object, what: str, owner: str) -> np.ndarray:
@@ -460,6 +483,7 @@ def forward_kinematics(arm: Arm, q: object) -> np.ndarray:
     array of float, shape (B, n + 1, 4, 4)
         Frames of links ``1..n`` followed by the end-effector frame (flange then tool).
     """
+    _check_arm(arm, "forward_kinematics")
     qq = _check_q(q, arm.n_joints, "q", arm.name)
     return _chain(arm, qq)[0]
 
@@ -477,6 +501,7 @@ def sphere_centers(arm: Arm, frames: np.ndarray) -> np.ndarray:
     -------
     array of float, shape (B, S, 3)
     """
+    _check_arm(arm, "sphere_centers")
     frames = _check_frames(arm, frames)
     b = frames.shape[0]
     full = np.empty((b, arm.n_joints + 2, 4, 4))
@@ -503,6 +528,7 @@ def jacobian(arm: Arm, q: object) -> tuple[np.ndarray, np.ndarray]:
     frames : array of float, shape (B, n + 1, 4, 4)
         The frames of :func:`forward_kinematics` at ``q``.
     """
+    _check_arm(arm, "jacobian")
     qq = _check_q(q, arm.n_joints, "q", arm.name)
     frames, axes = _chain(arm, qq)
     z = axes[..., :3, 2]  # (B, n, 3)
@@ -615,9 +641,15 @@ def inverse_kinematics(
         ``axis_error`` holds the orientation error (axis angle or full rotation angle).
     """
     owner = "inverse_kinematics"
+    _check_arm(arm, owner)
     check_param(owner, "n_restarts", n_restarts, int, 0, None, closed="left")
     check_param(owner, "max_iter", max_iter, int, 1, None, closed="left")
     check_param(owner, "damping", damping, float, 0.0, None)
+    if not np.isfinite(damping):
+        raise InvalidParameterError(
+            f"The 'damping' parameter of {owner} must be a finite float in (0, inf). Got "
+            f"{damping!r} instead."
+        )
     check_param(owner, "tol", tol, float, 0.0, None)
     check_param(owner, "axis_tol", axis_tol, float, 0.0, None)
     check_param(owner, "max_step", max_step, float, 0.0, None)
@@ -666,7 +698,13 @@ def inverse_kinematics(
     if q0 is None:
         q = np.broadcast_to(mid, (b, n)).copy()
     else:
-        q = np.broadcast_to(_check_q(q0, n, "q0", arm.name), (b, n)).copy()
+        guess = _check_q(q0, n, "q0", arm.name)
+        if guess.shape[0] not in (1, b):
+            raise InvalidParameterError(
+                f"q0 for arm {arm.name!r} must be one initial guess for every target or one per "
+                f"target: ({n},) or ({b}, {n}); got shape {np.shape(q0)}."
+            )
+        q = np.broadcast_to(guess, (b, n)).copy()
     q = np.clip(q, arm.lower, arm.upper)
     rng = np.random.default_rng(0) if rng is None else rng
     best_q = q.copy()

@@ -234,7 +234,7 @@ def get_arm(name: str | Arm) -> Arm:
     """The built-in arm ``name`` (``"wam"`` or ``"panda"``); an :class:`Arm` passes through."""
     if isinstance(name, Arm):
         return name
-    if name not in ARMS:
+    if not isinstance(name, str) or name not in ARMS:
         raise InvalidParameterError(
             f"Unknown arm {name!r}; choose one of {', '.join(map(repr, ARMS))} or pass an Arm."
         )
