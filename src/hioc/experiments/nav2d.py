@@ -35,6 +35,7 @@ from hioc.gibbs import (
 from hioc.graph import Demonstration, Graph
 from hioc.optim import exponentiated_gradient
 from hioc.planning import cost_to_go
+from hioc.worlds.grid2d import rbf_features
 
 __all__ = ["Config", "Nav2DResult", "build_world", "run"]
 
@@ -97,14 +98,10 @@ def build_world(config: Config) -> World:
     blocked = np.zeros((n, n), dtype=bool)
     lo, hi = round(0.38 * n), round(0.62 * n)
     blocked[lo:hi, lo:hi] = True
-    rows, cols = np.mgrid[0:n, 0:n]
     free = np.argwhere(~blocked)
     centres = free[rng.choice(free.shape[0], size=config.n_rbf, replace=False)].astype(float)
     centres += rng.uniform(-0.5, 0.5, centres.shape)
-    sigma = config.rbf_width * n
-    d2 = (rows[..., None] - centres[:, 0]) ** 2 + (cols[..., None] - centres[:, 1]) ** 2
-    rbf = np.exp(-d2 / (2 * sigma**2))
-    cells = np.concatenate([rbf, np.ones((n, n, 1))], axis=2)
+    cells = rbf_features((n, n), centres, config.rbf_width * n)
     graph = Graph.from_grid((n, n), cells, connectivity=8, blocked=blocked)
     start = (n - 3) * n + 2  # bottom left
     goal = 2 * n + (n - 3)  # top right
