@@ -15,6 +15,8 @@ import pytest
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm import (
     Arm,
+    Box,
+    Scene,
     arm_features,
     arm_quantities,
     clearance,
@@ -200,3 +202,35 @@ def test_ik_initial_guess_and_damping_are_checked():
     # Before: an infinite damping turned every step into NaN and blamed the joint angles.
     with pytest.raises(InvalidParameterError, match=r"'damping' parameter .* finite float"):
         inverse_kinematics(arm, [0.5, 0, 0.3], damping=float("inf"))
+
+
+# ---------------------------------------------------------------------- boxes and scenes
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"center": ["a"] * 3}, r"^The 'center' of Box 'box' must be an array of numbers .*\(3,\)"),
+        ({"size": ["a"] * 3}, r"^The 'size' of Box 'box' must be an array of numbers"),
+        ({"size": [True] * 3}, r"^The 'size' of Box 'box' must be an array of numbers"),
+        ({"yaw": "a"}, r"'yaw' parameter of Box 'box' must be a float\. Got 'a'"),
+        ({"yaw": None}, r"'yaw' parameter of Box 'box' must be a float\. Got None"),
+        ({"yaw": np.nan}, r"'yaw' of Box 'box' must be finite"),
+        ({"electronic": "no"}, r"'electronic' parameter of Box 'box' must be a bool\. Got 'no'"),
+    ],
+)
+def test_box_checks(kwargs, match):
+    args = {"center": [0.5, 0.0, 0.1], "size": [0.1, 0.1, 0.1], **kwargs}
+    with pytest.raises(InvalidParameterError, match=match):
+        Box(**args)
+
+
+def test_scene_checks():
+    arm = wam()
+    objects = (Box([0.5, 0.0, 0.1], [0.1] * 3), Box([0.5, 0.3, 0.1], [0.1] * 3))
+    # Before: True was taken for object 1.
+    with pytest.raises(InvalidParameterError, match=r"'target' parameter of Scene .* got True"):
+        Scene(arm, objects, target=True)
+    # Before: accepted, then an AttributeError in the distance kernels.
+    with pytest.raises(InvalidParameterError, match=r"'table' of Scene must be a Box; got int"):
+        Scene(arm, objects, table=3)
+    with pytest.raises(InvalidParameterError, match=r"'objects' of Scene must be a non-empty seq"):
+        Scene(arm, 3)

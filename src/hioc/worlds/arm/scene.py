@@ -7,13 +7,14 @@ to the robot's left and z up. The table top is the plane ``z = 0``. Every object
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
 from hioc.errors import InvalidParameterError
-from hioc.worlds.arm.kinematics import Arm
+from hioc.worlds.arm.kinematics import Arm, _as_float_array
 
 __all__ = ["Box", "Scene", "default_table"]
 
@@ -43,8 +44,9 @@ class Box:
     electronic: bool = False
 
     def __post_init__(self) -> None:
-        center = np.asarray(self.center, dtype=np.float64)
-        size = np.asarray(self.size, dtype=np.float64)
+        owner = f"Box {self.name!r}"
+        center = _as_float_array(self.center, f"The 'center' of {owner}", "(3,)")
+        size = _as_float_array(self.size, f"The 'size' of {owner}", "(3,)")
         if center.shape != (3,) or not np.all(np.isfinite(center)):
             raise InvalidParameterError(
                 f"The 'center' of Box {self.name!r} must be a finite 3-vector; got {self.center!r}."
@@ -54,6 +56,15 @@ class Box:
                 f"The 'size' of Box {self.name!r} must be three positive extents; "
                 f"got {self.size!r}."
             )
+        if isinstance(self.yaw, bool) or not isinstance(self.yaw, numbers.Real):
+            raise InvalidParameterError(
+                f"The 'yaw' parameter of {owner} must be a float. Got {self.yaw!r} instead."
+            )
+        if not isinstance(self.electronic, bool | np.bool_):
+            raise InvalidParameterError(
+                f"The 'electronic' parameter of {owner} must be a bool. Got {self.electronic!r} "
+                "instead."
+            )
         if not np.isfinite(self.yaw):
             raise InvalidParameterError(
                 f"The 'yaw' of Box {self.name!r} must be finite; got {self.yaw}."
@@ -61,6 +72,7 @@ class Box:
         object.__setattr__(self, "center", center)
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "yaw", float(self.yaw))
+        object.__setattr__(self, "electronic", bool(self.electronic))
 
     @property
     def half(self) -> np.ndarray:
@@ -117,13 +129,26 @@ class Scene:
     def __post_init__(self) -> None:
         if not isinstance(self.arm, Arm):
             raise InvalidParameterError(f"Scene needs an Arm; got {type(self.arm).__name__}.")
-        objects = tuple(self.objects)
+        try:
+            objects = tuple(self.objects)
+        except TypeError:  # not a sequence at all
+            objects = ()
         if not objects or not all(isinstance(b, Box) for b in objects):
             raise InvalidParameterError(
                 "The 'objects' of Scene must be a non-empty sequence of Box (the target among "
                 "them)."
             )
-        if not isinstance(self.target, int | np.integer) or not 0 <= self.target < len(objects):
+        if not isinstance(self.table, Box):
+            raise InvalidParameterError(
+                f"The 'table' of Scene must be a Box; got {type(self.table).__name__}. Leave it out "
+                "for default_table()."
+            )
+        target = self.target
+        if (
+            isinstance(target, bool)
+            or not isinstance(target, int | np.integer)
+            or not 0 <= target < len(objects)
+        ):
             raise InvalidParameterError(
                 f"The 'target' parameter of Scene must be an index in 0..{len(objects) - 1}; got "
                 f"{self.target!r}."
