@@ -521,6 +521,20 @@ def test_bad_actions():
         Decision(g, 2, 1, (e12,), 0, history=np.array([0]))
 
 
+def test_actions_through_the_goal_are_refused():
+    """The goal is absorbing: an action may end at it but not go on past it."""
+    # 0 -> 1 (goal) -> 2 -> 1, and 0 -> 2.
+    g = hioc.Graph.from_edges(3, [0, 1, 2, 0], [1, 2, 1, 2], np.ones((4, 1)))
+    through = g.edge_ids([0, 1], [1, 2])  # 0 -> 1 -> 2 passes the goal 1
+    ends_at = g.edge_ids([0, 2], [2, 1])  # 0 -> 2 -> 1 ends at it
+    with pytest.raises(InvalidDemonstrationError, match="passes through the goal 1 before its end"):
+        Decision(g, 1, 0, (ends_at, through), 0)
+    with pytest.raises(InvalidDemonstrationError, match="passes through the goal 1"):
+        Decision.from_node_paths(g, 1, [[0, 2, 1], [0, 1, 2]], 0)
+    dec = Decision(g, 1, 0, (ends_at, g.edge_ids([0], [1])), 1)
+    assert dec.ends.tolist() == [1, 1]
+
+
 def test_goal_unreachable_from_an_explicit_action_end():
     g = _line_graph()
     actions = (g.edge_ids([0], [1]), g.edge_ids([0], [3]))

@@ -108,7 +108,9 @@ class Decision:
         Current node ``s_t`` (where every action starts).
     actions : sequence
         The action set ``A_o``, non-empty. Each action ``phi(o, a)`` is an edge id or a 1-D
-        sequence of edge ids forming a path that starts at ``node``.
+        sequence of edge ids forming a path that starts at ``node``. The goal is absorbing: an
+        action may end at the goal but not pass through it (an action that reaches the goal
+        before its last edge is refused, as its energy would count a path beyond the goal).
     chosen : int
         Index into ``actions`` of the demonstrated action ``a_t``.
     history : array of int, shape (h,), optional
@@ -150,7 +152,7 @@ class Decision:
                 f"the action set at node {node} is empty ({self.actions!r}); every decision needs "
                 "at least one candidate action, e.g. the node's out-edges."
             )
-        actions = tuple(_check_action(g, node, a, i) for i, a in enumerate(self.actions))
+        actions = tuple(_check_action(g, node, goal, a, i) for i, a in enumerate(self.actions))
         chosen = self.chosen
         if (
             isinstance(chosen, bool)
@@ -366,7 +368,7 @@ def _node_id(graph: Graph, node: Any, name: str) -> int:
     return int(node)
 
 
-def _check_action(graph: Graph, node: int, action: Any, i: int) -> np.ndarray:
+def _check_action(graph: Graph, node: int, goal: int, action: Any, i: int) -> np.ndarray:
     a = np.atleast_1d(np.asarray(action))
     if a.ndim != 1 or a.size == 0 or not np.issubdtype(a.dtype, np.integer):
         raise InvalidDemonstrationError(
@@ -386,6 +388,11 @@ def _check_action(graph: Graph, node: int, action: Any, i: int) -> np.ndarray:
     if a.size > 1 and np.any(graph.heads[a[:-1]] != tails[1:]):
         raise InvalidDemonstrationError(
             f"action {i} at node {node} is not a path: its edges {a.tolist()} are not consecutive."
+        )
+    if a.size > 1 and np.any(graph.heads[a[:-1]] == goal):
+        raise InvalidDemonstrationError(
+            f"action {i} at node {node} (edges {a.tolist()}) passes through the goal {goal} before "
+            "its end; the goal is absorbing, so the trip ends there: cut the action at the goal."
         )
     return a.astype(np.int64)
 
