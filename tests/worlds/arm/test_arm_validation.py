@@ -14,8 +14,11 @@ import pytest
 
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm import (
+    DEFAULT_GROUPS,
     Arm,
+    ArmFeatures,
     Box,
+    HistogramGroup,
     Scene,
     arm_features,
     arm_quantities,
@@ -33,6 +36,7 @@ from hioc.worlds.arm import (
     sphere_centers,
     wam,
 )
+from hioc.worlds.arm.features import bin_quantities
 
 NON_NUMERIC = {
     "strings": ["a"] * 7,
@@ -234,3 +238,38 @@ def test_scene_checks():
         Scene(arm, objects, table=3)
     with pytest.raises(InvalidParameterError, match=r"'objects' of Scene must be a non-empty seq"):
         Scene(arm, 3)
+
+
+# ---------------------------------------------------------------------- histogram features
+@pytest.mark.parametrize(
+    ("edges", "match"),
+    [
+        (("a",), r"edges of HistogramGroup 'elbow_clearance' must be finite numbers; got \('a',\)"),
+        (None, r"edges of HistogramGroup 'elbow_clearance' must be finite numbers; got None"),
+        # Before: accepted; a NaN edge makes searchsorted put values in the wrong bins silently.
+        ((0.1, np.nan, 0.3), r"must be finite numbers; got \(0\.1, nan, 0\.3\)"),
+        ((0.1, np.inf), r"must be finite numbers"),
+    ],
+)
+def test_histogram_edges_must_be_finite_numbers(edges, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        HistogramGroup("elbow_clearance", edges)
+
+
+def test_feature_layout_and_weights_are_checked(task_scene):
+    scene = task_scene.scene
+    for groups in (("x",), ()):
+        with pytest.raises(InvalidParameterError, match=r"groups must be a non-empty sequence of "):
+            arm_features(scene, np.zeros((2, 7)), groups=groups)
+    with pytest.raises(InvalidParameterError, match=r"ArmFeatures.groups must be a non-empty"):
+        ArmFeatures(np.zeros((1, 1), np.uint8), ("x",))
+    with pytest.raises(InvalidParameterError, match=r"quantities lack 'min_obstacle_distance'"):
+        bin_quantities({}, DEFAULT_GROUPS)
+    feats = arm_features(scene, np.zeros((2, 7)))
+    with pytest.raises(InvalidParameterError, match=r"^weights must be an array of numbers"):
+        feats.costs(["a"] * 100)
+    # Before: NaN costs came back silently.
+    with pytest.raises(
+        InvalidParameterError, match=r"^weights hold NaN or inf \(first at 3, feature 'min_obst"
+    ):
+        feats.costs(np.where(np.arange(100) == 3, np.nan, 1.0))

@@ -29,6 +29,8 @@ The quantities, for the end-effector (tool) point ``p``, tool axis ``a`` and tar
 from __future__ import annotations
 
 import itertools
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -99,7 +101,19 @@ class HistogramGroup:
                 f"Unknown quantity {self.quantity!r} of HistogramGroup; choose one of "
                 f"{', '.join(QUANTITIES)}."
             )
-        edges = tuple(float(e) for e in self.edges)
+        try:
+            items = tuple(self.edges)
+        except TypeError:  # not a sequence
+            items = None
+        if items is None or not all(
+            isinstance(e, numbers.Real) and not isinstance(e, bool) and math.isfinite(e)
+            for e in items
+        ):
+            raise InvalidParameterError(
+                f"The edges of HistogramGroup {self.quantity!r} must be finite numbers; got "
+                f"{self.edges!r}. Give increasing interior bin edges, () for a constant feature."
+            )
+        edges = tuple(float(e) for e in items)
         if any(b <= a for a, b in itertools.pairwise(edges)) or len(edges) > 254:
             raise InvalidParameterError(
                 f"The edges of HistogramGroup {self.quantity!r} must be strictly increasing and at "
@@ -171,6 +185,7 @@ class ArmFeatures:
     offsets: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "groups", _check_groups(self.groups, "ArmFeatures.groups"))
         bins = np.asarray(self.bins)
         if bins.ndim != 2 or bins.shape[1] != len(self.groups) or bins.dtype != np.uint8:
             raise InvalidParameterError(
@@ -221,10 +236,16 @@ class ArmFeatures:
 
     def costs(self, weights: object) -> np.ndarray:
         """Node costs ``f(q) @ w`` (N,) without building the one-hot matrix."""
-        w = np.asarray(weights, dtype=np.float64)
+        w = _as_float_array(weights, "weights", f"({self.n_features},)")
         if w.shape != (self.n_features,):
             raise InvalidParameterError(
                 f"weights must have shape ({self.n_features},); got {w.shape}."
+            )
+        if not np.all(np.isfinite(w)):
+            k = int(np.flatnonzero(~np.isfinite(w))[0])
+            raise InvalidParameterError(
+                f"weights hold NaN or inf (first at {k}, feature {self.names[k]!r}); give finite "
+                "weights."
             )
         return w[self.columns].sum(axis=1)
 
@@ -313,6 +334,19 @@ def _quantities(
     }
 
 
+def _check_groups(groups: object, name: str) -> tuple[HistogramGroup, ...]:
+    try:
+        out = tuple(groups)  # type: ignore[arg-type]
+    except TypeError:  # not a sequence
+        out = ()
+    if not out or not all(isinstance(g, HistogramGroup) for g in out):
+        raise InvalidParameterError(
+            f"{name} must be a non-empty sequence of HistogramGroup (for example DEFAULT_GROUPS); "
+            f"got {groups!r}."
+        )
+    return out
+
+
 def angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Angle in degrees between the rows of ``u`` (B, 3) and ``v`` (3,) or (B, 3), via atan2.
 
@@ -327,6 +361,13 @@ def bin_quantities(
     quantities: dict[str, np.ndarray], groups: tuple[HistogramGroup, ...] = DEFAULT_GROUPS
 ) -> np.ndarray:
     """Bin index (B, G) uint8 of every group, ``searchsorted(edges, value, side="right")``."""
+    groups = _check_groups(groups, "groups")
+    missing = [g.quantity for g in groups if g.quantity not in quantities]
+    if missing:
+        raise InvalidParameterError(
+            f"quantities lack {missing[0]!r} (and {len(missing) - 1} more), needed by the histogram "
+            "groups; pass the dict that arm_quantities returns."
+        )
     cols = [
         np.searchsorted(np.asarray(g.edges), quantities[g.quantity], side="right").astype(np.uint8)
         if g.edges
@@ -371,7 +412,7 @@ def arm_features(
     """
     check_param("arm_features", "chunk_size", chunk_size, int, 1, None, closed="left")
     qq, ref, up = _prepare(scene, q, start, upright, backend)
-    groups = tuple(groups)
+    groups = _check_groups(groups, "groups")
     out = np.empty((qq.shape[0], len(groups)), dtype=np.uint8)
     for lo in range(0, qq.shape[0], chunk_size):
         hi = min(lo + chunk_size, qq.shape[0])
