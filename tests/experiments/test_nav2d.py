@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from hioc.experiments import nav2d
 from hioc.experiments._base import ExperimentResult
@@ -60,3 +61,48 @@ def test_world_matches_the_paper_setup():
         rc = world.graph.positions[p]
         sides.add(bool(np.any(rc[:, 0] + rc[:, 1] < n - 1 - n * 0.25)))
     assert sides == {True, False}
+
+
+def test_adaptive_run_pairs_each_history_record_with_its_accepted_iterate(monkeypatch):
+    """A rejected trial whose loss equals the next accepted one must not be taken for it.
+
+    The fake objective's second evaluation has the loss 3 but a NaN gradient (EG rejects it as
+    infinite); the third, also 3, is accepted; the fourth, 3 again, is accepted and stops (tol 0).
+    """
+    from hioc.gibbs import DecisionSet
+    from hioc.graph import Demonstration
+
+    config = nav2d.Config.quick()
+    world = nav2d.build_world(config)
+    data = DecisionSet([Demonstration(world.graph, p) for p in world.examples])
+    seen: list[np.ndarray] = []
+
+    def fake(data_, w):
+        seen.append(w.copy())
+        loss = 5.0 if len(seen) == 1 else 3.0
+        grad = np.full(w.size, np.nan) if len(seen) == 2 else np.full(w.size, 0.1)
+        return loss, grad
+
+    monkeypatch.setitem(nav2d._OBJECTIVES, "fake", fake)
+    out = nav2d._optimise_and_track(data, "fake", config, progress=False)
+    assert out["objective"] == [5.0, 3.0, 3.0]
+    assert len(out["iterates"]) == 3
+    for got, want in zip(out["iterates"], [seen[0], seen[2], seen[3]], strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(out["iterates"][-1], out["weights"])
+
+
+def test_accepted_iterates_refuse_a_history_they_cannot_explain():
+    from hioc.errors import HiocError
+    from hioc.optim import OptimizeResult
+
+    w = [np.ones(2), np.full(2, 0.5)]
+    history = [{"iteration": 0, "loss": 2.0}, {"iteration": 1, "loss": 1.0}]
+    ok = nav2d._accepted_iterates(
+        [(w[0], 2.0), (w[1], 1.0)], OptimizeResult(w[1], 1.0, True, "", history)
+    )
+    assert len(ok) == 2
+    with pytest.raises(HiocError, match="could not recover the accepted iterates"):
+        nav2d._accepted_iterates(
+            [(w[0], 2.0), (w[1], 3.0)], OptimizeResult(w[1], 1.0, True, "", history)
+        )
