@@ -20,6 +20,7 @@ from hioc.worlds.arm import (
     Box,
     HistogramGroup,
     Scene,
+    TaskScene,
     arm_features,
     arm_quantities,
     clearance,
@@ -34,6 +35,7 @@ from hioc.worlds.arm import (
     self_distances,
     sphere_box_distances,
     sphere_centers,
+    summarize,
     wam,
 )
 from hioc.worlds.arm.features import bin_quantities
@@ -273,3 +275,52 @@ def test_feature_layout_and_weights_are_checked(task_scene):
         InvalidParameterError, match=r"^weights hold NaN or inf \(first at 3, feature 'min_obst"
     ):
         feats.costs(np.where(np.arange(100) == 3, np.nan, 1.0))
+
+
+# ---------------------------------------------------------------------- tasks and their metrics
+def test_task_scene_checks(task_scene):
+    ts = task_scene
+    with pytest.raises(
+        InvalidParameterError, match=r"'task' of TaskScene must be a Task .*got str"
+    ):
+        TaskScene("laptop", ts.scene, ts.start, ts.goal)
+    with pytest.raises(
+        InvalidParameterError, match=r"'scene' of TaskScene must be a Scene; got str"
+    ):
+        TaskScene(ts.task, "scene", ts.start, ts.goal)
+    for margin in (np.nan, "a", -0.1):
+        with pytest.raises(InvalidParameterError, match=r"'margin' parameter of TaskScene must be"):
+            TaskScene(ts.task, ts.scene, ts.start, ts.goal, margin=margin)
+    # As in sample_roadmap: a task whose goal is its start has nothing to learn or plan.
+    with pytest.raises(InvalidParameterError, match=r"start and goal of task 'approach_right' are"):
+        TaskScene(ts.task, ts.scene, ts.start, ts.start)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"seed": -1}, r"'seed' parameter of make_task_scene must be an int in \[0, inf\) or None"),
+        ({"seed": 1.5}, r"'seed' parameter of make_task_scene .* Got 1\.5 instead"),
+        ({"seed": "a"}, r"'seed' parameter of make_task_scene .* Got 'a' instead"),
+        ({"rng": 3}, r"'rng' parameter of make_task_scene must be a numpy.random.Generator"),
+    ],
+)
+def test_make_task_scene_seed_and_rng(kwargs, match):
+    # Before: raw numpy ValueError/TypeError, or an AttributeError deep in the generator.
+    with pytest.raises(InvalidParameterError, match=match):
+        make_task_scene("laptop", **kwargs)
+
+
+def test_evaluate_and_summarize_check_their_inputs(task_scene):
+    traj = task_scene.straight_line(5)
+    with pytest.raises(InvalidParameterError, match=r"needs a TaskScene .*; got str"):
+        evaluate_trajectory("scene", traj)
+    with pytest.raises(InvalidParameterError, match=r"'reference' .* TrajectoryMetrics or None"):
+        evaluate_trajectory(task_scene, traj, reference="human")
+    m = evaluate_trajectory(task_scene, traj)
+    # Any iterable of metrics, a generator too (was a raw TypeError on len()).
+    assert summarize(x for x in [m, m]) == summarize([m, m])
+    with pytest.raises(InvalidParameterError, match=r"non-empty sequence of TrajectoryMetrics"):
+        summarize(x for x in [])
+    with pytest.raises(InvalidParameterError, match=r"non-empty sequence of TrajectoryMetrics"):
+        summarize(3)

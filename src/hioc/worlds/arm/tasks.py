@@ -17,7 +17,7 @@ points above electronics) and paper 001's Table 1 (collision-free, completes-tas
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -105,6 +105,16 @@ class TaskScene:
     margin: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.task, Task):
+            raise InvalidParameterError(
+                f"The 'task' of TaskScene must be a Task (one of hioc.worlds.arm.TASKS); got "
+                f"{type(self.task).__name__}. Pass TASKS[{self.task!r}] for a built-in task."
+            )
+        if not isinstance(self.scene, Scene):
+            raise InvalidParameterError(
+                f"The 'scene' of TaskScene must be a Scene; got {type(self.scene).__name__}."
+            )
+        check_param("TaskScene", "margin", self.margin, float, 0.0, None, closed="left")
         arm = self.scene.arm
         for name in ("start", "goal"):
             q = arm.check_configurations(getattr(self, name), name)
@@ -119,6 +129,12 @@ class TaskScene:
             q = q[0].copy()
             q.setflags(write=False)
             object.__setattr__(self, name, q)
+        if np.array_equal(self.start, self.goal):
+            raise InvalidParameterError(
+                f"The start and goal of task {self.task.name!r} are the same configuration; a task "
+                "needs a goal to move to (sample_roadmap refuses such a pair too). Pass another "
+                "goal."
+            )
 
     @property
     def arm(self) -> Arm:
@@ -192,6 +208,12 @@ def make_task_scene(
     )
     check_param("make_task_scene", "margin", margin, float, 0.0, 0.2, closed="both")
     check_param("make_task_scene", "max_tries", max_tries, int, 1, None, closed="left")
+    check_param("make_task_scene", "seed", seed, int, 0, None, closed="left", allow_none=True)
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise InvalidParameterError(
+            "The 'rng' parameter of make_task_scene must be a numpy.random.Generator or None. Got "
+            f"{rng!r} instead; pass numpy.random.default_rng(seed), or seed=..."
+        )
     arm = get_arm(arm)
     gen = rng if rng is not None else np.random.default_rng(seed)
     spec = TASKS[task]
@@ -436,6 +458,16 @@ def evaluate_trajectory(
     InvalidDemonstrationError
         Wrong shape (not (T, n) with T >= 2) or NaN/inf values.
     """
+    if not isinstance(task_scene, TaskScene):
+        raise InvalidParameterError(
+            "evaluate_trajectory needs a TaskScene (from make_task_scene); got "
+            f"{type(task_scene).__name__}."
+        )
+    if reference is not None and not isinstance(reference, TrajectoryMetrics):
+        raise InvalidParameterError(
+            "The 'reference' parameter of evaluate_trajectory must be TrajectoryMetrics or None "
+            f"(the metrics of the demonstration). Got {type(reference).__name__} instead."
+        )
     check_param("evaluate_trajectory", "side_fraction", side_fraction, float, 0, 1, closed="both")
     check_param("evaluate_trajectory", "max_tilt_deg", max_tilt_deg, float, 0, 180, closed="both")
     check_param("evaluate_trajectory", "goal_tolerance", goal_tolerance, float, 0, None)
@@ -480,7 +512,7 @@ def evaluate_trajectory(
     )
 
 
-def summarize(metrics: Sequence[TrajectoryMetrics]) -> dict[str, float]:
+def summarize(metrics: Iterable[TrajectoryMetrics]) -> dict[str, float]:
     """Means, standard errors and rates over trajectories, as in the two papers' Table 1.
 
     Returns
@@ -490,6 +522,10 @@ def summarize(metrics: Sequence[TrajectoryMetrics]) -> dict[str, float]:
         mean, NaN-aware); ``collision_free_pct``, ``completes_task_pct``, ``success_pct`` (rates in
         %); ``n`` (number of trajectories).
     """
+    try:
+        metrics = list(metrics)
+    except TypeError:  # not iterable
+        metrics = []
     if len(metrics) == 0 or not all(isinstance(m, TrajectoryMetrics) for m in metrics):
         raise InvalidParameterError("summarize needs a non-empty sequence of TrajectoryMetrics.")
     out: dict[str, float] = {"n": float(len(metrics))}
