@@ -479,3 +479,33 @@ def test_roadmap_2d_showcase_writes_its_results(tmp_path):
     assert s["projection"]["eq3_objective"] <= s["shortest_path"]["eq3_objective"]
     assert s["projection"]["mean_distance_to_demo"] < s["shortest_path"]["mean_distance_to_demo"]
     assert "Fig. 3" in (tmp_path / "results.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("config", "match"),
+    [
+        # Before: raw numpy "expected non-negative integer" / SeedSequence TypeError.
+        ({"seed": -1}, r"'seed' parameter of roadmap_2d.Config must be an int in \[0, inf\)"),
+        ({"seed": "a"}, r"'seed' parameter of roadmap_2d.Config .* Got 'a' instead"),
+        # Before: an infinite bend gave a NaN demonstration, blamed on the demonstration.
+        ({"bend": float("inf")}, r"'bend' parameter of roadmap_2d.Config must be a finite float"),
+        (None, r"'config' parameter of roadmap-2d must be a roadmap_2d\.Config or None"),
+    ],
+)
+def test_roadmap_2d_showcase_rejects_bad_settings(config, match):
+    from hioc.showcase import roadmap_2d
+
+    cfg = "quick" if config is None else roadmap_2d.Config(n_nodes=300, **config)
+    with pytest.raises(InvalidParameterError, match=match):
+        roadmap_2d.run(cfg)
+
+
+def test_roadmap_2d_demo_checks_its_arguments():
+    from hioc.showcase import roadmap_2d
+
+    with pytest.raises(InvalidParameterError, match=r"'n_points' parameter of make_demo .* Got -3"):
+        roadmap_2d.make_demo(-3, 0.5)
+    with pytest.raises(InvalidParameterError, match=r"'n_points' parameter of make_demo .* Got 1 "):
+        roadmap_2d.make_demo(1, 0.5)  # a one-point demonstration cannot be projected
+    with pytest.raises(InvalidParameterError, match=r"'bend' parameter of make_demo .* Got nan"):
+        roadmap_2d.make_demo(5, float("nan"))

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_choice, check_param
+from hioc.errors import InvalidParameterError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.kinematics import forward_kinematics, sphere_centers
@@ -163,6 +164,12 @@ def run(config: Config | None = None, *, progress: bool = True) -> ArmSceneResul
     ArmSceneResult
     """
     config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise InvalidParameterError(
+            "The 'config' parameter of arm-scene must be an arm_scene.Config or None. Got "
+            f"{config!r} instead; pass arm_scene.Config() or arm_scene.Config.quick()."
+        )
+    check_param("arm-scene", "seed", config.seed, int, 0, None, closed="left")
     check_choice("arm-scene", "task", config.task, tuple(TASKS))
     check_choice("arm-scene", "arm", config.arm, tuple(ARMS))
     check_param("arm-scene", "n_points", config.n_points, int, 2, None, closed="left")

@@ -10,6 +10,7 @@ Eq. 3 (Fig. 3), beside the plain shortest graph path for contrast.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_param
+from hioc.errors import InvalidParameterError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.graph import Demonstration
 from hioc.planning import cost_to_go
@@ -184,9 +186,20 @@ def run(config: Config | None = None, *, progress: bool = True) -> Roadmap2DResu
         Unused (the run takes well under a second); kept for the common protocol.
     """
     config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise InvalidParameterError(
+            "The 'config' parameter of roadmap-2d must be a roadmap_2d.Config or None. Got "
+            f"{config!r} instead; pass roadmap_2d.Config() or roadmap_2d.Config.quick()."
+        )
     owner = "roadmap_2d.Config"
+    check_param(owner, "seed", config.seed, int, 0, None, closed="left")
     check_param(owner, "demo_points", config.demo_points, int, 2, None, closed="left")
     check_param(owner, "bend", config.bend, float, 0.0, None, closed="left")
+    if not math.isfinite(config.bend):
+        raise InvalidParameterError(
+            f"The 'bend' parameter of {owner} must be a finite float in [0, inf). Got "
+            f"{config.bend!r} instead."
+        )
     rng = np.random.default_rng(config.seed)
     roadmap = sample_roadmap(
         START,
@@ -212,6 +225,12 @@ def make_demo(n_points: int, bend: float) -> np.ndarray:
     ``xi(t) = start + t (goal - start) + bend sin(pi t) n + 0.15 bend sin(3 pi t) n``, with ``n`` the
     unit normal of the line, clipped into the joint limits. Shape (n_points, 2).
     """
+    check_param("make_demo", "n_points", n_points, int, 2, None, closed="left")
+    check_param("make_demo", "bend", bend, float)
+    if not math.isfinite(bend):
+        raise InvalidParameterError(
+            f"The 'bend' parameter of make_demo must be a finite float. Got {bend!r} instead."
+        )
     t = np.linspace(0.0, 1.0, n_points)[:, None]
     line = GOAL - START
     normal = np.array([-line[1], line[0]]) / np.linalg.norm(line)

@@ -39,3 +39,17 @@ def test_run_writes_json_markdown_and_png(tmp_path, arm, task):
 def test_run_rejects_unknown_task():
     with pytest.raises(InvalidParameterError, match="'task' parameter of arm-scene"):
         arm_scene.run(arm_scene.Config(task="fly"))
+
+
+@pytest.mark.parametrize(
+    ("config", "match"),
+    [
+        # Before: raw numpy "expected non-negative integer" / SeedSequence TypeError.
+        (arm_scene.Config(seed=-1), r"'seed' parameter of arm-scene must be an int in \[0, inf\)"),
+        (arm_scene.Config(seed=1.5), r"'seed' parameter of arm-scene .* Got 1\.5 instead"),
+        ("laptop", r"'config' parameter of arm-scene must be an arm_scene\.Config or None"),
+    ],
+)
+def test_run_rejects_bad_seed_and_config(config, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        arm_scene.run(config)
