@@ -181,3 +181,13 @@ def test_errors_name_the_problem(tmp_path):
         hioc.Demonstration(graph, [0, 2])
     with pytest.raises(hioc.InvalidDemonstrationError, match="reaches its goal node 1 at step 0"):
         hioc.Demonstration(graph, [1, 2, 1])
+
+
+def test_parameter_messages_reject_infinite_and_nan_values():
+    graph, _ = _grid_world(0)
+    demo = hioc.Demonstration(graph, [0, 1, 2])
+    for bad in (np.inf, np.nan):
+        with pytest.raises(
+            hioc.InvalidParameterError, match=r"'tol' parameter of MaxEntIOC .* \(0.0, inf\)"
+        ):
+            hioc.MaxEntIOC(tol=bad).fit([demo])

@@ -59,8 +59,8 @@ def check_choice(owner: str, name: str, value: Any, choices: tuple[Any, ...]) ->
 def _in_range(value: Any, low: float | None, high: float | None, closed: str) -> bool:
     if not isinstance(value, numbers.Real) or isinstance(value, bool):
         return low is None and high is None
-    if np.isnan(value):
-        return False
+    if np.isnan(value) or np.isinf(value):
+        return False  # every interval here is open at infinity: "(0, inf)" excludes inf
     above = low is None or (value >= low if closed in ("left", "both") else value > low)
     below = high is None or (value <= high if closed in ("right", "both") else value < high)
     return bool(above and below)

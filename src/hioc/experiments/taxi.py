@@ -611,6 +611,15 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
             fit_s = time.perf_counter() - t0
             test_dec = _decisions(graph, test, min_options=1, keep=test_mask)
             test_data = DecisionSet(test_dec, vf)
+            if test_data.n_actions_total != test_steps.cand_edge.size:
+                # decisions_from_path leaves out actions that cannot reach the goal; the metrics
+                # below score every candidate, so the two must line up (they do on the strongly
+                # connected networks read_osm builds).
+                raise HiocError(
+                    f"{test_steps.cand_edge.size - test_data.n_actions_total} candidate turns of the "
+                    "test decisions cannot reach their destination; keep only the largest strongly "
+                    "connected part of the network (read_osm does)."
+                )
             k = model.n_value_features_
             w_gibbs = np.concatenate([np.zeros(k), model.stage_results_["stage1"].x])
             for name, w in ((f"Gibbs ({label})", w_gibbs), (f"IOHC ({label})", model.weights_)):
