@@ -21,8 +21,10 @@ from hioc.roadmap import (
     edge_lengths,
     joint_variances,
     knn_csr,
+    knn_query,
     project_demonstration,
     sample_roadmap,
+    symmetric_csr,
     waypoint_counts,
     waypoint_scales,
 )
@@ -488,7 +490,7 @@ def test_roadmap_2d_showcase_writes_its_results(tmp_path):
         ({"seed": -1}, r"'seed' parameter of roadmap_2d.Config must be an int in \[0, inf\)"),
         ({"seed": "a"}, r"'seed' parameter of roadmap_2d.Config .* Got 'a' instead"),
         # Before: an infinite bend gave a NaN demonstration, blamed on the demonstration.
-        ({"bend": float("inf")}, r"'bend' parameter of roadmap_2d.Config must be a finite float"),
+        ({"bend": float("inf")}, r"'bend' parameter of roadmap_2d.Config .* Got inf instead"),
         (None, r"'config' parameter of roadmap-2d must be a roadmap_2d\.Config or None"),
     ],
 )
@@ -509,3 +511,34 @@ def test_roadmap_2d_demo_checks_its_arguments():
         roadmap_2d.make_demo(1, 0.5)  # a one-point demonstration cannot be projected
     with pytest.raises(InvalidParameterError, match=r"'bend' parameter of make_demo .* Got nan"):
         roadmap_2d.make_demo(5, float("nan"))
+    with pytest.raises(InvalidParameterError, match=r"'bend' parameter of make_demo .* Got inf"):
+        roadmap_2d.make_demo(5, float("inf"))
+
+
+# ---------------------------------------------------------------------- the public kernels' checks
+def test_knn_kernels_refuse_k_at_least_n():
+    # Before: with k >= N the KD-tree pads with index N, and symmetric_csr built a CSR matrix with
+    # out-of-range columns: the interpreter aborted with a heap corruption (free(): invalid size).
+    pts = np.random.default_rng(0).random((10, 2))
+    for fn in (knn_csr, knn_query):
+        with pytest.raises(InvalidParameterError, match=r"'k' parameter of knn_query must be an "
+                           r"int in \[1, 9\]\. Got 10 instead"):  # fmt: skip
+            fn(pts, 10)
+        with pytest.raises(InvalidParameterError, match=r"'k' parameter of knn_query .* Got 0"):
+            fn(pts, 0)
+    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+        knn_query(np.full((10, 2), np.nan), 3)
+    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+        knn_query(np.arange(5.0), 2)
+    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+        knn_csr([["a"]], 1)
+    nbr, dist = knn_query(pts, 3)
+    bad = nbr.copy()
+    bad[4, 1] = 10
+    with pytest.raises(InvalidParameterError, match=r"nbr must hold node ids in \[0, 9\]; got 10"):
+        symmetric_csr(bad, dist)
+    bad[4, 1] = 4
+    with pytest.raises(InvalidParameterError, match=r"nbr must not hold self loops; node 4"):
+        symmetric_csr(bad, dist)
+    with pytest.raises(InvalidParameterError, match=r"dist must have the shape of nbr, \(10, 3\)"):
+        symmetric_csr(nbr, dist[:, :2])

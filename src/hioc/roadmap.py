@@ -388,7 +388,7 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     ----------
     points : array of float, shape (N, D)
     k : int
-        Fewer than N.
+        In ``1 .. N - 1``.
 
     Returns
     -------
@@ -397,7 +397,9 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     dist : array of float, shape (N, k)
         Their Euclidean distances.
     """
+    points = _check_points(points)
     n = points.shape[0]
+    k = check_param("knn_query", "k", k, int, 1, n - 1, closed="both")
     # leafsize 32 and a sliding-midpoint tree measured fastest for 7-D roadmaps (bench_roadmap.py).
     tree = cKDTree(points, leafsize=32, balanced_tree=False)
     # Query in the tree's own leaf order: consecutive queries then walk the same leaves (cache).
@@ -415,6 +417,52 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return nbr[keep].reshape(n, k), dist[keep].reshape(n, k)
 
 
+def _check_points(points: Any) -> np.ndarray:
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        pts = None
+    if pts is None or pts.ndim != 2 or pts.shape[0] < 2 or not np.all(np.isfinite(pts)):
+        what = "not numbers" if pts is None else f"shape {pts.shape}"
+        if pts is not None and pts.ndim == 2 and pts.shape[0] >= 2:
+            what = "NaN or inf values"
+        raise InvalidParameterError(
+            f"points must be a finite (N, D) array of floats with N >= 2, one point per row; got "
+            f"{what}."
+        )
+    return pts
+
+
+def _check_neighbours(nbr: Any, dist: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour lists (N, k) of ids in [0, N) without self loops, and their lengths (N, k).
+
+    Out-of-range ids would make scipy build an invalid CSR matrix and corrupt memory.
+    """
+    nb = np.asarray(nbr)
+    if nb.ndim != 2 or not np.issubdtype(nb.dtype, np.integer):
+        raise InvalidParameterError(
+            f"nbr must be an int array (N, k) of neighbour ids; got shape {nb.shape} and dtype "
+            f"{nb.dtype}."
+        )
+    n = nb.shape[0]
+    d = np.asarray(dist, dtype=np.float64)
+    if d.shape != nb.shape:
+        raise InvalidParameterError(f"dist must have the shape of nbr, {nb.shape}; got {d.shape}.")
+    if nb.size:
+        lo, hi = int(nb.min()), int(nb.max())
+        if lo < 0 or hi >= n:
+            raise InvalidParameterError(
+                f"nbr must hold node ids in [0, {n - 1}]; got {hi if hi >= n else lo}. Ask "
+                "knn_query for fewer neighbours than points."
+            )
+        loops = np.flatnonzero(np.any(nb == np.arange(n)[:, None], axis=1))
+        if loops.size:
+            raise InvalidParameterError(
+                f"nbr must not hold self loops; node {int(loops[0])} lists itself as a neighbour."
+            )
+    return nb, d
+
+
 def symmetric_csr(nbr: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR arrays of the union of the edges ``u -> nbr[u, i]`` and their reverses.
 
@@ -429,6 +477,7 @@ def symmetric_csr(nbr: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.nda
     -------
     indptr (N + 1,), heads (E,) sorted within rows, lengths (E,), as in :func:`knn_csr`.
     """
+    nbr, dist = _check_neighbours(nbr, dist)
     n, k = nbr.shape
     # Rows sorted by head make a canonical CSR matrix A; A.T by scipy's counting-sort transpose,
     # and the elementwise maximum of the two merges their sorted rows in linear time. The stored
