@@ -10,7 +10,6 @@ Eq. 3 (Fig. 3), beside the plain shortest graph path for contrast.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -195,11 +194,6 @@ def run(config: Config | None = None, *, progress: bool = True) -> Roadmap2DResu
     check_param(owner, "seed", config.seed, int, 0, None, closed="left")
     check_param(owner, "demo_points", config.demo_points, int, 2, None, closed="left")
     check_param(owner, "bend", config.bend, float, 0.0, None, closed="left")
-    if not math.isfinite(config.bend):
-        raise InvalidParameterError(
-            f"The 'bend' parameter of {owner} must be a finite float in [0, inf). Got "
-            f"{config.bend!r} instead."
-        )
     rng = np.random.default_rng(config.seed)
     roadmap = sample_roadmap(
         START,
@@ -226,11 +220,7 @@ def make_demo(n_points: int, bend: float) -> np.ndarray:
     unit normal of the line, clipped into the joint limits. Shape (n_points, 2).
     """
     check_param("make_demo", "n_points", n_points, int, 2, None, closed="left")
-    check_param("make_demo", "bend", bend, float)
-    if not math.isfinite(bend):
-        raise InvalidParameterError(
-            f"The 'bend' parameter of make_demo must be a finite float. Got {bend!r} instead."
-        )
+    check_param("make_demo", "bend", bend, float)  # finite: check_param refuses NaN and inf
     t = np.linspace(0.0, 1.0, n_points)[:, None]
     line = GOAL - START
     normal = np.array([-line[1], line[0]]) / np.linalg.norm(line)

@@ -206,7 +206,7 @@ def test_ik_initial_guess_and_damping_are_checked():
     with pytest.raises(InvalidParameterError, match=r"^q0 .* one per target: \(7,\) or \(2, 7\)"):
         inverse_kinematics(arm, [[0.5, 0, 0.3]] * 2, q0=np.zeros((3, 7)))
     # Before: an infinite damping turned every step into NaN and blamed the joint angles.
-    with pytest.raises(InvalidParameterError, match=r"'damping' parameter .* finite float"):
+    with pytest.raises(InvalidParameterError, match=r"'damping' parameter .* Got inf instead"):
         inverse_kinematics(arm, [0.5, 0, 0.3], damping=float("inf"))
 
 

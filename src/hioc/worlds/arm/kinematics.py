@@ -644,12 +644,7 @@ def inverse_kinematics(
     _check_arm(arm, owner)
     check_param(owner, "n_restarts", n_restarts, int, 0, None, closed="left")
     check_param(owner, "max_iter", max_iter, int, 1, None, closed="left")
-    check_param(owner, "damping", damping, float, 0.0, None)
-    if not np.isfinite(damping):
-        raise InvalidParameterError(
-            f"The 'damping' parameter of {owner} must be a finite float in (0, inf). Got "
-            f"{damping!r} instead."
-        )
+    check_param(owner, "damping", damping, float, 0.0, None)  # refuses inf (NaN steps) too
     check_param(owner, "tol", tol, float, 0.0, None)
     check_param(owner, "axis_tol", axis_tol, float, 0.0, None)
     check_param(owner, "max_step", max_step, float, 0.0, None)
