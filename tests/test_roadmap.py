@@ -18,11 +18,13 @@ from hioc.roadmap import (
     DEFAULT_N_NODES,
     DEFAULT_N_WAYPOINTS,
     Roadmap,
+    default_sigma,
     edge_lengths,
     joint_variances,
     knn_csr,
     knn_query,
     project_demonstration,
+    projection_objective,
     sample_roadmap,
     symmetric_csr,
     waypoint_counts,
@@ -542,3 +544,51 @@ def test_knn_kernels_refuse_k_at_least_n():
         symmetric_csr(bad, dist)
     with pytest.raises(InvalidParameterError, match=r"dist must have the shape of nbr, \(10, 3\)"):
         symmetric_csr(nbr, dist[:, :2])
+
+
+def test_recipe_helpers_refuse_degenerate_inputs():
+    # Before: NaN scales (sigma = 0), scales growing towards the ends (sigma < 0), and negative or
+    # garbage counts (-9223372036854775807) from zero, negative or NaN scales.
+    with pytest.raises(
+        InvalidParameterError, match=r"'sigma' parameter of waypoint_scales .* Got 0"
+    ):
+        waypoint_scales(5, 0.0)
+    with pytest.raises(InvalidParameterError, match=r"'sigma' parameter of waypoint_scales"):
+        waypoint_scales(5, -1.0)
+    with pytest.raises(InvalidParameterError, match=r"'n_waypoints' parameter of waypoint_scales"):
+        waypoint_scales(-2, 1.0)
+    with pytest.raises(InvalidParameterError, match=r"'n_waypoints' parameter of default_sigma"):
+        default_sigma(1)  # sigma would be 0
+    with pytest.raises(InvalidParameterError, match=r"'n_samples' parameter of waypoint_counts"):
+        waypoint_counts(-5, np.ones(3))
+    with pytest.raises(InvalidParameterError, match=r"'n_samples' parameter of waypoint_counts"):
+        waypoint_counts(2.5, np.ones(3))
+    for scales in (np.zeros(3), np.array([1.0, -1.0, 1.0]), np.array([1.0, np.nan]), "abc"):
+        with pytest.raises(InvalidParameterError, match=r"^scales must be a 1-D array of finite"):
+            waypoint_counts(5, scales)
+    assert waypoint_counts(0, np.ones(3)).tolist() == [0, 0, 0]
+
+
+def test_edge_lengths_and_objective_check_their_inputs():
+    rm = sample_roadmap(*ARGS, n_nodes=60, k=4, rng=np.random.default_rng(0))
+    with pytest.raises(InvalidParameterError, match=r"'chunk' parameter of edge_lengths .* Got 0"):
+        edge_lengths(rm.graph, chunk=0)
+    with pytest.raises(InvalidParameterError, match=r"edge_lengths needs a hioc.Graph; got str"):
+        edge_lengths("graph")
+    demo = np.zeros((3, 2))
+    with pytest.raises(InvalidParameterError, match=r"^positions must be a finite \(N, D\) array"):
+        projection_objective("x", [0, 1], demo)
+    with pytest.raises(InvalidParameterError, match=r"^positions must be a finite \(N, D\) array"):
+        projection_objective(np.zeros(5), [0, 1], demo)
+    # Before: an IndexError, and float node ids silently truncated.
+    with pytest.raises(
+        InvalidParameterError, match=r"^nodes must be node ids in \[0, 59\]; got 60"
+    ):
+        projection_objective(rm.positions, [0, 60], demo)
+    with pytest.raises(InvalidParameterError, match=r"^nodes must be a 1-D int array"):
+        projection_objective(rm.positions, [0.5, 1.7], demo)
+    # Before: NaN.
+    with pytest.raises(InvalidParameterError, match=r"'gamma' parameter of projection_objective"):
+        projection_objective(rm.positions, [0, 1], demo, gamma=float("nan"))
+    nodes = project_demonstration(rm, demo + 0.5).nodes
+    assert projection_objective(rm.positions, nodes.tolist(), demo + 0.5) >= 0.0

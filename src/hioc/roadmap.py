@@ -198,6 +198,7 @@ class Roadmap:
 # ---------------------------------------------------------------------- the recipe, step by step
 def default_sigma(n_waypoints: int) -> float:
     """Our default kernel variance ``((m - 1) / 4)^2`` (the paper gives none): 25 for m = 21."""
+    check_param("default_sigma", "n_waypoints", n_waypoints, int, 2, None, closed="left")
     return ((n_waypoints - 1) / 4.0) ** 2
 
 
@@ -256,6 +257,8 @@ def _check_ordered(lo: np.ndarray, hi: np.ndarray) -> None:
 
 def waypoint_scales(n_waypoints: int, sigma: float) -> np.ndarray:
     """Kernel factors ``s_i = exp(-(i - (m - 1) / 2)^2 / (2 sigma))``, shape (m,); 1 mid-line."""
+    check_param("waypoint_scales", "n_waypoints", n_waypoints, int, 1, None, closed="left")
+    check_param("waypoint_scales", "sigma", sigma, float, 0, None)
     i = np.arange(n_waypoints, dtype=np.float64)
     return np.exp(-((i - (n_waypoints - 1) / 2.0) ** 2) / (2.0 * sigma))
 
@@ -265,6 +268,23 @@ def waypoint_counts(n_samples: int, scales: np.ndarray) -> np.ndarray:
 
     Returns an int array (m,) summing exactly to ``n_samples``.
     """
+    check_param("waypoint_counts", "n_samples", n_samples, int, 0, None, closed="left")
+    given = scales
+    try:
+        scales = np.asarray(scales, dtype=np.float64)
+    except (TypeError, ValueError):
+        scales = np.full(0, np.nan)
+    if (
+        scales.ndim != 1
+        or scales.size == 0
+        or not np.all(np.isfinite(scales))
+        or np.any(scales < 0)
+        or not scales.sum() > 0
+    ):
+        raise InvalidParameterError(
+            "scales must be a 1-D array of finite, non-negative kernel factors with a positive "
+            f"sum, one per waypoint (see waypoint_scales); got {given!r}."
+        )
     share = n_samples * scales / scales.sum()
     counts = np.floor(share).astype(np.int64)
     short = n_samples - int(counts.sum())
@@ -284,6 +304,9 @@ def edge_lengths(graph: Graph, *, chunk: int = 1 << 20) -> np.ndarray:
     chunk : int
         Edges per vectorised block (bounds the temporary memory to ``chunk * D`` floats).
     """
+    if not isinstance(graph, Graph):
+        raise InvalidParameterError(f"edge_lengths needs a hioc.Graph; got {type(graph).__name__}.")
+    check_param("edge_lengths", "chunk", chunk, int, 1, None, closed="left")
     if graph.positions is None:
         raise InvalidParameterError(
             "edge_lengths needs node positions; build the graph with positions=(N, D)."
@@ -417,7 +440,7 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return nbr[keep].reshape(n, k), dist[keep].reshape(n, k)
 
 
-def _check_points(points: Any) -> np.ndarray:
+def _check_points(points: Any, name: str = "points") -> np.ndarray:
     try:
         pts = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -427,7 +450,7 @@ def _check_points(points: Any) -> np.ndarray:
         if pts is not None and pts.ndim == 2 and pts.shape[0] >= 2:
             what = "NaN or inf values"
         raise InvalidParameterError(
-            f"points must be a finite (N, D) array of floats with N >= 2, one point per row; got "
+            f"{name} must be a finite (N, D) array of floats with N >= 2, one point per row; got "
             f"{what}."
         )
     return pts
@@ -744,8 +767,22 @@ def projection_objective(
     trajectory : array of float, shape (T, D)
     gamma : float
     """
-    pos = np.asarray(positions, dtype=np.float64)
-    nodes = np.asarray(nodes, dtype=np.int64)
+    pos = _check_points(positions, "positions")
+    gamma = float(
+        check_param("projection_objective", "gamma", gamma, float, 0, None, closed="left")
+    )
+    ids = np.asarray(nodes)
+    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
+        raise InvalidParameterError(
+            f"nodes must be a 1-D int array of node ids (a path); got shape {ids.shape} and dtype "
+            f"{ids.dtype}."
+        )
+    if ids.size and (ids.min() < 0 or ids.max() >= pos.shape[0]):
+        bad = int(ids.max()) if ids.max() >= pos.shape[0] else int(ids.min())
+        raise InvalidParameterError(
+            f"nodes must be node ids in [0, {pos.shape[0] - 1}]; got {bad}."
+        )
+    nodes = ids.astype(np.int64)
     traj = _check_trajectory(trajectory, pos.shape[1])
     total, progress = 0.0, 0
     for prev, node in itertools.pairwise(nodes):
