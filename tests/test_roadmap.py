@@ -401,6 +401,16 @@ def test_bad_configurations(which, value, match):
         sample_roadmap(*args, n_nodes=50, k=4, rng=np.random.default_rng(0))
 
 
+def test_configurations_must_be_numbers():
+    # Before: booleans and numeric strings were read as numbers ([True, False] -> [1.0, 0.0]).
+    for start in ([True, False], ["0.5", "0.5"]):
+        with pytest.raises(InvalidParameterError, match=r"^start must be a 1-D array of joint val"):
+            sample_roadmap(start, *ARGS[1:], n_nodes=50, k=4, rng=np.random.default_rng(0))
+    rm = sample_roadmap(*ARGS, n_nodes=50, k=4, rng=np.random.default_rng(0))
+    with pytest.raises(InvalidDemonstrationError, match=r"must be a \(T, 2\) array of floats"):
+        project_demonstration(rm, [["0", "0"], ["1", "1"]])
+
+
 def test_start_equal_to_goal_is_refused():
     # project_demonstration refuses start == goal; the roadmap of such a task is refused up front.
     with pytest.raises(InvalidParameterError, match=r"start and goal are the same configuration"):

@@ -227,12 +227,11 @@ def joint_variances(lower: Any, upper: Any) -> np.ndarray:
 
 def _as_joint_vector(value: Any, name: str) -> np.ndarray:
     """``value`` as a finite float array (D,), D >= 1, or an InvalidParameterError naming it."""
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    a = _as_numbers(value)
+    if a is None:
         raise InvalidParameterError(
             f"{name} must be a 1-D array of joint values, shape (D,); got {value!r}."
-        ) from None
+        )
     if a.ndim != 1 or a.size < 1:
         raise InvalidParameterError(
             f"{name} must be a 1-D array of joint values, shape (D,); got shape {a.shape}."
@@ -240,6 +239,22 @@ def _as_joint_vector(value: Any, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise InvalidParameterError(f"{name} must be finite; got {a.tolist()}.")
     return a
+
+
+def _as_numbers(value: Any) -> np.ndarray | None:
+    """``value`` as float64 if it holds ints or floats only; None for strings, booleans, ragged."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        return None
+    if raw.dtype.kind in "iuf":
+        return raw.astype(np.float64, copy=False)
+    if raw.dtype.kind == "O" and not any(v is None or isinstance(v, bool | str) for v in raw.flat):
+        try:
+            return raw.astype(np.float64)
+        except (TypeError, ValueError):
+            return None
+    return None
 
 
 def _check_ordered(lo: np.ndarray, hi: np.ndarray) -> None:
@@ -794,13 +809,13 @@ def projection_objective(
 
 
 def _check_trajectory(trajectory: Any, n_dims: int) -> np.ndarray:
-    try:
-        traj = np.asarray(trajectory, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    traj = _as_numbers(trajectory)
+    if traj is None:
         raise InvalidDemonstrationError(
             f"a continuous demonstration must be a (T, {n_dims}) array of floats; got "
-            f"{type(trajectory).__name__} that numpy cannot read as one ({exc})."
-        ) from None
+            f"{type(trajectory).__name__} that does not hold numbers only (strings, booleans or "
+            "rows of different lengths)."
+        )
     if traj.ndim != 2 or traj.shape[1] != n_dims or traj.shape[0] < 2:
         raise InvalidDemonstrationError(
             f"a continuous demonstration must have shape (T, {n_dims}) with T >= 2 points of the "
