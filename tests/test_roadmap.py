@@ -602,3 +602,24 @@ def test_edge_lengths_and_objective_check_their_inputs():
         projection_objective(rm.positions, [0, 1], demo, gamma=float("nan"))
     nodes = project_demonstration(rm, demo + 0.5).nodes
     assert projection_objective(rm.positions, nodes.tolist(), demo + 0.5) >= 0.0
+
+
+def test_roadmap_record_checks_its_fields():
+    import dataclasses
+
+    rm = sample_roadmap(*ARGS, n_nodes=60, k=4, rng=np.random.default_rng(0))
+    # Before: 1.5 and True were stored as node ids; equal start and goal passed.
+    for node in (1.5, True):
+        with pytest.raises(InvalidParameterError, match=r"Roadmap.start_node must be an int node"):
+            dataclasses.replace(rm, start_node=node)
+    with pytest.raises(InvalidParameterError, match=r"Roadmap.goal_node must be a node id in"):
+        dataclasses.replace(rm, goal_node=60)
+    with pytest.raises(InvalidParameterError, match=r"start_node and goal_node are the same node"):
+        dataclasses.replace(rm, start_node=rm.goal_node)
+    # Before: AttributeErrors.
+    with pytest.raises(InvalidParameterError, match=r"Roadmap.graph must be a hioc.Graph with"):
+        dataclasses.replace(rm, graph="graph")
+    with pytest.raises(InvalidParameterError, match=r"Roadmap.waypoint_index must have shape \(60"):
+        dataclasses.replace(rm, waypoint_index=[0, 1])
+    with pytest.raises(InvalidParameterError, match=r"Roadmap.scales must have shape \(1,\)"):
+        dataclasses.replace(rm, waypoints=[[0.0, 0.0]])  # one waypoint, 21 scales

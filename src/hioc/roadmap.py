@@ -129,6 +129,14 @@ class Roadmap:
     edge_lengths: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.graph, Graph) or self.graph.positions is None:
+            raise InvalidParameterError(
+                "Roadmap.graph must be a hioc.Graph with node positions (N, D); got "
+                f"{type(self.graph).__name__}. Build roadmaps with sample_roadmap."
+            )
+        for name in ("waypoints", "waypoint_index", "lower", "upper", "variances", "scales"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name)))
+        object.__setattr__(self, "counts", np.asarray(self.counts))
         n, d = self.n_nodes, self.n_dims
         m = self.waypoints.shape[0]
         checks = {
@@ -145,10 +153,18 @@ class Roadmap:
                 raise InvalidParameterError(f"Roadmap.{name} must have shape {want}; got {got}.")
         for name in ("start_node", "goal_node"):
             node = getattr(self, name)
+            if isinstance(node, bool) or not isinstance(node, int | np.integer):
+                raise InvalidParameterError(f"Roadmap.{name} must be an int node id; got {node!r}.")
             if not 0 <= node < n:
                 raise InvalidParameterError(
                     f"Roadmap.{name} must be a node id in [0, {n - 1}]; got {node}."
                 )
+            object.__setattr__(self, name, int(node))
+        if self.start_node == self.goal_node:
+            raise InvalidParameterError(
+                f"Roadmap.start_node and goal_node are the same node ({self.start_node}); a roadmap "
+                "joins two distinct configurations."
+            )
         if self.edge_lengths is None:
             object.__setattr__(self, "edge_lengths", edge_lengths(self.graph))
         elif np.shape(self.edge_lengths) != (self.graph.n_edges,):
