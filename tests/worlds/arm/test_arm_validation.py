@@ -324,3 +324,16 @@ def test_evaluate_and_summarize_check_their_inputs(task_scene):
         summarize(x for x in [])
     with pytest.raises(InvalidParameterError, match=r"non-empty sequence of TrajectoryMetrics"):
         summarize(3)
+
+
+def test_start_configuration_is_one_configuration(task_scene):
+    ts = task_scene
+    two = np.stack([ts.start, ts.goal])
+    # Before: the first row was taken silently.
+    with pytest.raises(InvalidParameterError, match=r"^start for arm 'wam' must be one config"):
+        arm_features(ts.scene, np.zeros((2, 7)), start=two)
+    with pytest.raises(InvalidParameterError, match=r"^start for arm 'wam' must be one config"):
+        TaskScene(ts.task, ts.scene, two, ts.goal)
+    # A (1, n) row is one configuration, as before.
+    a = arm_features(ts.scene, np.zeros((2, 7)), start=ts.start[None]).bins
+    np.testing.assert_array_equal(a, arm_features(ts.scene, np.zeros((2, 7)), start=ts.start).bins)

@@ -265,7 +265,13 @@ def _prepare(
     if start is None:
         ref = np.zeros(arm.n_joints)
     else:
-        ref = _check_q(start, arm.n_joints, "start", arm.name)[0]
+        ref = _check_q(start, arm.n_joints, "start", arm.name)
+        if ref.shape[0] != 1:
+            raise InvalidParameterError(
+                f"start for arm {arm.name!r} must be one configuration, shape ({arm.n_joints},); "
+                f"got shape {np.shape(start)}."
+            )
+        ref = ref[0]
     up = _as_float_array(upright, "upright", "(3,)")
     if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
         raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")

@@ -118,6 +118,11 @@ class TaskScene:
         arm = self.scene.arm
         for name in ("start", "goal"):
             q = arm.check_configurations(getattr(self, name), name)
+            if q.shape[0] != 1:
+                raise InvalidParameterError(
+                    f"{name} for arm {arm.name!r} must be one configuration, shape "
+                    f"({arm.n_joints},); got shape {np.shape(getattr(self, name))}."
+                )
             clearance = float(scene_distances(self.scene, _chain(arm, q)[0])[0, -1])
             if clearance < self.margin:
                 raise InvalidParameterError(
