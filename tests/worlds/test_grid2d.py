@@ -59,7 +59,7 @@ def test_random_grid_world_rejects_bad_shape_and_width(kwargs, match):
         (((4, 4), np.zeros((2, 3)), 1.0), r"centres must be .* shape \(n_rbf, 2\)"),
         (((4, 4), np.full((1, 2), np.nan), 1.0), "centres must be a finite array"),
         (((4, 4), np.zeros((1, 2)), 0.0), r"'width' parameter of rbf_features"),
-        (((4, 4), np.zeros((1, 2)), np.inf), "must be a finite float > 0"),
+        (((4, 4), np.zeros((1, 2)), np.inf), r"'width' .* \(0\.0, inf\)\. Got inf instead"),
     ],
 )
 def test_rbf_features_rejects_bad_input(args, match):

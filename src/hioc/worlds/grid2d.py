@@ -85,12 +85,7 @@ def rbf_features(shape: tuple[int, int], centres: Any, width: float) -> np.ndarr
             f"centres must be a finite array of shape (n_rbf, 2), (row, col) per centre; got "
             f"shape {mu.shape}" + ("." if mu.ndim == 2 and mu.shape[1] == 2 else "; reshape it.")
         )
-    check_param("rbf_features", "width", width, float, 0.0, None)
-    if not np.isfinite(width):
-        raise InvalidParameterError(
-            f"The 'width' parameter of rbf_features must be a finite float > 0. Got {width!r} "
-            "instead."
-        )
+    check_param("rbf_features", "width", width, float, 0.0, None)  # refuses inf and NaN too
     rows, cols = np.mgrid[0:h, 0:w]
     d2 = (rows[..., None] - mu[:, 0]) ** 2 + (cols[..., None] - mu[:, 1]) ** 2
     return np.concatenate([np.exp(-d2 / (2 * width**2)), np.ones((h, w, 1))], axis=2)
