@@ -243,8 +243,9 @@ class SoftCostToGo:
     residual : float
         Largest change in the last sweep (infinite horizon; 0 for a finite horizon, which is exact).
     error_bound : float
-        Estimated max distance to the fixed point: ``residual * r / (1 - r)`` with ``r`` the observed
-        contraction rate of the last sweeps; below the requested ``tol`` on return.
+        Estimated max distance of ``V`` to the fixed point: ``residual * r / (1 - r)`` with ``r`` the
+        observed contraction rate of the last sweeps; below the requested ``tol`` on return (infinite
+        horizon, cold or warm start). 0 for a finite horizon, which is computed exactly.
     hard : CostToGo or None
         The Dijkstra solution used as the start; None when warm-started from earlier soft values.
     graph : Graph
@@ -330,12 +331,16 @@ def soft_cost_to_go(
     max_sweeps : int
         Sweep budget (infinite horizon); :class:`hioc.ConvergenceError` past it.
     parallel : bool
-        Use all numba threads (log-space sweeps and the finite horizon).
+        Allow the threaded log-space sweep (used only in the float-range fallback, on large graphs).
+        The other passes pick their threaded or serial build by input size.
     warm_start : SoftCostToGo, optional
-        Soft values of the same graph and goal under other costs (infinite horizon), for example the
-        previous step of a fit. They replace the Dijkstra start: the renumbered graph is reused and
-        earlier values serve as the potential, so no shortest-path search is needed and fewer sweeps
-        are. The result is the same fixed point; ``hard`` is then None.
+        Soft values of the same Graph object and goal under other costs (infinite horizon), for
+        example the previous step of a fit. They replace the Dijkstra start: the renumbered graph is
+        reused, the earlier values serve as the potential, and the sweeps start from below (the old
+        shortest-path tree's paths priced at the new costs), so neither a shortest-path search nor a
+        renumbering is needed; the number of sweeps is about the same. The result is the same fixed
+        point; ``hard`` is then None. If the warm solve fails to converge it falls back to the cold
+        start, whose divergence test decides.
 
     Returns
     -------
