@@ -311,7 +311,8 @@ def sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative):
     """One SOR sweep of ``x(i) = rhs(i) + sum_j coef_j x(cols_j)`` over the rows, in place.
 
     Rows are visited in increasing order, or decreasing when ``backwards``. Returns the largest change,
-    as ``|log(new / old)|`` when ``relative`` (for ``y = exp(J - V)`` that is the change of V).
+    relative to the larger of the old and new value when ``relative`` (for ``y = exp(J - V)`` that is
+    the change of V to first order).
     """
     n = indptr.size - 1
     delta = 0.0
@@ -324,10 +325,9 @@ def sor_sweep(indptr, cols, coef, rhs, x, omega, backwards, relative):
         new = old + omega * (acc - old)
         if new < 0.0:  # over-relaxation overshot below zero: take the plain Gauss-Seidel value
             new = acc
-        if relative and new > 0.0 and old > 0.0:
-            d = abs(np.log(new / old))
-        else:
-            d = abs(new - old)
+        d = abs(new - old)
+        if relative and d > 0.0:
+            d /= max(new, old)  # the change of log x to first order, and never above 1
         if d > delta:
             delta = d
         x[i] = new
