@@ -54,11 +54,12 @@ def available(command: str, *, hidden: bool = False) -> dict[str, str]:
 
 def _load(command: str, name: str) -> types.ModuleType:
     module_name = name.replace("-", "_")
-    known = available(command, hidden=True)
-    if name not in known and module_name.replace("_", "-") not in known:
-        listing = ", ".join(sorted(known)) or "none"
+    package = importlib.import_module(_PACKAGES[command])
+    names = {info.name for info in pkgutil.iter_modules(package.__path__)}
+    if module_name.startswith("_") or module_name not in names:
+        listing = ", ".join(sorted(available(command))) or "none"
         raise HiocError(f"'hioc {command}' has no {name!r}; choose one of: {listing}.")
-    return importlib.import_module(f"{_PACKAGES[command]}.{module_name}")
+    return importlib.import_module(f"{_PACKAGES[command]}.{module_name}")  # only the one asked for
 
 
 def _field_type(tp: Any) -> Any:
