@@ -71,3 +71,20 @@ def test_eg_validates_its_parameters_and_reports_a_stall():
 
     res = exponentiated_gradient(kink, np.ones(1), step=0.5, max_iter=5)
     assert not res.converged and "step underflow" in res.message
+
+
+@pytest.mark.parametrize("which", ["eg", "lbfgs"])
+def test_callback_sees_every_recorded_iterate(which):
+    seen = []
+
+    def cb(w, record):
+        seen.append((w, record["iteration"], record["loss"]))
+
+    if which == "eg":
+        res = exponentiated_gradient(quadratic, np.array([5.0, 5.0, 5.0]), step=0.05, callback=cb)
+    else:
+        res = lbfgs(quadratic, np.array([5.0, 5.0, 5.0]), callback=cb)
+    assert [it for _, it, _ in seen] == [h["iteration"] for h in res.history]
+    for w, _, loss in seen:  # each reported iterate has the recorded loss
+        assert quadratic(w)[0] == pytest.approx(loss)
+    np.testing.assert_allclose(seen[-1][0], res.x)

@@ -75,6 +75,7 @@ def exponentiated_gradient(
     max_backtracks: int = 40,
     progress: bool = False,
     desc: str = "exponentiated gradient",
+    callback: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
 ) -> OptimizeResult:
     """Minimise ``fun`` by exponentiated gradient descent (paper 000, Algorithm 1).
 
@@ -100,6 +101,8 @@ def exponentiated_gradient(
         Stop when the relative decrease of the loss falls below ``tol``.
     positive : array of bool, shape (d,), optional
         Which coordinates are kept positive (default: all).
+    callback : callable ``(w, record) -> None``, optional
+        Called with every accepted iterate (a copy) and its history record, the start included.
     """
     w = np.array(w0, dtype=np.float64)
     if w.ndim != 1:
@@ -123,6 +126,8 @@ def exponentiated_gradient(
             "or use a finite horizon."
         )
     history = [_record(0, loss, grad, 0.0, t0)]
+    if callback is not None:
+        callback(w.copy(), history[-1])
     converged, message = False, "iteration limit reached"
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
     for it in range(1, max_iter + 1):
@@ -139,6 +144,8 @@ def exponentiated_gradient(
         decrease = loss - new_loss
         w, loss, grad = trial, new_loss, new_grad
         history.append(_record(it, loss, grad, step, t0))
+        if callback is not None:
+            callback(w.copy(), history[-1])
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.6g}")
         step *= 1.2
@@ -158,6 +165,7 @@ def lbfgs(
     tol: float = 1e-7,
     progress: bool = False,
     desc: str = "L-BFGS",
+    callback: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
 ) -> OptimizeResult:
     """Minimise ``fun`` with scipy's L-BFGS-B.
 
@@ -171,6 +179,8 @@ def lbfgs(
     max_iter : int
     tol : float
         Relative tolerance on the loss (scipy's ``ftol``); the gradient tolerance is ``tol`` too.
+    callback : callable ``(w, record) -> None``, optional
+        Called with every iterate (a copy) and its history record, the start included.
     """
     w0 = np.array(w0, dtype=np.float64)
     t0 = time.perf_counter()
@@ -193,9 +203,13 @@ def lbfgs(
             "or use a finite horizon."
         )
     history.append(_record(0, initial, g0, None, t0))
+    if callback is not None:
+        callback(w0.copy(), history[-1])
 
     def callback(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
         history.append(_record(len(history), intermediate_result.fun, best["grad"], None, t0))
+        if callback is not None:
+            callback(np.array(intermediate_result.x, dtype=np.float64), history[-1])
         bar.update(1)
         bar.set_postfix(loss=f"{best['loss']:.6g}")
 

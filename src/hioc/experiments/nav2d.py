@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from hioc._progress import progress as progress_iter
-from hioc.errors import DivergenceError, HiocError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import (
     DecisionSet,
@@ -34,7 +33,7 @@ from hioc.gibbs import (
     soft_backup_loss,
 )
 from hioc.graph import Demonstration, Graph
-from hioc.optim import OptimizeResult, exponentiated_gradient
+from hioc.optim import exponentiated_gradient
 from hioc.planning import cost_to_go
 from hioc.worlds.grid2d import rbf_features
 
@@ -132,30 +131,18 @@ def _optimise_and_track(
 ) -> dict[str, Any]:
     """EG on one objective from w = 1; the objective and the true NLL of every accepted iterate."""
     objective = _OBJECTIVES[method]
-    evaluated: list[tuple[np.ndarray, float]] = []  # every (w, loss) EG asked for, in order
-
-    def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
-        try:
-            loss, grad = objective(data, w)
-        except DivergenceError:
-            evaluated.append((w.copy(), np.inf))
-            raise
-        # As the optimiser sees it: a non-finite loss or gradient is an infinite loss.
-        finite = np.isfinite(loss) and np.all(np.isfinite(grad))
-        evaluated.append((w.copy(), float(loss) if finite else np.inf))
-        return loss, grad
-
+    iterates: list[np.ndarray] = []  # every accepted iterate, the start included
     w0 = np.ones(data.n_weights)
     res = exponentiated_gradient(
-        fun,
+        lambda w: objective(data, w),
         w0,
         step=config.step,
         max_iter=config.n_iter,
         tol=0.0,
         progress=progress,
         desc=f"nav2d {method}",
+        callback=lambda w, _record: iterates.append(w),
     )
-    iterates = _accepted_iterates(evaluated, res)
     nll = [gibbs_nll(data, w)[0] for w in iterates]
     return {
         "objective": [rec["loss"] for rec in res.history],
@@ -164,35 +151,6 @@ def _optimise_and_track(
         "message": res.message,
         "iterates": iterates,
     }
-
-
-def _accepted_iterates(
-    evaluated: list[tuple[np.ndarray, float]], res: OptimizeResult
-) -> list[np.ndarray]:
-    """The iterates EG accepted, from every ``(w, loss)`` it evaluated, in order.
-
-    Exponentiated gradient (:func:`hioc.optim.exponentiated_gradient`) accepts a trial when it
-    does not raise the loss of the current iterate (an infinite loss never does); the first
-    evaluation is the start. Replaying that rule gives one iterate per history record; the count,
-    the losses and the final weights are checked against the result, so a change of the rule
-    raises instead of pairing the NLL curve with the wrong weights.
-    """
-    accepted = [evaluated[0]]
-    for w, loss in evaluated[1:]:
-        if loss <= accepted[-1][1]:
-            accepted.append((w, loss))
-    if (
-        len(accepted) != len(res.history)
-        or [loss for _, loss in accepted] != [float(h["loss"]) for h in res.history]
-        or not np.array_equal(accepted[-1][0], res.x)
-    ):
-        raise HiocError(
-            f"could not recover the accepted iterates of exponentiated gradient: replaying its "
-            f"acceptance rule on {len(evaluated)} evaluations gave {len(accepted)} iterates for "
-            f"{len(res.history)} history records. hioc.optim.exponentiated_gradient must have "
-            "changed how it accepts steps; update nav2d._accepted_iterates to match."
-        )
-    return [w for w, _ in accepted]
 
 
 @dataclass
