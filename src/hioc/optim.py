@@ -206,7 +206,7 @@ def lbfgs(
     if callback is not None:
         callback(w0.copy(), history[-1])
 
-    def callback(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
+    def on_iterate(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
         history.append(_record(len(history), intermediate_result.fun, best["grad"], None, t0))
         if callback is not None:
             callback(np.array(intermediate_result.x, dtype=np.float64), history[-1])
@@ -219,7 +219,7 @@ def lbfgs(
         jac=True,
         method="L-BFGS-B",
         bounds=bounds,
-        callback=callback,
+        callback=on_iterate,
         options={"maxiter": max_iter, "ftol": tol, "gtol": tol},
     )
     bar.close()

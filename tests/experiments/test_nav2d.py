@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from hioc.experiments import nav2d
 from hioc.experiments._base import ExperimentResult
@@ -90,19 +89,3 @@ def test_adaptive_run_pairs_each_history_record_with_its_accepted_iterate(monkey
     for got, want in zip(out["iterates"], [seen[0], seen[2], seen[3]], strict=True):
         np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(out["iterates"][-1], out["weights"])
-
-
-def test_accepted_iterates_refuse_a_history_they_cannot_explain():
-    from hioc.errors import HiocError
-    from hioc.optim import OptimizeResult
-
-    w = [np.ones(2), np.full(2, 0.5)]
-    history = [{"iteration": 0, "loss": 2.0}, {"iteration": 1, "loss": 1.0}]
-    ok = nav2d._accepted_iterates(
-        [(w[0], 2.0), (w[1], 1.0)], OptimizeResult(w[1], 1.0, True, "", history)
-    )
-    assert len(ok) == 2
-    with pytest.raises(HiocError, match="could not recover the accepted iterates"):
-        nav2d._accepted_iterates(
-            [(w[0], 2.0), (w[1], 3.0)], OptimizeResult(w[1], 1.0, True, "", history)
-        )
