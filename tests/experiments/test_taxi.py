@@ -186,3 +186,25 @@ def test_any_osm_extract_works(pyrosm):
     assert result.network["name"] == "test.osm.pbf"
     assert result.data["test_trips"] == 16 and result.data["test_decisions"] > 0
     assert {s.model for s in result.scores} >= {"Random guess", "IOHC (Full)", "Oracle"}
+
+
+def test_gibbs_is_fitted_on_its_own_and_every_fit_reports_convergence(quick):
+    result, out, _ = quick
+    data = json.loads((out / "results.json").read_text())
+    rows = {r["model"]: r for r in data["rows"]}
+    budget = result.config.max_iter
+    for feats in ("Basic", "Full"):
+        gibbs, iohc = rows[f"Gibbs ({feats})"], rows[f"IOHC ({feats})"]
+        # Gibbs gets the three IOHC stages' total budget in its single stage.
+        assert gibbs["max_iter"] == 3 * budget and iohc["max_iter"] == budget
+        for r in (gibbs, iohc):
+            assert isinstance(r["converged"], bool) and 1 <= r["n_iter"] <= 3 * budget
+        # A single-stage fit that did not converge used its whole budget.
+        assert gibbs["converged"] or gibbs["n_iter"] == 3 * budget
+    for name in ("Random guess", "Markov model", "Oracle"):
+        assert rows[name]["converged"] is None and rows[name]["n_iter"] is None
+    md = (out / "results.md").read_text()
+    stopped = [r["model"] for r in data["rows"] if r["converged"] is False]
+    for name in stopped:
+        assert f"WARNING: {name} stopped at its iteration limit" in md
+    assert md.count("WARNING:") == len(stopped)

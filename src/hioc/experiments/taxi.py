@@ -20,8 +20,9 @@ Models: Random guess; Markov model (next-segment frequencies given the current s
 smoothed, no destination); MaxEnt IOC (Full) (soft policy to the destination, Ziebart et al. 2008);
 Gibbs (Eq. 1) and IOHC (Eq. 2) with Basic or Full cost features, IOHC adding the two value
 features of Sec. 5.2 ("already driven this road?", "leads to an intersection already met?").
-The Gibbs rows are stage 1 of the IOHC fits (the three-stage strategy of Sec. 3 starts with exactly
-the Gibbs model, ``w_v = 0``), so each pair costs one fit.
+Gibbs is fitted on its own (no value features) with the same total iteration budget as the three
+IOHC stages together (``3 * max_iter``), so that it is not under-fitted against IOHC; every fitted
+row records whether its optimiser converged and how many iterations it took.
 
 Table 1 counts the states of the MDP whose state is the last K segments on the network used (and,
 in the full run, on a generated grid city of the paper's size).
@@ -120,7 +121,8 @@ class Config:
     l2 : float
         L2 regularisation ``lambda`` of Eq. 3 for the Gibbs/IOHC fits (and of MaxEnt IOC).
     max_iter : int
-        L-BFGS iterations per stage of every fit.
+        L-BFGS iterations per stage of every fit (IOHC has three stages; Gibbs, one stage, gets
+        ``3 * max_iter``, the same total budget).
     maxent : bool
         Fit the MaxEnt IOC (Full) row (needs :class:`hioc.MaxEntIOC`).
     ablation : bool
@@ -187,6 +189,11 @@ class ModelScore:
     n_decisions: int
     fit_seconds: float = 0.0
     note: str = ""
+    #: For fitted models: whether the optimiser met its tolerance (``converged_``), the iterations
+    #: it took (``n_iter_``) and its iteration limit; None for the rows that fit nothing.
+    converged: bool | None = None
+    n_iter: int | None = None
+    max_iter: int | None = None
 
 
 @dataclass
@@ -285,6 +292,12 @@ class Result(ExperimentResult):
         )
         notes = [f"* {s.model}: {s.note}" for s in self.scores if s.note]
         notes += [f"* {f}" for f in self.failures]
+        notes += [
+            f"* WARNING: {s.model} stopped at its iteration limit ({s.max_iter} L-BFGS "
+            "iterations) before meeting its tolerance; its row may be under-fitted."
+            for s in [*self.scores, *self.ablation_scores]
+            if s.converged is False
+        ]
         if notes:
             lines += ["", *notes]
         sig = self.significance
@@ -573,12 +586,26 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     per_decision: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     cand_probs: dict[str, np.ndarray] = {}
 
-    def record(name: str, edge_prob: np.ndarray, seconds: float, note: str = "") -> None:
+    def record(
+        name: str,
+        edge_prob: np.ndarray,
+        seconds: float,
+        note: str = "",
+        fit: dict[str, Any] | None = None,
+    ) -> None:
         credit, logp = _flat_metrics(test_steps, edge_prob)
         per_decision[name] = (credit, logp)
         cand_probs[name] = edge_prob
         scores.append(
-            ModelScore(name, float(credit.mean()), float(logp.mean()), chosen.size, seconds, note)
+            ModelScore(
+                name,
+                float(credit.mean()),
+                float(logp.mean()),
+                chosen.size,
+                seconds,
+                note,
+                **(fit or {}),
+            )
         )
 
     # Random guess and Markov model.
@@ -587,8 +614,10 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     markov = markov_edge_probabilities(g, train_steps.chosen_edge, config.markov_alpha)
     record("Markov model", markov[test_steps.cand_edge], time.perf_counter() - t0)
 
-    # Gibbs and IOHC, Basic and Full: one three-stage fit each, Gibbs = its stage 1. With
-    # ``ablation``, again without the turn-type features (the paper lists only road characteristics).
+    # Gibbs and IOHC, Basic and Full, each fitted on its own: IOHC by the three stages of Sec. 3,
+    # Gibbs (no value features) with the same total iteration budget (3 * max_iter) so that it is
+    # not under-fitted against IOHC. With ``ablation``, again without the turn-type features (the
+    # paper lists only road characteristics).
     vf = road_value_features(net)
     graphs = {"Basic": g, "Full": net.full_graph()}
     variants = [("", graphs)]
@@ -600,32 +629,41 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
             label = feats + suffix
             t0 = time.perf_counter()
             train_dec = _decisions(graph, train, min_options=1, keep=train_steps.decision)
-            data = DecisionSet(train_dec, vf)
-            model = GibbsIOC(
-                value_features=vf,
-                l2=float(config.l2),
-                optimizer="lbfgs",
-                max_iter=config.max_iter,
-                progress=progress,
-            ).fit(data)
-            fit_s = time.perf_counter() - t0
             test_dec = _decisions(graph, test, min_options=1, keep=test_mask)
-            test_data = DecisionSet(test_dec, vf)
-            if test_data.n_actions_total != test_steps.cand_edge.size:
-                # decisions_from_path leaves out actions that cannot reach the goal; the metrics
-                # below score every candidate, so the two must line up (they do on the strongly
-                # connected networks read_osm builds).
-                raise HiocError(
-                    f"{test_steps.cand_edge.size - test_data.n_actions_total} candidate turns of the "
-                    "test decisions cannot reach their destination; keep only the largest strongly "
-                    "connected part of the network (read_osm does)."
+            dec_s = time.perf_counter() - t0
+            for name, model_vf, budget in (
+                (f"Gibbs ({label})", None, 3 * config.max_iter),
+                (f"IOHC ({label})", vf, config.max_iter),
+            ):
+                t0 = time.perf_counter()
+                model = GibbsIOC(
+                    value_features=model_vf,
+                    l2=float(config.l2),
+                    optimizer="lbfgs",
+                    max_iter=budget,
+                    progress=progress,
+                ).fit(DecisionSet(train_dec, model_vf))
+                fit_s = dec_s + time.perf_counter() - t0
+                test_data = DecisionSet(test_dec, model_vf)
+                if test_data.n_actions_total != test_steps.cand_edge.size:
+                    # decisions_from_path leaves out actions that cannot reach the goal; the
+                    # metrics below score every candidate, so the two must line up (they do on
+                    # the strongly connected networks read_osm builds).
+                    raise HiocError(
+                        f"{test_steps.cand_edge.size - test_data.n_actions_total} candidate turns "
+                        "of the test decisions cannot reach their destination; keep only the "
+                        "largest strongly connected part of the network (read_osm does)."
+                    )
+                probs = gibbs_policy(test_data, model.weights_)
+                record(
+                    name,
+                    np.concatenate(probs),
+                    fit_s,
+                    note=_convergence_note(model, budget, model_vf is not None),
+                    fit=_fit_record(model, budget),
                 )
-            k = model.n_value_features_
-            w_gibbs = np.concatenate([np.zeros(k), model.stage_results_["stage1"].x])
-            for name, w in ((f"Gibbs ({label})", w_gibbs), (f"IOHC ({label})", model.weights_)):
-                probs = gibbs_policy(test_data, w)
-                record(name, np.concatenate(probs), fit_s)
-            fitted[label] = _weights_summary(model, vf)
+                if model_vf is not None:
+                    fitted[label] = _weights_summary(model, vf)
 
     # MaxEnt IOC (Full), if the estimator is available.
     if config.maxent:
@@ -766,25 +804,45 @@ def _maxent_row(config, full_graph, train, test_steps, record, failures, progres
         failures.append(f"MaxEnt IOC (Full) could not be fitted: {type(err).__name__}: {err}")
         return
     fit_s = time.perf_counter() - t0
-    n_iter = len(getattr(model, "history_", [])) - 1
+    n_iter = int(model.n_iter_)
     record(
         "MaxEnt IOC (Full)",
         probs,
         fit_s,
-        note=f"L-BFGS stopped after {n_iter} iterations at mean NLL {float(model.loss_):.4g} per "
-        "trip (infinite horizon, soft policy to the destination)",
+        note=f"L-BFGS {'converged' if model.converged_ else 'stopped at its limit'} after "
+        f"{n_iter} of at most {config.max_iter} iterations at mean NLL {float(model.loss_):.4g} "
+        "per trip (infinite horizon, soft policy to the destination)",
+        fit={"converged": bool(model.converged_), "n_iter": n_iter, "max_iter": config.max_iter},
     )
 
 
+def _fit_record(model: GibbsIOC, budget: int) -> dict[str, Any]:
+    """The convergence fields of a fitted Gibbs/IOHC row (see :class:`ModelScore`)."""
+    return {"converged": bool(model.converged_), "n_iter": int(model.n_iter_), "max_iter": budget}
+
+
+def _convergence_note(model: GibbsIOC, budget: int, staged: bool) -> str:
+    """One line on how a Gibbs/IOHC fit ended: per stage for IOHC, overall for Gibbs."""
+    if not staged:
+        res = model.stage_results_["stage1"]
+        state = "converged" if res.converged else "stopped at its limit"
+        return f"L-BFGS {state} after {model.n_iter_} of at most {budget} iterations (one stage)"
+    parts = [
+        f"{name} {len(res.history) - 1} it. ({'converged' if res.converged else 'at its limit'})"
+        for name, res in model.stage_results_.items()
+    ]
+    return f"three stages of at most {budget} L-BFGS iterations each: " + ", ".join(parts)
+
+
 def _weights_summary(model: GibbsIOC, vf: ValueFeatures) -> dict[str, Any]:
-    """Learned value weights, Basic cost weights (IOHC and its Gibbs stage) and convergence."""
+    """Learned value weights, Basic cost weights (IOHC and its stage 1) and convergence."""
     nb = len(BASIC_FEATURES)
     return {
         "value_weights": dict(zip(vf.names, model.value_weights_.tolist(), strict=True)),
         "basic_cost_weights": dict(
             zip(BASIC_FEATURES, model.cost_weights_[:nb].tolist(), strict=True)
         ),
-        "gibbs_basic_cost_weights": dict(
+        "stage1_basic_cost_weights": dict(
             zip(BASIC_FEATURES, model.stage_results_["stage1"].x[:nb].tolist(), strict=True)
         ),
         "train_nll": float(model.loss_),
