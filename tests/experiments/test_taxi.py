@@ -48,6 +48,54 @@ def test_paired_test_by_hand():
     assert out["mcnemar_p"] == pytest.approx(2 / 2**7)
 
 
+def test_turn_metrics_floors_a_zero_probability_and_counts_it():
+    probs = [np.array([1.0, 0.0]), np.array([0.25, 0.75])]
+    sc = taxi.turn_scores(probs, np.array([1, 1]))
+    assert sc.n_floored == 1
+    assert sc.log_probability[0] == pytest.approx(math.log(1e-300))
+    assert np.all(np.isfinite(sc.log_probability))
+    assert taxi.turn_metrics(probs, np.array([1, 1])) == pytest.approx(
+        (0.5, (math.log(1e-300) + math.log(0.75)) / 2)
+    )
+    # Unnormalised weights are normalised per decision: all ones is the uniform guess.
+    assert taxi.turn_metrics([np.ones(4)], np.array([2])) == pytest.approx((0.25, math.log(0.25)))
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.0], [np.nan, 1.0], [np.inf, 1.0], [-0.5, 1.5]])
+def test_turn_metrics_names_the_model_and_decision_of_unusable_probabilities(bad):
+    from hioc.errors import HiocError
+
+    probs = [np.array([0.5, 0.5]), np.array(bad)]
+    with pytest.raises(HiocError, match=r"Gibbs \(Full\) gives decision 1 the probabilities"):
+        taxi.turn_metrics(probs, np.array([0, 0]), model="Gibbs (Full)")
+
+
+def test_paired_t_test_is_over_trips_by_hand():
+    # Log-probability differences 1, 3 (trip 0), 0 (trip 1), 4 (trip 2): per-trip means 2, 0, 4,
+    # mean 2, sd 2, t = 2 / (2 / sqrt 3) = sqrt 3 with 2 degrees of freedom. The t distribution
+    # with 2 d.o.f. has P(|T| > t) = 1 - t / sqrt(2 + t^2), so p = 1 - sqrt(3 / 5).
+    lg = np.zeros(4)
+    li = np.array([1.0, 3.0, 0.0, 4.0])
+    credit = np.ones(4)
+    out = taxi.paired_test(credit, credit, lg, li, trip=np.array([0, 0, 1, 2]))
+    assert out["n_trips"] == 3
+    assert out["mean_trip_logp_diff"] == pytest.approx(2.0)
+    assert out["ttest_p"] == pytest.approx(1 - math.sqrt(3 / 5), rel=1e-9)
+    # One trip: no test.
+    assert taxi.paired_test(credit, credit, lg, li, trip=np.zeros(4, int))["ttest_p"] is None
+
+
+def test_sign_test_counts_a_tie_as_partial_credit_like_the_accuracy():
+    # Decision 0: IOHC right, Gibbs tied between two (credit 1/2) -> for IOHC. Decision 1: both
+    # tied alike -> neither. Decision 2: Gibbs tied, IOHC wrong -> for Gibbs. Decisions 3-5: IOHC.
+    cg = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
+    ci = np.array([1.0, 0.5, 0.0, 1.0, 1.0, 1.0])
+    out = taxi.paired_test(cg, ci, np.zeros(6), np.zeros(6))
+    assert (out["iohc_only"], out["gibbs_only"]) == (4, 1)
+    assert out["mcnemar_p"] == pytest.approx(2 * (1 + 5) / 2**5)  # P(X <= 1 or X >= 4 | 5, 1/2)
+    assert out["gibbs_error"] == pytest.approx(1 - cg.mean())
+
+
 def test_turn_metrics_refuses_mismatched_input():
     with pytest.raises(InvalidParameterError, match="same, non-empty set of decisions"):
         taxi.turn_metrics([np.array([1.0])], np.array([0, 0]))
@@ -105,6 +153,36 @@ def test_config_validation():
         taxi.Config(test_fraction=1.0)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seed": -1}, "The 'seed' parameter of taxi.Config must be an int in [0, inf). Got -1"),
+        ({"seed": 1.5}, "The 'seed' parameter of taxi.Config must be an int"),
+        ({"osm": 3}, "The 'osm' parameter of taxi.Config must be a str or PathLike"),
+        ({"noise": -0.1}, "The 'noise' parameter of taxi.Config must be a float in [0, inf)"),
+        ({"l2": -1.0}, "The 'l2' parameter of taxi.Config must be a float in [0, inf)"),
+        (
+            {"markov_alpha": 0.0},
+            "The 'markov_alpha' parameter of taxi.Config must be a float in (0",
+        ),
+        ({"table1_city": 2}, "The 'table1_city' parameter of taxi.Config must be 0"),
+        ({"table1_city": -1}, "The 'table1_city' parameter of taxi.Config must be an int in [0"),
+        ({"test_fraction": 0.0}, "The 'test_fraction' parameter of taxi.Config must be a float"),
+        ({"n_trips": 5, "test_fraction": 0.95}, "withholds 5 test trips and leaves 0 for training"),
+        ({"n_trips": 5, "test_fraction": 0.05}, "withholds 0 test trips and leaves 5 for training"),
+    ],
+)
+def test_config_validation_names_the_value_and_the_fix(kwargs, message):
+    with pytest.raises(InvalidParameterError) as info:
+        taxi.Config(**kwargs)
+    assert message in str(info.value)
+
+
+def test_config_accepts_the_edges_of_its_domains(tmp_path):
+    taxi.Config(seed=0, noise=0.0, l2=0.0, table1_city=0, osm=str(tmp_path / "a.osm.pbf"))
+    taxi.Config(table1_city=3, osm=tmp_path, n_trips=2, test_fraction=0.5)
+
+
 @pytest.fixture(scope="module")
 def pyrosm():
     """The ``roads`` extra; the tests below read .osm.pbf files."""
@@ -146,6 +224,21 @@ def test_quick_run_writes_table_json_and_figure(quick):
     md = (out / "results.md").read_text()
     assert "Table 2" in md and "88.8%" in md and "Table 1" in md and "315704" in md
     assert (out / "taxi_turns.png").stat().st_size > 10_000
+
+
+def test_table2_json_is_turn_metrics_of_the_recorded_probabilities(quick):
+    result, out, _ = quick
+    data = json.loads((out / "results.json").read_text())
+    steps = result.test_steps
+    rows = [*data["rows"], *data["ablation_rows"]]
+    assert {r["model"] for r in rows} == set(result.test_probabilities)
+    for r in rows:
+        probs = taxi.split_candidates(steps, result.test_probabilities[r["model"]])
+        acc, logp = taxi.turn_metrics(probs, steps.chosen)
+        assert r["accuracy"] == pytest.approx(acc, abs=1e-12)
+        assert r["log_probability"] == pytest.approx(logp, abs=1e-12)
+        assert r["n_decisions"] == steps.n_steps and r["n_floored"] >= 0
+    assert "Infinity" not in (out / "results.json").read_text()
 
 
 def test_quick_run_orders_the_models_sensibly(quick):

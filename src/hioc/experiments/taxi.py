@@ -30,6 +30,7 @@ in the full run, on a generated grid city of the paper's size).
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -39,6 +40,7 @@ import numpy as np
 from scipy import stats
 
 from hioc._progress import progress
+from hioc._validation import check_param
 from hioc.errors import HiocError, InvalidParameterError
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import DecisionSet, GibbsIOC, decisions_from_path, gibbs_policy
@@ -64,11 +66,14 @@ __all__ = [
     "Config",
     "Result",
     "RoadHistoryFeatures",
+    "TurnScores",
     "markov_edge_probabilities",
     "paired_test",
     "road_value_features",
     "run",
+    "split_candidates",
     "turn_metrics",
+    "turn_scores",
 ]
 
 #: Table 1 of paper 000: states of the MDP whose state is the last K segments (Pittsburgh).
@@ -161,22 +166,35 @@ class Config:
         )
 
     def __post_init__(self) -> None:
+        owner = "taxi.Config"
         for name in ("n_trips", "n_destinations", "oracle_samples", "max_iter", "min_decisions"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InvalidParameterError(
-                    f"The '{name}' parameter of taxi.Config must be an int in [1, inf). "
-                    f"Got {value!r} instead."
-                )
-        if not 0.0 < self.test_fraction < 1.0:
+            check_param(owner, name, getattr(self, name), int, 1, None, closed="left")
+        check_param(owner, "osm", self.osm, (str, os.PathLike), allow_none=True)
+        check_param(owner, "test_fraction", self.test_fraction, float, 0, 1)
+        check_param(owner, "noise", self.noise, float, 0, None, closed="left")
+        check_param(owner, "markov_alpha", self.markov_alpha, float, 0, None)
+        check_param(owner, "l2", self.l2, float, 0, None, closed="left")
+        check_param(owner, "maxent", self.maxent, bool)
+        check_param(owner, "ablation", self.ablation, bool)
+        check_param(owner, "seed", self.seed, int, 0, None, closed="left")
+        check_param(owner, "table1_city", self.table1_city, int, 0, None, closed="left")
+        if 0 < self.table1_city < 3:
             raise InvalidParameterError(
-                "The 'test_fraction' parameter of taxi.Config must be a float in (0, 1). "
-                f"Got {self.test_fraction!r} instead."
+                f"The 'table1_city' parameter of {owner} must be 0 (no generated city) or an int in "
+                f"[3, inf). Got {self.table1_city!r} instead."
             )
-        if self.n_trips < 5:
+        n_test = _n_test(self.n_trips, self.test_fraction)
+        if not 1 <= n_test <= self.n_trips - 1:
             raise InvalidParameterError(
-                f"n_trips={self.n_trips} is too few to split 80/20; use at least 5 trips."
+                f"test_fraction={self.test_fraction!r} of n_trips={self.n_trips} withholds "
+                f"{n_test} test trips and leaves {self.n_trips - n_test} for training; both need at "
+                "least one trip: raise n_trips or move test_fraction towards 0.5."
             )
+
+
+def _n_test(n_trips: int, test_fraction: float) -> int:
+    """Number of test trips of the split (``round(test_fraction * n_trips)``)."""
+    return round(test_fraction * n_trips)
 
 
 @dataclass
@@ -194,6 +212,8 @@ class ModelScore:
     converged: bool | None = None
     n_iter: int | None = None
     max_iter: int | None = None
+    #: Test decisions whose actual next segment had probability below LOG_FLOOR (log floored).
+    n_floored: int = 0
 
 
 @dataclass
@@ -212,6 +232,10 @@ class Result(ExperimentResult):
     seconds: float
     failures: list[str] = field(default_factory=list)
     figure_data: dict[str, Any] = field(default_factory=dict, repr=False)
+    #: Every model's probability of every candidate of every test decision (flat, as in
+    #: ``test_steps.cand_edge``), and the test decisions themselves: the inputs of Table 2.
+    test_probabilities: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    test_steps: TripSteps | None = field(default=None, repr=False)
 
     def row(self, model: str) -> ModelScore:
         """The score of ``model`` (one of :data:`MODEL_ORDER`)."""
@@ -298,6 +322,13 @@ class Result(ExperimentResult):
             for s in [*self.scores, *self.ablation_scores]
             if s.converged is False
         ]
+        notes += [
+            f"* {s.model}: the actual next segment had probability below {LOG_FLOOR:g} at "
+            f"{s.n_floored} test decisions; their log-probability is floored at "
+            f"{np.log(LOG_FLOOR):.1f}."
+            for s in [*self.scores, *self.ablation_scores]
+            if s.n_floored
+        ]
         if notes:
             lines += ["", *notes]
         sig = self.significance
@@ -310,10 +341,15 @@ class Result(ExperimentResult):
             lines.append(
                 f"* {feats}: turn-prediction error {100 * test['gibbs_error']:.1f}% -> "
                 f"{100 * test['iohc_error']:.1f}%, a relative reduction of {100 * red:.1f}% (paper: "
-                f"about 18%). McNemar exact test on top-1 correctness: {test['iohc_only']} decisions "
-                f"right only under IOHC, {test['gibbs_only']} only under Gibbs, p = "
-                f"{test['mcnemar_p']:.3g}. Paired t-test on log-probabilities: mean difference "
-                f"{test['mean_logp_diff']:+.4f}, p = {test['ttest_p']:.3g}."
+                f"about 18%). Exact sign (McNemar) test on top-1 credit, per decision (a tie "
+                f"between k options earns 1/k, as in the accuracy): {test['iohc_only']} decisions "
+                f"better under IOHC, {test['gibbs_only']} under Gibbs, p = "
+                f"{test['mcnemar_p']:.3g}. Paired t-test on log-probabilities with the trip as the "
+                f"unit (a trip's decisions are not independent): mean difference "
+                f"{test['mean_logp_diff']:+.4f} per decision, {test['mean_trip_logp_diff']:+.4f} "
+                f"per trip over {test['n_trips']} test trips, p = "
+                + ("n/a (one trip)" if test["ttest_p"] is None else f"{test['ttest_p']:.3g}")
+                + "."
                 + (
                     ""
                     if test.get("gap_closed") is None
@@ -353,6 +389,9 @@ class Result(ExperimentResult):
                     rows,
                 ),
             ]
+            ab_notes = [f"* {s.model}: {s.note}" for s in self.ablation_scores if s.note]
+            if ab_notes:
+                lines += ["", *ab_notes]
         lines += ["", "## Table 1: states of an MDP whose state is the last K segments", ""]
         headers = ["K", "Paper (Pittsburgh)"] + [t["name"] for t in self.table1]
         t1 = []
@@ -385,23 +424,64 @@ class Result(ExperimentResult):
 
 
 # ---------------------------------------------------------------------------------------- metrics
-def turn_metrics(probs: list[np.ndarray] | np.ndarray, chosen: np.ndarray) -> tuple[float, float]:
-    """Accuracy of the most likely option and average log-probability of the chosen one.
+#: Smallest probability whose log enters the average log-probability (a model that gives the
+#: actual next segment probability 0 scores log(1e-300) ~ -690.8 there, not -inf).
+LOG_FLOOR: float = 1e-300
+
+
+@dataclass
+class TurnScores:
+    """Per-decision scores of one model (see :func:`turn_scores`).
+
+    Attributes
+    ----------
+    credit : array of float, shape (M,)
+        Top-1 credit: ``1 / k`` if the chosen option is one of ``k`` tied most likely options, else 0.
+    log_probability : array of float, shape (M,)
+        Natural log-probability of the chosen option, floored at ``log(LOG_FLOOR)``.
+    n_floored : int
+        Decisions whose chosen option had probability below :data:`LOG_FLOOR`.
+    """
+
+    credit: np.ndarray
+    log_probability: np.ndarray
+    n_floored: int
+
+    @property
+    def accuracy(self) -> float:
+        """Mean top-1 credit."""
+        return float(self.credit.mean())
+
+    @property
+    def mean_log_probability(self) -> float:
+        """Mean (floored) log-probability of the chosen options."""
+        return float(self.log_probability.mean())
+
+
+def turn_scores(
+    probs: list[np.ndarray] | np.ndarray, chosen: np.ndarray, *, model: str = "the model"
+) -> TurnScores:
+    """Top-1 credit and log-probability of the chosen option at every decision.
+
+    Each decision's probabilities are normalised to sum to one first (so unnormalised weights,
+    such as all ones for the random guess, are fine). The log-probability is floored at
+    ``log(LOG_FLOOR)``; how many were floored is returned.
 
     Parameters
     ----------
     probs : list of array of float, each shape (n_i,), or array of shape (M, n)
-        Every decision's probabilities over its options.
+        Every decision's probabilities (or non-negative weights) over its options.
     chosen : array of int, shape (M,)
         Index of the option actually taken.
+    model : str
+        Name of the model, for the error messages.
 
-    Returns
-    -------
-    accuracy : float
-        Mean over decisions of ``1 / k`` if the chosen option is one of ``k`` tied most likely
-        options, else 0 (so a uniform guess scores its expected accuracy).
-    log_probability : float
-        Mean natural log-probability of the chosen options.
+    Raises
+    ------
+    InvalidParameterError
+        When ``probs`` and ``chosen`` do not match, a chosen index is out of range, or a decision's
+        probabilities are negative, non-finite or all zero (the message names the model and the
+        decision).
     """
     chosen = np.asarray(chosen, dtype=np.int64)
     if len(probs) != chosen.size or chosen.size == 0:
@@ -411,25 +491,61 @@ def turn_metrics(probs: list[np.ndarray] | np.ndarray, chosen: np.ndarray) -> tu
         )
     credit = np.empty(chosen.size)
     logp = np.empty(chosen.size)
+    n_floored = 0
     for i, (p, c) in enumerate(zip(probs, chosen, strict=True)):
         p = np.asarray(p, dtype=np.float64)
+        if not 0 <= c < p.size:
+            raise InvalidParameterError(
+                f"decision {i} chose option {int(c)}, but {model} gives it {p.size} options; the "
+                "chosen index must be in [0, n_options)."
+            )
+        total = p.sum()
+        if not (np.all(np.isfinite(p)) and np.all(p >= 0) and total > 0 and np.isfinite(total)):
+            raise InvalidParameterError(
+                f"{model} gives decision {i} the probabilities {p.tolist()}: they must be finite, "
+                "non-negative and not all zero; check the model's fit (weights, divergence) or "
+                "give every option a positive probability."
+            )
+        p = p / total
         top = p >= p.max() * (1 - 1e-12)
         credit[i] = top[c] / top.sum()
-        logp[i] = np.log(p[c]) if p[c] > 0 else -np.inf
-    return float(credit.mean()), float(logp.mean())
+        if p[c] < LOG_FLOOR:
+            n_floored += 1
+        logp[i] = np.log(max(p[c], LOG_FLOOR))
+    return TurnScores(credit, logp, n_floored)
 
 
-def _flat_metrics(steps: TripSteps, edge_prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-decision top-1 credit and log-probability for per-candidate probabilities (K,)."""
-    credit = np.empty(steps.n_steps)
-    logp = np.empty(steps.n_steps)
-    for i in range(steps.n_steps):
-        p = edge_prob[steps.ptr[i] : steps.ptr[i + 1]]
-        p = p / p.sum()
-        top = p >= p.max() * (1 - 1e-12)
-        credit[i] = top[steps.chosen[i]] / top.sum()
-        logp[i] = np.log(p[steps.chosen[i]])
-    return credit, logp
+def turn_metrics(
+    probs: list[np.ndarray] | np.ndarray, chosen: np.ndarray, *, model: str = "the model"
+) -> tuple[float, float]:
+    """Accuracy of the most likely option and average log-probability of the chosen one.
+
+    The means of :func:`turn_scores` (which see for the normalisation, the floor and the errors).
+
+    Parameters
+    ----------
+    probs : list of array of float, each shape (n_i,), or array of shape (M, n)
+        Every decision's probabilities over its options.
+    chosen : array of int, shape (M,)
+        Index of the option actually taken.
+    model : str
+        Name of the model, for the error messages.
+
+    Returns
+    -------
+    accuracy : float
+        Mean over decisions of ``1 / k`` if the chosen option is one of ``k`` tied most likely
+        options, else 0 (so a uniform guess scores its expected accuracy).
+    log_probability : float
+        Mean natural log-probability of the chosen options (each floored at ``log(LOG_FLOOR)``).
+    """
+    sc = turn_scores(probs, chosen, model=model)
+    return sc.accuracy, sc.mean_log_probability
+
+
+def split_candidates(steps: TripSteps, edge_prob: np.ndarray) -> list[np.ndarray]:
+    """Per-candidate values (K,) split into one array per decision of ``steps``."""
+    return np.split(np.asarray(edge_prob, dtype=np.float64), steps.ptr[1:-1])
 
 
 def markov_edge_probabilities(
@@ -498,30 +614,65 @@ def road_value_features(network: RoadNetwork) -> RoadHistoryFeatures:
 
 
 def paired_test(
-    credit_g: np.ndarray, credit_i: np.ndarray, lp_g: np.ndarray, lp_i: np.ndarray
+    credit_g: np.ndarray,
+    credit_i: np.ndarray,
+    lp_g: np.ndarray,
+    lp_i: np.ndarray,
+    trip: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Paired comparison of IOHC with Gibbs on the same decisions (all arrays shape (M,)).
 
-    McNemar's exact test on top-1 correctness (a two-sided binomial test on the decisions that only
-    one of the two models gets right) and a paired t-test on the log-probabilities.
+    * Top-1: an exact sign test (McNemar's exact test when no model ties) on the decisions where
+      the two models' top-1 credits differ. A tied top-1 earns ``1 / k`` credit, as in the accuracy
+      of :func:`turn_metrics`, so a decision counts for the model with the larger credit: IOHC right
+      and Gibbs tied between two options counts for IOHC, both tied alike counts for neither.
+    * Log-probability: a paired t-test over trips. Decisions of one trip share a driver, a
+      destination and a route, so they are not independent; the unit is the trip, and the test is a
+      one-sample t-test of the per-trip mean differences ``mean_t(lp_i - lp_g)`` against 0.
 
     Parameters
     ----------
     credit_g, credit_i : array of float
-        Top-1 credit of every decision under Gibbs and IOHC (1 = right, see :func:`turn_metrics`).
+        Top-1 credit of every decision under Gibbs and IOHC (see :func:`turn_scores`).
     lp_g, lp_i : array of float
         Log-probability of the actual next segment under Gibbs and IOHC.
+    trip : array of int, optional
+        Trip of every decision; default: every decision is its own trip.
+
+    Returns
+    -------
+    dict with ``gibbs_error``, ``iohc_error`` (1 - accuracy), ``iohc_only`` / ``gibbs_only``
+    (decisions with the larger top-1 credit under that model), ``mcnemar_p``, ``mean_logp_diff``
+    (per decision), ``mean_trip_logp_diff``, ``n_trips`` and ``ttest_p`` (None with fewer than
+    two trips).
     """
-    right_g, right_i = credit_g >= 0.999, credit_i >= 0.999
-    iohc_only = int(np.sum(right_i & ~right_g))
-    gibbs_only = int(np.sum(right_g & ~right_i))
+    credit_g, credit_i = np.asarray(credit_g, float), np.asarray(credit_i, float)
+    lp_g, lp_i = np.asarray(lp_g, float), np.asarray(lp_i, float)
+    m = credit_g.size
+    if not (credit_i.size == lp_g.size == lp_i.size == m) or m == 0:
+        raise InvalidParameterError(
+            "credit_g, credit_i, lp_g and lp_i must have one value per decision (same non-empty "
+            f"length); got {credit_g.size}, {credit_i.size}, {lp_g.size} and {lp_i.size}."
+        )
+    trip = np.arange(m) if trip is None else np.asarray(trip)
+    if trip.shape != (m,):
+        raise InvalidParameterError(
+            f"trip must give the trip of every decision, shape ({m},); got shape {trip.shape}."
+        )
+    iohc_only = int(np.sum(credit_i > credit_g))
+    gibbs_only = int(np.sum(credit_g > credit_i))
     n_disc = iohc_only + gibbs_only
     p_mc = float(stats.binomtest(iohc_only, n_disc, 0.5).pvalue) if n_disc else 1.0
     diff = lp_i - lp_g
-    if np.ptp(diff) == 0:  # constant difference: no spread, the t statistic is 0 or infinite
-        p_t = 1.0 if diff[0] == 0 else 0.0
+    _, inv = np.unique(trip, return_inverse=True)
+    per_trip = np.bincount(inv, weights=diff) / np.bincount(inv)
+    p_t: float | None
+    if per_trip.size < 2:
+        p_t = None
+    elif np.ptp(per_trip) == 0:  # no spread: the t statistic is 0 or infinite
+        p_t = 1.0 if per_trip[0] == 0 else 0.0
     else:
-        p_t = float(stats.ttest_rel(lp_i, lp_g).pvalue)
+        p_t = float(stats.ttest_1samp(per_trip, 0.0).pvalue)
     return {
         "gibbs_error": float(1 - credit_g.mean()),
         "iohc_error": float(1 - credit_i.mean()),
@@ -529,6 +680,8 @@ def paired_test(
         "gibbs_only": gibbs_only,
         "mcnemar_p": p_mc,
         "mean_logp_diff": float(diff.mean()),
+        "mean_trip_logp_diff": float(per_trip.mean()),
+        "n_trips": int(per_trip.size),
         "ttest_p": p_t,
     }
 
@@ -572,7 +725,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         progress_bar=progress,
     )
     order = rng.permutation(len(trips))
-    n_test = max(1, round(config.test_fraction * len(trips)))
+    n_test = min(max(1, _n_test(len(trips), config.test_fraction)), len(trips) - 1)
     test_idx, train_idx = np.sort(order[:n_test]), np.sort(order[n_test:])
     train = [trips[i] for i in train_idx]
     test = [trips[i] for i in test_idx]
@@ -593,17 +746,18 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         note: str = "",
         fit: dict[str, Any] | None = None,
     ) -> None:
-        credit, logp = _flat_metrics(test_steps, edge_prob)
-        per_decision[name] = (credit, logp)
+        sc = turn_scores(split_candidates(test_steps, edge_prob), chosen, model=name)
+        per_decision[name] = (sc.credit, sc.log_probability)
         cand_probs[name] = edge_prob
         scores.append(
             ModelScore(
                 name,
-                float(credit.mean()),
-                float(logp.mean()),
+                sc.accuracy,
+                sc.mean_log_probability,
                 chosen.size,
                 seconds,
                 note,
+                n_floored=sc.n_floored,
                 **(fit or {}),
             )
         )
@@ -699,7 +853,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     for feats in [f + suffix for suffix, _ in variants for f in ("Basic", "Full")]:
         cg, lg = per_decision[f"Gibbs ({feats})"]
         ci, li = per_decision[f"IOHC ({feats})"]
-        significance[feats] = paired_test(cg, ci, lg, li)
+        significance[feats] = paired_test(cg, ci, lg, li, test_steps.trip)
         err_g, err_i = 1 - cg.mean(), 1 - ci.mean()
         reduction[feats] = float((err_g - err_i) / err_g) if err_g > 0 else 0.0
         err_o = 1 - per_decision["Oracle"][0].mean()
@@ -742,6 +896,8 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
         seconds=time.perf_counter() - t_start,
     )
     result.figure_data = _figure_data(net, train, test, test_steps, cand_probs)
+    result.test_probabilities = cand_probs
+    result.test_steps = test_steps
     result.seconds = time.perf_counter() - t_start
     return result
 
