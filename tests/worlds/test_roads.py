@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hioc.errors import InvalidDemonstrationError, InvalidGraphError, NoPathError
+from hioc.errors import (
+    InvalidDemonstrationError,
+    InvalidGraphError,
+    InvalidParameterError,
+    NoPathError,
+)
 from hioc.worlds.roads import (
     BASIC_FEATURES,
     DEFAULT_DRIVERS,
@@ -235,6 +240,36 @@ def test_simulator_never_makes_an_impossible_move(city):
     np.testing.assert_array_equal(
         city.graph.heads[steps.chosen_edge], np.concatenate([t.segments[1:] for t in trips])
     )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"destinations": np.array([], dtype=int)}, "destinations is empty"),
+        ({"destinations": np.array([10**6])}, "destination segment 1000000 is not a segment"),
+        ({"destinations": np.array([-1])}, "destinations must be segment ids"),
+        (
+            {"max_tries": 0},
+            "The 'max_tries' parameter of simulate_trips must be an int in [1, inf)",
+        ),
+        ({"min_decisions": -1}, "The 'min_decisions' parameter of simulate_trips must be an int"),
+    ],
+)
+def test_simulate_trips_validates_its_arguments(city, kwargs, message):
+    with pytest.raises(InvalidParameterError) as info:
+        simulate_trips(city, 3, rng=np.random.default_rng(0), **kwargs)
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize("n_samples", [0, -2, 1.5])
+def test_oracle_needs_at_least_one_sample(city, n_samples):
+    with pytest.raises(
+        InvalidParameterError,
+        match=r"The 'n_samples' parameter of oracle_turn_probabilities must be an int in \[1, inf\)",
+    ):
+        oracle_turn_probabilities(
+            city, DEFAULT_DRIVERS[0], 5, n_samples=n_samples, rng=np.random.default_rng(0)
+        )
 
 
 def test_oracle_without_noise_is_the_shortest_path(city):

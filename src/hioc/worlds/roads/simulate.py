@@ -29,6 +29,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from hioc._progress import progress
+from hioc._validation import check_param
 from hioc.errors import InvalidParameterError, NoPathError
 from hioc.worlds.roads.network import ROAD_CLASSES, TURN_TYPES, RoadNetwork, check_segment
 
@@ -197,18 +198,47 @@ def simulate_trips(
         Keep only trips with at least this many turn decisions (see
         :attr:`RoadNetwork.decision_segments`); origins are redrawn otherwise.
     max_tries : int
-        Redraws per trip before giving up.
+        Redraws per trip before giving up, at least 1.
+
+    Raises
+    ------
+    InvalidParameterError
+        For an ``n_trips``, ``min_decisions`` or ``max_tries`` out of range, no drivers, or an empty
+        or out-of-range ``destinations``.
+    NoPathError
+        If no acceptable trip is found in ``max_tries`` draws.
 
     Returns
     -------
     list of Trip
     """
-    if not isinstance(n_trips, int | np.integer) or n_trips < 1:
-        raise InvalidParameterError(f"n_trips must be a positive int; got {n_trips!r}.")
+    owner = "simulate_trips"
+    check_param(owner, "n_trips", n_trips, int, 1, None, closed="left")
+    check_param(owner, "min_decisions", min_decisions, int, 0, None, closed="left")
+    check_param(owner, "max_tries", max_tries, int, 1, None, closed="left")
     shares = np.array([d.share for d in drivers], dtype=np.float64)
     if shares.size == 0:
         raise InvalidParameterError("drivers must hold at least one DriverType.")
-    pool = np.arange(network.n_segments) if destinations is None else np.asarray(destinations)
+    if destinations is None:
+        pool = np.arange(network.n_segments)
+    else:
+        pool = np.asarray(destinations).ravel()
+        if pool.size == 0:
+            raise InvalidParameterError(
+                "destinations is empty; give at least one destination segment, or None for "
+                "every segment of the network."
+            )
+        if not np.issubdtype(pool.dtype, np.integer) or pool.min() < 0:
+            bad = pool[0] if not np.issubdtype(pool.dtype, np.integer) else pool.min()
+            raise InvalidParameterError(
+                f"destinations must be segment ids (ints in [0, {network.n_segments})); got "
+                f"{bad!r}."
+            )
+        if pool.max() >= network.n_segments:
+            raise InvalidParameterError(
+                f"destination segment {int(pool.max())} is not a segment of the network, which has "
+                f"{network.n_segments}; use ids in [0, {network.n_segments})."
+            )
     decision = network.decision_segments
     trips: list[Trip] = []
     for _ in progress(range(n_trips), total=n_trips, desc="simulating trips", enabled=progress_bar):
@@ -249,7 +279,16 @@ def oracle_turn_probabilities(
     Monte Carlo over ``n_samples`` perception-noise draws: each draw's shortest-path tree to
     ``destination`` (one reverse Dijkstra) names the next segment at every segment. Counts are
     smoothed by ``smoothing`` per option, so no option of a segment gets probability 0.
+
+    Raises
+    ------
+    InvalidParameterError
+        If ``n_samples`` is not an int >= 1 or ``smoothing`` not a float >= 0.
     """
+    check_param("oracle_turn_probabilities", "n_samples", n_samples, int, 1, None, closed="left")
+    check_param(
+        "oracle_turn_probabilities", "smoothing", smoothing, float, 0, None, closed="left"
+    )
     destination = check_segment(network, destination, "destination")
     g = network.graph
     rev_indptr, rev_edges, rev_tails = g.reverse
