@@ -24,7 +24,7 @@ from hioc.worlds.roads import (
     simulate_trips,
     trip_steps,
 )
-from hioc.worlds.roads.network import parse_lanes, parse_maxspeed, parse_oneway
+from hioc.worlds.roads.network import ROAD_CLASSES, parse_lanes, parse_maxspeed, parse_oneway
 
 # A tiny OSM-like network, everything 100 m long, one 4-way junction at node 2:
 #
@@ -119,12 +119,58 @@ def test_tiny_turn_types_and_features(tiny):
     f_c = g.edge_features[g.edge_ids([a12], [c])[0]]
     assert f_c[COL["time_min"]] == pytest.approx(100 / (30 * 1.609344 / 3.6) / 60)  # 30 mph
     assert f_c[COL["km_secondary"]] == pytest.approx(0.1)
-    assert f_c[COL["km_lanes2"]] == pytest.approx(0.1)  # secondary default: 2 lanes
+    # Secondary, one-way, no lanes tag: the class default 2 (both directions) halved -> 1.
+    assert f_c[COL["km_lanes1"]] == pytest.approx(0.1)
     f_a = g.edge_features[g.edge_ids([a12], [a23])[0]]
     assert f_a[COL["time_min"]] == pytest.approx(0.2)  # residential default 30 km/h
     assert np.all(g.edge_features >= 0)
     # Decisions: only the two segments entering the 4-way junction.
     assert set(np.flatnonzero(tiny.decision_segments)) == {a12, a32}
+
+
+def test_lanes_are_counted_per_direction(tiny):
+    # A: residential, two-way, untagged: default 2 for both directions -> 1 each way.
+    # B: primary, one-way, lanes=3: all 3 in its one direction. C: secondary, one-way, untagged: 1.
+    lanes = {(a, b): int(tiny.lanes[seg(tiny, a, b)]) for a, b in [(1, 2), (2, 1), (2, 3), (3, 2)]}
+    assert lanes == {(1, 2): 1, (2, 1): 1, (2, 3): 1, (3, 2): 1}
+    assert int(tiny.lanes[seg(tiny, 2, 4)]) == 3
+    assert int(tiny.lanes[seg(tiny, 2, 5)]) == 1
+    # Tagged two-way roads: ceil(total / 2) each way, or the lanes:forward/backward tags.
+    ways = [
+        {"id": 1, "nodes": [1, 2], "highway": "primary", "lanes": "3"},
+        {"id": 2, "nodes": [2, 3], "highway": "primary", "lanes": "4", "lanes:forward": "3"},
+        {"id": 3, "nodes": [2, 4], "highway": "primary", "lanes:backward": "2"},
+        {"id": 4, "nodes": [2, 5], "highway": "primary", "lanes": "2;3"},  # first value
+    ]
+    net = RoadNetwork.from_tables(NODES, ways, largest_component=False)
+    got = {(a, b): int(net.lanes[seg(net, a, b)]) for a, b in [(1, 2), (2, 1), (2, 3), (3, 2)]}
+    assert got == {(1, 2): 2, (2, 1): 2, (2, 3): 3, (3, 2): 1}
+    assert int(net.lanes[seg(net, 4, 2)]) == 2 and int(net.lanes[seg(net, 2, 4)]) == 1
+    assert int(net.lanes[seg(net, 2, 5)]) == 1 and int(net.lanes[seg(net, 5, 2)]) == 1
+
+
+def test_both_builders_give_an_untagged_one_way_road_the_same_lanes():
+    nodes = {"id": np.array([0, 1]), "x": np.array([0.0, 100.0]), "y": np.array([0.0, 0.0])}
+    ways = [{"id": 1, "nodes": [0, 1], "highway": "primary", "oneway": "yes"}]
+    a = RoadNetwork.from_tables(nodes, ways, largest_component=False)
+    b = RoadNetwork.from_segments(
+        junction_xy=np.array([[0.0, 0.0], [100.0, 0.0]]),
+        seg_from=[0],
+        seg_to=[1],
+        oneway=[1],
+        road_class=[ROAD_CLASSES.index("primary")],
+        largest_component=False,
+    )
+    assert a.lanes.tolist() == b.lanes.tolist() == [1]  # primary default 2, halved on a one-way
+    # Two-way, untagged, through from_segments: ceil(4 / 2) per direction on a motorway-class road.
+    c = RoadNetwork.from_segments(
+        junction_xy=np.array([[0.0, 0.0], [100.0, 0.0]]),
+        seg_from=[0],
+        seg_to=[1],
+        road_class=[ROAD_CLASSES.index("motorway")],
+        largest_component=False,
+    )
+    assert c.lanes.tolist() == [2, 2]
 
 
 def test_full_features_add_one_indicator_per_segment(tiny):

@@ -17,7 +17,7 @@ and Dijkstra stays valid) are the road-network characteristics of Sec. 5.2:
 ``length_km``      length of ``s'``
 ``time_min``       free-flow travel time of ``s'`` from its speed limit (default by road class)
 ``km_<class>``     length of ``s'`` if its road class is ``<class>`` (one column per class)
-``km_lanes<k>``    length of ``s'`` if it has ``k`` lanes (1, 2, 3 or more)
+``km_lanes<k>``    length of ``s'`` if it has ``k`` lanes in its direction (1, 2, 3 or more)
 ``turn_<type>``    1 for the turn type at the junction: straight, right, left, U-turn
 =================  ===========================================================================
 
@@ -57,6 +57,8 @@ __all__ = [
     "TURN_TYPES",
     "RoadNetwork",
     "classify_highway",
+    "lanes_per_direction",
+    "lanes_tag",
     "parse_lanes",
     "parse_maxspeed",
     "parse_oneway",
@@ -169,8 +171,12 @@ def parse_maxspeed(value: Any, highway: str) -> float:
     return DEFAULT_SPEED_KMH.get(highway, DEFAULT_SPEED_KMH[cls])
 
 
-def parse_lanes(value: Any, road_class: str) -> int:
-    """Number of lanes from a ``lanes`` tag (``"2"``, ``"2;3"``); the class default if missing."""
+def lanes_tag(value: Any) -> int:
+    """Lanes of a ``lanes``-like tag value, 0 where missing or not a positive number.
+
+    A list of values (``"2;3"``, a way whose lane count changes) gives its first value, as
+    :func:`parse_maxspeed` does; ``"2.5"`` gives 2.
+    """
     if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
         if value >= 1:
             return int(value)
@@ -178,7 +184,76 @@ def parse_lanes(value: Any, road_class: str) -> int:
         match = re.search(r"\d+", value)
         if match and int(match.group()) >= 1:
             return int(match.group())
-    return DEFAULT_LANES[road_class]
+    return 0
+
+
+def parse_lanes(value: Any, road_class: str) -> int:
+    """Number of lanes from a ``lanes`` tag (``"2"``; ``"2;3"`` takes the first value, 2).
+
+    The road's total, both directions together as OSM counts them; the class default
+    (:data:`DEFAULT_LANES`) where the tag is missing. :func:`lanes_per_direction` turns totals into
+    the lanes of each driving direction.
+    """
+    return lanes_tag(value) or DEFAULT_LANES[road_class]
+
+
+def lanes_per_direction(
+    road_class: Any,
+    oneway: Any,
+    lanes: Any = None,
+    lanes_forward: Any = None,
+    lanes_backward: Any = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lanes of each driving direction of every road, the one place this is decided.
+
+    Parameters
+    ----------
+    road_class : array of int, shape (R,)
+        Indices into :data:`ROAD_CLASSES`.
+    oneway : array of int, shape (R,)
+        +1, -1 or 0 (see :func:`parse_oneway`).
+    lanes, lanes_forward, lanes_backward : array of int, shape (R,), optional
+        The ``lanes``, ``lanes:forward`` and ``lanes:backward`` tags (see :func:`lanes_tag`), 0 or
+        None where missing.
+
+    Returns
+    -------
+    forward, backward : array of int, shape (R,)
+        Lanes along and against the way's direction (at least 1; 0 for a direction a one-way road
+        does not allow). The rules: a ``lanes:forward`` / ``lanes:backward`` tag where present; a
+        one-way road's ``lanes`` is its total in its one direction; a two-way road's ``lanes``
+        counts both directions, so a direction without its own tag gets ``lanes`` minus the other
+        direction's tag if that is tagged, else ``ceil(lanes / 2)``. Where ``lanes`` is missing the
+        class default of :data:`DEFAULT_LANES` (which counts both directions of a two-way road)
+        stands in for it, halved (at least 1) on a one-way road.
+    """
+    cls_idx = np.asarray(road_class, dtype=np.int64)
+    ow = np.asarray(oneway, dtype=np.int64)
+    n = cls_idx.size
+
+    def tag(value: Any) -> np.ndarray:
+        arr = np.zeros(n, np.int64) if value is None else np.asarray(value, dtype=np.int64)
+        return np.maximum(arr, 0)
+
+    total_tag, fwd_tag, bwd_tag = tag(lanes), tag(lanes_forward), tag(lanes_backward)
+    default = np.array([DEFAULT_LANES[c] for c in ROAD_CLASSES], dtype=np.int64)[cls_idx]
+    # One-way: the tag of its direction, else its total, else half the two-way default.
+    own_tag = np.where(ow > 0, fwd_tag, bwd_tag)
+    one = np.where(
+        own_tag > 0, own_tag, np.where(total_tag > 0, total_tag, np.maximum(default // 2, 1))
+    )
+    # Two-way: each direction's tag, else the rest of a tagged total, else half the total.
+    total = np.where(total_tag > 0, total_tag, default)
+    half = np.maximum((total + 1) // 2, 1)
+
+    def rest(own: np.ndarray, other: np.ndarray) -> np.ndarray:
+        left = total_tag - other
+        return np.where(own > 0, own, np.where((other > 0) & (left >= 1), left, half))
+
+    two_f, two_b = rest(fwd_tag, bwd_tag), rest(bwd_tag, fwd_tag)
+    forward = np.where(ow == 0, two_f, np.where(ow > 0, one, 0))
+    backward = np.where(ow == 0, two_b, np.where(ow < 0, one, 0))
+    return forward.astype(np.int64), backward.astype(np.int64)
 
 
 def parse_oneway(value: Any, highway: str = "", junction: Any = None) -> int:
@@ -402,7 +477,8 @@ class RoadNetwork:
         node_ids, xy = _node_table(nodes)
         index = {int(i): k for k, i in enumerate(node_ids.tolist())}
         chains: list[np.ndarray] = []
-        attrs: list[tuple[int, int, float, int, int]] = []  # way id, oneway, speed, class, lanes
+        # way id, oneway, speed, class, lanes, lanes:forward, lanes:backward (0: not tagged)
+        attrs: list[tuple[int, int, float, int, int, int, int]] = []
         n_ways = 0
         for way in ways:
             n_ways += 1
@@ -433,7 +509,9 @@ class RoadNetwork:
                     parse_oneway(way.get("oneway"), hw, way.get("junction")),
                     parse_maxspeed(way.get("maxspeed"), hw),
                     ROAD_CLASSES.index(road_class),
-                    parse_lanes(way.get("lanes"), road_class),
+                    lanes_tag(way.get("lanes")),
+                    lanes_tag(way.get("lanes:forward")),
+                    lanes_tag(way.get("lanes:backward")),
                 )
             )
             chains.append(chain)
@@ -484,6 +562,8 @@ class RoadNetwork:
             speed_kmh=a[:, 2],
             road_class=a[:, 3].astype(np.int64),
             lanes=a[:, 4].astype(np.int64),
+            lanes_forward=a[:, 5].astype(np.int64),
+            lanes_backward=a[:, 6].astype(np.int64),
             coords=xy[pts],
             coords_ptr=ptr,
             way_id=a[:, 0].astype(np.int64),
@@ -503,6 +583,8 @@ class RoadNetwork:
         speed_kmh: Any = None,
         road_class: Any = None,
         lanes: Any = None,
+        lanes_forward: Any = None,
+        lanes_backward: Any = None,
         coords: Any = None,
         coords_ptr: Any = None,
         way_id: Any = None,
@@ -525,7 +607,11 @@ class RoadNetwork:
         road_class : array of int, shape (R,), optional
             Indices into :data:`ROAD_CLASSES`; default "residential".
         lanes : array of int, shape (R,), optional
-            Default by road class (halved, at least 1, on one-way roads).
+            Lanes of every road as OSM's ``lanes`` counts them (both directions of a two-way road,
+            the one direction of a one-way road); 0 where unknown. Default: unknown everywhere.
+        lanes_forward, lanes_backward : array of int, shape (R,), optional
+            ``lanes:forward`` / ``lanes:backward`` (0 where unknown). The lanes of every directed
+            segment come from these three by :func:`lanes_per_direction`.
         coords : array of float, shape (P, 2), optional
             Polylines of the segments from ``seg_from`` to ``seg_to`` (default: straight lines).
         coords_ptr : array of int, shape (R + 1,), optional
@@ -583,11 +669,13 @@ class RoadNetwork:
         )
         if not np.all(np.isfinite(speed)) or np.any(speed <= 0):
             raise InvalidGraphError("speed_kmh must be positive and finite on every road segment.")
-        if lanes is None:
-            two_way = np.array([DEFAULT_LANES[c] for c in ROAD_CLASSES])[cls_idx]
-            ln = np.where(ow != 0, np.maximum(two_way // 2, 1), two_way)
-        else:
-            ln = np.maximum(per_road(lanes, 1, np.int64, "lanes"), 1)
+        ln_f, ln_b = lanes_per_direction(
+            cls_idx,
+            ow,
+            per_road(lanes, 0, np.int64, "lanes"),
+            per_road(lanes_forward, 0, np.int64, "lanes_forward"),
+            per_road(lanes_backward, 0, np.int64, "lanes_backward"),
+        )
         if coords is None:
             pts = np.stack([jxy[u], jxy[v]], axis=1).reshape(-1, 2)
             ptr = np.arange(0, 2 * n_r + 1, 2, dtype=np.int64)
@@ -664,7 +752,7 @@ class RoadNetwork:
             road_len[road],
             speed[road],
             cls_idx[road],
-            ln[road],
+            np.where(forward, ln_f[road], ln_b[road]),
             wid[road],
             dcoords,
             dptr,

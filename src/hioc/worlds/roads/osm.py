@@ -22,7 +22,7 @@ from hioc.worlds.roads.network import RoadNetwork
 
 __all__ = ["helsinki_path", "read_osm"]
 
-_TAGS = ("highway", "oneway", "maxspeed", "lanes", "junction")
+_TAGS = ("highway", "oneway", "maxspeed", "lanes", "lanes:forward", "lanes:backward", "junction")
 
 
 def _pyrosm() -> Any:
@@ -101,9 +101,10 @@ def read_osm(path: str | Path | None = None, *, largest_component: bool = True) 
 def _ways_from_edges(edges: Any, known: set[int]) -> list[dict[str, Any]]:
     """Chain pyrosm's consecutive-node rows back into ways (dicts of node ids and tags)."""
     cols = {c: edges[c].tolist() if c in edges.columns else [None] * len(edges) for c in _TAGS}
-    if "junction" not in edges.columns and "tags" in edges.columns:
-        # Tags that pyrosm does not give a column of its own are in a JSON string.
-        cols["junction"] = [_json_tag(t, "junction") for t in edges["tags"].tolist()]
+    for key in ("junction", "lanes:forward", "lanes:backward"):
+        if key not in edges.columns and "tags" in edges.columns:
+            # Tags that pyrosm does not give a column of its own are in a JSON string.
+            cols[key] = [_json_tag(t, key) for t in edges["tags"].tolist()]
     ids = edges["id"].to_numpy(dtype=np.int64)
     us = edges["u"].to_numpy(dtype=np.int64)
     vs = edges["v"].to_numpy(dtype=np.int64)
