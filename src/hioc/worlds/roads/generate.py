@@ -3,8 +3,9 @@
 :func:`grid_city` lays junctions on a jittered square grid and joins horizontal and vertical
 neighbours: every 8th street is a primary road, every 4th a secondary one, the rest residential;
 some residential streets are one-way (alternating directions, as in many grid cities) and a few
-street pieces are missing. With ``size=282`` it has about 315,000 directed segments, the K = 1 size
-of the paper's Pittsburgh network (Table 1).
+street pieces are missing. With ``size=305`` (and ``rng=np.random.default_rng([0, 2])``, as the
+taxi experiment's Table 1 uses) it has 322,065 directed segments, close to the K = 1 size of the
+paper's Pittsburgh network (315,704, Table 1); ``size=282`` gives 272,760.
 """
 
 from __future__ import annotations
@@ -65,6 +66,8 @@ def grid_city(
     street = np.concatenate([r[:, :-1].ravel(), n + c[:-1, :].ravel()])
     cls = street_class(street % n)
     oneway = np.where(cls == ROAD_CLASSES.index("residential"), street_oneway[street], 0)
+    # Lanes as OSM's ``lanes`` counts them: both directions of a two-way street (primary 4, so 2
+    # each way; others 2, so 1 each way), the one direction of a one-way street (1).
     lanes = np.where(cls == ROAD_CLASSES.index("primary"), 4, 2)
     lanes = np.where(oneway != 0, lanes // 2, lanes)
     keep = (cls != ROAD_CLASSES.index("residential")) | (rng.random(u.size) >= p_missing)
