@@ -259,8 +259,47 @@ def test_quick_run_orders_the_models_sensibly(quick):
     counts = result.table1[0]["counts"]
     assert counts[0] == result.network["segments"] and counts[1] == result.network["transitions"]
     assert all(b > a for a, b in itertools.pairwise(counts))
-    sig = result.significance["Full"]
-    assert 0.0 <= sig["mcnemar_p"] <= 1.0 and 0.0 <= sig["ttest_p"] <= 1.0
+    # The significance test is paired_test on the recorded per-decision scores, trip by trip.
+    steps = result.test_steps
+    for feats in ("Basic", "Full"):
+        g, i = (
+            taxi.turn_scores(
+                taxi.split_candidates(steps, result.test_probabilities[f"{m} ({feats})"]),
+                steps.chosen,
+            )
+            for m in ("Gibbs", "IOHC")
+        )
+        expected = taxi.paired_test(
+            g.credit, i.credit, g.log_probability, i.log_probability, steps.trip
+        )
+        for key, value in expected.items():
+            assert result.significance[feats][key] == pytest.approx(value, rel=1e-12), key
+        assert result.significance[feats]["n_trips"] == result.data["test_trips"]
+        red = (expected["gibbs_error"] - expected["iohc_error"]) / expected["gibbs_error"]
+        assert result.error_reduction[feats] == pytest.approx(red)
+
+
+def test_train_and_test_trips_are_disjoint_and_markov_counts_training_only(quick):
+    from hioc.worlds.roads import read_osm, trip_steps
+
+    result, _, _ = quick
+    train, test = set(result.train_index.tolist()), set(result.test_index.tolist())
+    assert not train & test and train | test == set(range(len(result.trips)))
+    assert len(test) == result.data["test_trips"] and len(train) == result.data["train_trips"]
+    # The scored decisions are the test trips' decisions.
+    assert set(np.unique(result.test_index[result.test_steps.trip]).tolist()) <= test
+    net = read_osm(result.config.osm)
+    g = net.graph
+    steps = result.test_steps
+
+    def markov(indices):
+        chosen = trip_steps(net, [result.trips[k].segments for k in sorted(indices)]).chosen_edge
+        p = taxi.markov_edge_probabilities(g, chosen, result.config.markov_alpha)
+        return p[steps.cand_edge]
+
+    recorded = result.test_probabilities["Markov model"]
+    np.testing.assert_allclose(recorded, markov(train), rtol=1e-12)
+    assert not np.allclose(recorded, markov(train | test))  # the test trips would change it
 
 
 def test_any_osm_extract_works(pyrosm):

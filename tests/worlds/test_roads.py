@@ -184,9 +184,15 @@ def test_full_features_add_one_indicator_per_segment(tiny):
 
 
 def test_history_state_counts_by_hand(tiny):
-    # K=1: 6 segments; K=2: 10 transitions; K=3: 12 two-step walks (counted by hand in the module
-    # comment above); without U-turns only the 6 straight/left/right moves at junction 2 remain, and
-    # none of them can be followed by a non-U-turn.
+    # By hand on the map above. K=1: the 6 directed segments 1->2, 2->1, 2->3, 3->2, 2->4, 2->5.
+    # K=2: the 10 transitions: 1->2 and 3->2 each go on to 4 options at junction 2 (straight, left,
+    # right, U-turn); 2->1 and 2->3 end at dead ends, where only the U-turn goes on; 2->4 and 2->5
+    # end where no drivable road leaves (the footway does not count): 4 + 4 + 1 + 1 = 10.
+    # K=3: a walk s -> t -> u counts out_degree(t) for each transition s -> t: from 1->2, going on
+    # to 2->3 (1 way on) or 2->1 (1) or 2->4 / 2->5 (0) gives 2; the same from 3->2 gives 2; 2->1 ->
+    # 1->2 has 4 ways on and 2->3 -> 3->2 has 4: 2 + 2 + 4 + 4 = 12. Without U-turns only the 6
+    # straight/left/right moves at junction 2 remain at K=2, and each ends at a dead end or a
+    # junction without exits, where only a U-turn (or nothing) follows: 0 at K=3.
     assert count_history_states(tiny, 3) == [6, 10, 12]
     assert count_history_states(tiny, 3, u_turns=False) == [6, 6, 0]
 
@@ -262,7 +268,7 @@ def test_trip_leaving_the_network_is_a_clear_error(tiny):
 
 
 def test_driver_type_validation():
-    with pytest.raises(Exception, match="class_factor of driver 'x' must hold 8"):
+    with pytest.raises(InvalidParameterError, match="class_factor of driver 'x' must hold 8"):
         DriverType("x", (1.0,), (0.0, 0.0, 0.0, 0.0))
 
 
@@ -346,6 +352,35 @@ def test_oracle_matches_simulated_frequencies(city):
     firsts = [route(city, perceived_costs(city, driver, rng), origin, goal)[1] for _ in range(2000)]
     lo, hi = g.indptr[origin], g.indptr[origin + 1]
     freq = np.array([np.mean(np.asarray(firsts) == h) for h in g.heads[lo:hi]])
+    np.testing.assert_allclose(p[lo:hi], freq, atol=0.04)
+
+
+def test_oracle_matches_simulated_frequencies_mid_trip(city):
+    # A decision in the middle of the trip: the segment with 3+ options, not the origin, that the
+    # simulated routes pass most often while the oracle is unsure of the next move there. Routes
+    # through it are a biased sample of noise draws (the trip so far tells a little about the draw,
+    # see hioc.worlds.roads.simulate), so the agreement is close, not exact.
+    driver = DEFAULT_DRIVERS[1]
+    rng = np.random.default_rng(5)
+    origin, goal = 3, 60
+    p = oracle_turn_probabilities(city, driver, goal, n_samples=2000, rng=rng, smoothing=0.0)
+    g = city.graph
+    paths = [route(city, perceived_costs(city, driver, rng), origin, goal) for _ in range(2000)]
+    visits = np.zeros(g.n_nodes, int)
+    for path in paths:
+        visits[path[1:-1]] += 1
+    unsure = np.array(
+        [
+            g.out_degree[s] >= 3 and 0.1 < p[g.indptr[s] : g.indptr[s + 1]].max() < 0.9
+            for s in range(g.n_nodes)
+        ]
+    )
+    mid = int(np.argmax(np.where(unsure, visits, 0)))
+    assert mid != origin and visits[mid] >= 1000
+    nxt = np.array([path[np.flatnonzero(path == mid)[0] + 1] for path in paths if mid in path])
+    assert np.median([np.flatnonzero(path == mid)[0] for path in paths if mid in path]) >= 2
+    lo, hi = g.indptr[mid], g.indptr[mid + 1]
+    freq = np.array([np.mean(nxt == h) for h in g.heads[lo:hi]])
     np.testing.assert_allclose(p[lo:hi], freq, atol=0.04)
 
 

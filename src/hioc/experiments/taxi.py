@@ -236,6 +236,10 @@ class Result(ExperimentResult):
     #: ``test_steps.cand_edge``), and the test decisions themselves: the inputs of Table 2.
     test_probabilities: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     test_steps: TripSteps | None = field(default=None, repr=False)
+    #: The simulated trips and the 80/20 split (indices into ``trips``).
+    trips: list[Any] = field(default_factory=list, repr=False)
+    train_index: np.ndarray | None = field(default=None, repr=False)
+    test_index: np.ndarray | None = field(default=None, repr=False)
 
     def row(self, model: str) -> ModelScore:
         """The score of ``model`` (one of :data:`MODEL_ORDER`)."""
@@ -898,6 +902,7 @@ def run(config: Config | None = None, *, progress: bool = True) -> Result:
     result.figure_data = _figure_data(net, train, test, test_steps, cand_probs)
     result.test_probabilities = cand_probs
     result.test_steps = test_steps
+    result.trips, result.train_index, result.test_index = trips, train_idx, test_idx
     result.seconds = time.perf_counter() - t_start
     return result
 
