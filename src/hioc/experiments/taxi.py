@@ -133,8 +133,8 @@ class Config:
     ablation : bool
         Fit Gibbs and IOHC again without the turn-type features (the paper's feature list).
     table1_city : int
-        Side of a generated grid city for Table 1 at the paper's size (0: skip; 305 gives about
-        315,000 directed segments).
+        Side of a generated grid city for Table 1 at the paper's size (0: skip; otherwise at
+        least 3; 305 gives 322,065 directed segments with this experiment's seed 0).
     seed : int
     """
 

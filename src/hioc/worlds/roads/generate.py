@@ -3,9 +3,10 @@
 :func:`grid_city` lays junctions on a jittered square grid and joins horizontal and vertical
 neighbours: every 8th street is a primary road, every 4th a secondary one, the rest residential;
 some residential streets are one-way (alternating directions, as in many grid cities) and a few
-street pieces are missing. With ``size=305`` (and ``rng=np.random.default_rng([0, 2])``, as the
-taxi experiment's Table 1 uses) it has 322,065 directed segments, close to the K = 1 size of the
-paper's Pittsburgh network (315,704, Table 1); ``size=282`` gives 272,760.
+street pieces are missing. With ``size=305`` it has about 315,000-322,000 directed segments,
+depending on ``rng`` (322,065 with ``rng=np.random.default_rng([0, 2])``, as the taxi experiment's
+Table 1 uses; 315,648 with ``benchmarks/bench_roads.py``'s), close to the K = 1 size of the paper's
+Pittsburgh network (315,704, Table 1); ``size=282`` gives 272,760 (with the first of those seeds).
 """
 
 from __future__ import annotations
