@@ -286,9 +286,7 @@ def oracle_turn_probabilities(
         If ``n_samples`` is not an int >= 1 or ``smoothing`` not a float >= 0.
     """
     check_param("oracle_turn_probabilities", "n_samples", n_samples, int, 1, None, closed="left")
-    check_param(
-        "oracle_turn_probabilities", "smoothing", smoothing, float, 0, None, closed="left"
-    )
+    check_param("oracle_turn_probabilities", "smoothing", smoothing, float, 0, None, closed="left")
     destination = check_segment(network, destination, "destination")
     g = network.graph
     rev_indptr, rev_edges, rev_tails = g.reverse
