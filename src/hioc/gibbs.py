@@ -73,7 +73,7 @@ from hioc.errors import (
 )
 from hioc.graph import Demonstration, Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
-from hioc.planning import check_costs, cost_to_go, reversed_adjacency
+from hioc.planning import check_costs, check_node, cost_to_go, reversed_adjacency
 from hioc.value_features import ValueFeatures, value_features_from_config
 
 __all__ = [
@@ -359,13 +359,8 @@ def _reach_mask(graph: Graph, goal: int) -> np.ndarray:
 
 
 def _node_id(graph: Graph, node: Any, name: str) -> int:
-    if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
-        raise InvalidDemonstrationError(f"{name} must be an int node id; got {node!r}.")
-    if not 0 <= node < graph.n_nodes:
-        raise InvalidDemonstrationError(
-            f"{name} {node} is not a node of the graph (ids 0..{graph.n_nodes - 1})."
-        )
-    return int(node)
+    """A node id from decision data: invalid ones are bad demonstrations."""
+    return check_node(graph, node, name, InvalidDemonstrationError)
 
 
 def _check_action(graph: Graph, node: int, goal: int, action: Any, i: int) -> np.ndarray:

@@ -34,7 +34,13 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from hioc import _kernels as K
-from hioc.errors import ConvergenceError, DivergenceError, InvalidParameterError, NoPathError
+from hioc.errors import (
+    ConvergenceError,
+    DivergenceError,
+    HiocError,
+    InvalidParameterError,
+    NoPathError,
+)
 from hioc.graph import Graph
 
 __all__ = [
@@ -76,14 +82,17 @@ def check_costs(graph: Graph, costs: Any) -> np.ndarray:
     return c
 
 
-def check_node(graph: Graph, node: Any, name: str) -> int:
-    """Validate a node id of ``graph`` and return it as int."""
+def check_node(
+    graph: Graph, node: Any, name: str, error: type[HiocError] = InvalidParameterError
+) -> int:
+    """Validate a node id of ``graph`` and return it as int.
+
+    ``error`` is the class raised (e.g. InvalidDemonstrationError where the node comes from data).
+    """
     if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
-        raise InvalidParameterError(f"{name} must be an int node id; got {node!r}.")
+        raise error(f"{name} must be an int node id; got {node!r}.")
     if not 0 <= node < graph.n_nodes:
-        raise InvalidParameterError(
-            f"{name} node {node} is not a node of the graph (ids 0..{graph.n_nodes - 1})."
-        )
+        raise error(f"{name} node {node} is not a node of the graph (ids 0..{graph.n_nodes - 1}).")
     return int(node)
 
 
