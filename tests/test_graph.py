@@ -103,3 +103,44 @@ def test_invalid_graphs_raise_typed_errors():
         hioc.Demonstration(g, [0, 7])
     with pytest.raises(hioc.InvalidDemonstrationError, match="at least 2 nodes"):
         hioc.Demonstration(g, [0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 15))
+def test_graph_layer_agrees_with_networkx(seed, n):
+    """adjacency, reverse_adjacency, strong components and reachability equal networkx's answers."""
+    rng = np.random.default_rng(seed)
+    pairs = {(int(a), int(b)) for a, b in rng.integers(0, n, (2 * n, 2)) if a != b} | {(0, 1)}
+    tails, heads = (np.array(x, dtype=int) for x in zip(*sorted(pairs), strict=True))
+    g = hioc.Graph.from_edges(n, tails, heads, np.ones((tails.size, 1)))
+    ref = nx.DiGraph()
+    ref.add_nodes_from(range(n))
+    ref.add_edges_from(zip(tails.tolist(), heads.tolist(), strict=True))
+    w = rng.uniform(0.0, 2.0, g.n_edges)
+    a, ra = g.adjacency(w), g.reverse_adjacency(w)
+    for e in range(g.n_edges):
+        assert a[g.tails[e], g.heads[e]] == w[e] and ra[g.heads[e], g.tails[e]] == w[e]
+    assert a.nnz == ra.nnz == g.n_edges
+    labels = g.strong_components
+    for comp in nx.strongly_connected_components(ref):
+        comp = list(comp)
+        assert np.unique(labels[comp]).size == 1
+        others = np.setdiff1d(np.arange(n), comp)
+        assert not np.isin(labels[others], labels[comp[0]]).any()
+    goal = int(rng.integers(n))
+    expected = np.zeros(n, dtype=bool)
+    expected[list(nx.ancestors(ref, goal) | {goal})] = True
+    np.testing.assert_array_equal(g.reaching(goal), expected)
+    forward = np.zeros(n, dtype=bool)
+    forward[list(nx.descendants(ref, goal) | {goal})] = True
+    np.testing.assert_array_equal(g.reachable_from(goal), forward)
+
+
+def test_graph_layer_refuses_bad_nodes_and_weights():
+    g = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 1)))
+    with pytest.raises(hioc.InvalidParameterError, match="goal 3 is not a node"):
+        g.reaching(3)
+    with pytest.raises(hioc.InvalidParameterError, match="start True is not a node"):
+        g.reachable_from(True)
+    with pytest.raises(hioc.InvalidParameterError, match=r"shape \(2,\), one per edge"):
+        g.adjacency(np.ones(3))

@@ -365,6 +365,88 @@ class Graph:
         np.cumsum(np.bincount(self.heads, minlength=self.n_nodes), out=rev_indptr[1:])
         return rev_indptr, order, self.tails[order]
 
+    # ------------------------------------------------------------------ the graph layer
+    # Every module that needs a scipy matrix, components or reachability asks the graph for it, so
+    # the CSR structure is turned into a scipy matrix in one place.
+    def adjacency(self, weights: Any = None) -> sp.csr_matrix:
+        """The graph as an (N, N) scipy CSR matrix, row ``u`` holding the out-edges of ``u``.
+
+        Parameters
+        ----------
+        weights : array of float, shape (E,), optional
+            Edge weights in edge order (for example costs, for ``scipy.sparse.csgraph.dijkstra``);
+            default: ones. Explicit zeros stay stored, so csgraph reads them as zero-cost edges.
+        """
+        data = self._edge_weights(weights)
+        return sp.csr_matrix((data, self.heads, self.indptr), shape=(self.n_nodes,) * 2)
+
+    def reverse_adjacency(self, weights: Any = None) -> sp.csr_matrix:
+        """The reversed graph as an (N, N) CSR matrix: row ``v`` holds the in-edges of ``v``.
+
+        A search from the goal on it gives costs *to* the goal. ``weights`` (E,) are in edge order,
+        as for :meth:`adjacency`.
+        """
+        data = self._edge_weights(weights)
+        rev_indptr, rev_edges, rev_tails = self.reverse
+        return sp.csr_matrix((data[rev_edges], rev_tails, rev_indptr), shape=(self.n_nodes,) * 2)
+
+    @cached_property
+    def strong_components(self) -> np.ndarray:
+        """Strongly connected component label of every node, shape (N,) (computed once)."""
+        from scipy.sparse.csgraph import connected_components
+
+        return connected_components(self.adjacency(), directed=True, connection="strong")[1]
+
+    def reaching(self, goal: int) -> np.ndarray:
+        """Bool (N,): the nodes from which ``goal`` can be reached along edges (``goal`` included).
+
+        A breadth-first search from ``goal`` on the reversed graph; the last few goals are cached.
+        """
+        goal = self._check_node(goal, "goal")
+        cache = self._reach_cache
+        if goal not in cache:
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            cache[goal] = self._bfs(self.reverse_adjacency(), goal)
+        return cache[goal]
+
+    def reachable_from(self, start: int) -> np.ndarray:
+        """Bool (N,): the nodes that can be reached from ``start`` along edges (``start`` included)."""
+        return self._bfs(self.adjacency(), self._check_node(start, "start"))
+
+    def _bfs(self, adj: sp.csr_matrix, source: int) -> np.ndarray:
+        from scipy.sparse.csgraph import breadth_first_order
+
+        mask = np.zeros(self.n_nodes, dtype=bool)
+        mask[breadth_first_order(adj, source, directed=True, return_predecessors=False)] = True
+        mask.flags.writeable = False
+        return mask
+
+    @cached_property
+    def _reach_cache(self) -> dict[int, np.ndarray]:
+        return {}
+
+    def _edge_weights(self, weights: Any) -> np.ndarray:
+        if weights is None:
+            return np.ones(self.n_edges, dtype=np.float64)
+        data = np.asarray(weights, dtype=np.float64)
+        if data.shape != (self.n_edges,):
+            raise InvalidParameterError(
+                f"edge weights must have shape ({self.n_edges},), one per edge; got {data.shape}."
+            )
+        return data
+
+    def _check_node(self, node: Any, name: str) -> int:
+        if (
+            isinstance(node, bool)
+            or not isinstance(node, (int, np.integer))
+            or not (0 <= node < self.n_nodes)
+        ):
+            raise InvalidParameterError(
+                f"{name} {node!r} is not a node of the graph (ids 0..{self.n_nodes - 1})."
+            )
+        return int(node)
+
     @cached_property
     def _keys(self) -> np.ndarray:
         """``tail * N + head`` of every edge, increasing (edge lookups by binary search)."""
@@ -386,14 +468,7 @@ class Graph:
 
     def successors(self, node: int) -> np.ndarray:
         """Heads of the out-edges of ``node``."""
-        if (
-            isinstance(node, bool)
-            or not isinstance(node, (int, np.integer))
-            or not (0 <= node < self.n_nodes)
-        ):
-            raise InvalidParameterError(
-                f"node {node!r} is not a node of the graph (ids 0..{self.n_nodes - 1})."
-            )
+        node = self._check_node(node, "node")
         return self.heads[self.indptr[node] : self.indptr[node + 1]]
 
     # ------------------------------------------------------------------ costs and features
