@@ -181,9 +181,9 @@ def test_log_space_fallback_when_paths_are_astronomically_many(parallel, monkeyp
     n = 3 * n_diamonds + 1
     graph = hioc.Graph.from_edges(n, tails, heads, np.ones((len(tails), 1)))
     # Exercise the threaded kernels too, though the graph is small.
-    monkeypatch.setattr(hioc._kernels, "PARALLEL_MIN_SIZE", 0 if parallel else 10**12)
+    monkeypatch.setattr(hioc.planning.kernels, "PARALLEL_MIN_SIZE", 0 if parallel else 10**12)
     soft = soft_cost_to_go(graph, np.full(graph.n_edges, c), n - 1, parallel=parallel)
-    assert soft._ordered is None  # the log-space path was taken
+    assert soft.system is None  # the log-space path was taken
     assert soft.values[0] == pytest.approx(n_diamonds * (2 * c - np.log(2)), rel=1e-10)
     visits = expected_edge_visits(graph, np.full(graph.n_edges, c), 0, n - 1, values=soft)
     np.testing.assert_allclose(visits, 0.5, atol=1e-9)  # each branch of each diamond: half

@@ -73,7 +73,7 @@ from hioc.errors import (
 )
 from hioc.graph import Demonstration, Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
-from hioc.planning import check_costs, check_node, cost_to_go, reversed_adjacency
+from hioc.planning import check_costs, check_node, cost_to_go
 from hioc.value_features import ValueFeatures, value_features_from_config
 
 __all__ = [
@@ -657,7 +657,7 @@ class DecisionSet:
         for g, (graph, goal) in enumerate(self._groups):
             if id(graph) not in graph_costs:
                 costs = check_costs(graph, graph.edge_costs(wc))
-                graph_costs[id(graph)] = (costs, reversed_adjacency(graph, costs))
+                graph_costs[id(graph)] = (costs, graph.reverse_adjacency(costs))
             _, adj = graph_costs[id(graph)]
             query = self._group_query[g]
             limit = self._limits[g]

@@ -20,12 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from hioc import _kernels as K
 from hioc.errors import DivergenceError
 from hioc.experiments._base import ExperimentResult, markdown_table, to_jsonable
 from hioc.graph import Demonstration, Graph
 from hioc.maxent import _group, _objective, maxent_objective
-from hioc.planning import _Ordered, cost_to_go, expected_edge_visits, soft_cost_to_go
+from hioc.planning import cost_to_go, expected_edge_visits, soft_cost_to_go
+from hioc.planning import kernels as K
+from hioc.planning.linear import OrderedSystem
 from hioc.roadmap import sample_roadmap
 
 # WAM-like joint limits (radians), used only to shape the sampled graph.
@@ -210,7 +211,7 @@ def run(config: Config, *, progress: bool = True) -> Result:
     t_dij, tree = best_of(lambda: cost_to_go(graph, costs, goal), reps)
     _emit(rows, {"name": "dijkstra", "seconds": t_dij, "note": "scipy.sparse.csgraph"}, progress)
 
-    t_build, ordered = best_of(lambda: _Ordered.build(graph, costs, tree), reps)
+    t_build, ordered = best_of(lambda: OrderedSystem.build(graph, costs, tree), reps)
     _emit(rows, {"name": "renumber by J + coefficients", "seconds": t_build,
                  "note": "one exp per edge"}, progress)  # fmt: skip
 

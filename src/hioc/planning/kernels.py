@@ -1,4 +1,4 @@
-"""Compiled kernels of the inference engine (numba). Private: inputs are trusted, already validated.
+"""Compiled kernels of the inference engine (numba). Inputs are trusted, already validated.
 
 Conventions: ``indptr`` (N+1,) int64 and ``heads`` (E,) int32 are the forward CSR; ``rev_indptr``,
 ``rev_edges``, ``rev_tails`` the reverse CSR (see :attr:`hioc.Graph.reverse`). Values are float64,

@@ -1,0 +1,123 @@
+"""The forward pass: expected edge visits under the MaxEnt path distribution.
+
+The occupancy ``D`` (expected visits of every node) solves ``D(v) = p0(v) + sum_{e=(u,v), u != goal}
+D(u) pi_e`` with ``pi`` the soft policy; the visits of ``e = (u, v)`` are ``D(u) pi_e`` (Ziebart et al.
+2008's forward pass). The MaxEnt gradient is the demonstrated feature counts minus the features summed
+with these visits.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hioc.errors import ConvergenceError, DivergenceError
+from hioc.graph import Graph
+from hioc.planning import kernels as K
+from hioc.planning.checks import check_iteration, check_reachable, start_mass
+from hioc.planning.linear import OrderedSystem, contraction_rate, sor
+from hioc.planning.soft import SoftCostToGo, resolve_soft
+
+__all__ = ["expected_edge_visits"]
+
+
+def expected_edge_visits(
+    graph: Graph,
+    costs: Any,
+    start: Any,
+    goal: int,
+    horizon: int | None = None,
+    *,
+    values: SoftCostToGo | None = None,
+    tol: float = 1e-10,
+    max_sweeps: int = 10_000,
+) -> np.ndarray:
+    """Expected number of traversals of every edge under the MaxEnt path distribution, shape (E,).
+
+    ``start`` is a node or a start mass (N,) (e.g. the number of demonstrations starting at every
+    node; the result is linear in it). The occupancy ``D`` solves ``D(v) = p0(v) + sum_{e=(u,v),
+    u != goal} D(u) pi_e``; the visits of ``e = (u, v)`` are ``D(u) pi_e`` (Ziebart et al. 2008's
+    forward pass). Infinite horizon: push sweeps over the nodes in decreasing ``J`` (mass
+    that flows towards the goal moves on in the same sweep) until all but ``tol`` of the start mass
+    is absorbed at the goal. Finite horizon: exactly ``horizon`` steps of the time-varying policy.
+
+    Pass ``values`` (the :func:`soft_cost_to_go` result for the same goal and horizon) to skip
+    recomputing it.
+    """
+    c, soft = resolve_soft(graph, costs, goal, horizon, values)
+    check_iteration(tol, max_sweeps)
+    p0 = start_mass(graph, start)
+    check_reachable(soft.values, soft.goal, soft.horizon, p0)
+    mass = p0.sum()
+    rev_indptr, rev_edges, rev_tails = graph.reverse
+    if soft.horizon is not None:
+        occ = p0.copy()
+        occ[soft.goal] = 0.0
+        nxt = np.empty_like(occ)
+        visits = np.zeros(graph.n_edges)
+        for h in range(soft.horizon, 0, -1):
+            K.visit_step(
+                rev_indptr, rev_edges, rev_tails, c, soft.goal,
+                soft.by_horizon[h], soft.by_horizon[h - 1], occ, nxt, visits,
+            )  # fmt: skip
+            nxt[soft.goal] = 0.0
+            occ, nxt = nxt, occ
+        return visits
+    if soft.system is not None and soft.system.y is not None:
+        return _visits_ordered(graph, soft.system, p0, tol, max_sweeps)
+    pi = np.empty(graph.n_edges)
+    K.edge_policy(graph.indptr, graph.heads, c, soft.goal, soft.values, pi)
+    rev_pi = pi[rev_edges]
+    order = soft.hard.order[::-1].copy()
+    occ = np.zeros(graph.n_nodes)
+    deltas: list[float] = []
+    for _ in range(max_sweeps):
+        delta = K.visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, occ)
+        deltas.append(delta)
+        absorbed = occ[soft.goal]
+        rate = contraction_rate(deltas, 1)
+        # Settled: the last change is small, and so is the geometric tail still to come.
+        settled = delta <= tol * mass and (rate >= 1.0 or delta * rate / (1.0 - rate) <= tol * mass)
+        if settled and abs(absorbed - mass) <= tol * mass:
+            return occ[graph.tails] * pi
+    _raise_visits_stalled(max_sweeps, mass - occ[soft.goal], mass)
+
+
+def _visits_ordered(
+    graph: Graph, ordered: OrderedSystem, p0: np.ndarray, tol: float, max_sweeps: int
+):
+    """Forward pass on the renumbered graph: SOR sweeps on ``D = p0 + P^T D``, farthest node first.
+
+    The policy ``P`` is transposed once (in-edges of every node), so each sweep pulls mass from the
+    predecessors; in decreasing J order, mass that flows towards the goal moves on in the same sweep.
+    """
+    pi = np.empty_like(ordered.coef)
+    K.ordered_policy(ordered.indptr, ordered.heads, ordered.coef, ordered.y, pi)
+    t_indptr, t_tails, t_perm = ordered.transpose
+    t_pi = pi[t_perm]
+    rhs = p0[ordered.order]
+    mass = rhs.sum()
+    # The backward solve's relaxation usually suits the forward system too; if it does not, plain
+    # Gauss-Seidel always converges here (the policy is absorbing at the goal).
+    for omega in dict.fromkeys([ordered.omega or 1.0, 1.0]):
+        occupancy = rhs.copy()
+        try:
+            sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
+                 backwards=True, relative=False, omega=omega)  # fmt: skip
+            break
+        except (DivergenceError, ConvergenceError):
+            continue
+    else:
+        _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass)
+    out = np.zeros(graph.n_edges)
+    K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
+    return out
+
+
+def _raise_visits_stalled(max_sweeps: int, left: float, mass: float) -> None:
+    raise ConvergenceError(
+        f"expected visits did not settle in {max_sweeps} passes ({left:.3g} of the start mass "
+        f"{mass:.6g} not yet absorbed at the goal); the paths loop a lot: raise the costs or pass a "
+        "horizon."
+    )
