@@ -64,7 +64,7 @@ def test_from_networkx_round_trip():
     G.add_edge("a", "b", length=2.0)
     G.add_edge("b", "c", length=3.0)
     g = hioc.Graph.from_networkx(G, ["length"])
-    assert g.n_nodes == 3 and g.n_edges == 4 and g.node_labels == ["a", "b", "c"]
+    assert g.n_nodes == 3 and g.n_edges == 4 and g.node_labels == ("a", "b", "c")
     e = g.edge_ids([2], [1])[0]
     assert g.edge_features[e, 0] == 3.0
     D = nx.DiGraph()
@@ -78,7 +78,9 @@ def test_from_networkx_round_trip():
 def test_invalid_graphs_raise_typed_errors():
     with pytest.raises(hioc.InvalidGraphError, match="node id 5, outside 0..2"):
         hioc.Graph.from_edges(3, [0, 1], [1, 5], np.ones((2, 1)))
-    with pytest.raises(hioc.InvalidGraphError, match="one row per edge: expected 2 rows, got 3"):
+    with pytest.raises(
+        hioc.InvalidGraphError, match=r"one row per edge: expected 2 rows; got shape \(3, 1\)"
+    ):
         hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((3, 1)))
     with pytest.raises(hioc.InvalidGraphError, match="non-finite"):
         hioc.Graph.from_edges(3, [0, 1], [1, 2], np.array([[1.0], [np.nan]]))
@@ -94,7 +96,10 @@ def test_invalid_graphs_raise_typed_errors():
         hioc.Graph.from_networkx(nx.MultiGraph([(0, 1)]), ["w"])
     with pytest.raises(hioc.InvalidGraphError, match="has no attribute 'w'"):
         hioc.Graph.from_networkx(nx.Graph([(0, 1)]), ["w"])
-    with pytest.raises(hioc.InvalidParameterError, match="connectivity must be 4 or 8"):
+    with pytest.raises(
+        hioc.InvalidParameterError,
+        match="The 'connectivity' parameter of Graph.from_grid must be one of 4, 8. Got 6",
+    ):
         hioc.Graph.from_grid((3, 3), np.ones((3, 3, 1)), connectivity=6)
     g = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 2)))
     with pytest.raises(hioc.InvalidParameterError, match=r"shape \(2,\) to match the graph's 2"):
@@ -144,3 +149,163 @@ def test_graph_layer_refuses_bad_nodes_and_weights():
         g.reachable_from(True)
     with pytest.raises(hioc.InvalidParameterError, match=r"shape \(2,\), one per edge"):
         g.adjacency(np.ones(3))
+
+
+def test_a_validated_graph_is_immutable():
+    """Issue 10, item 1: writing into a graph's arrays raises instead of crashing a kernel later."""
+    g = hioc.Graph.from_grid((4, 4), np.ones((4, 4, 1)), connectivity=4)
+    with pytest.raises(ValueError, match="read-only"):
+        g.indptr[5] = 10**7
+    costs = np.full(g.n_edges, 2.0)
+    hioc.soft_cost_to_go(g, costs, 15, horizon=5)  # the graph is intact: the solve still runs
+    with pytest.raises(ValueError, match="read-only"):
+        g.heads[3] = 10**6
+    paths = hioc.sample_paths(g, costs, 15, 0, 5, np.random.default_rng(0))
+    assert all(int(np.max(p)) < g.n_nodes for p in paths)
+    rev_indptr, rev_edges, rev_tails = g.reverse
+    arrays = [g.indptr, g.heads, g.tails, g.out_degree, g.edge_features, g.positions, g._keys]
+    arrays += [rev_indptr, rev_edges, rev_tails, g.strong_components, g.reaching(15)]
+    assert not any(a.flags.writeable for a in arrays)
+    with pytest.raises(AttributeError, match="immutable"):
+        g.indptr = np.zeros(17, dtype=np.int64)
+    # The adjacency matrices are the caller's own: changing one leaves the graph alone.
+    adj = g.adjacency()
+    adj.indices[:] = 0
+    assert g.heads[0] == 1
+
+
+def test_a_graph_copies_the_arrays_its_caller_can_still_write():
+    indptr = np.array([0, 1, 2, 2], dtype=np.int64)
+    heads = np.array([1, 2], dtype=np.int32)
+    feats = np.ones((2, 1))
+    pos = np.zeros((3, 2))
+    g = hioc.Graph(indptr, heads, edge_features=feats, positions=pos)
+    indptr[1], heads[0], feats[0, 0], pos[0, 0] = 2, 0, np.nan, np.inf
+    assert g.indptr.tolist() == [0, 1, 2, 2] and g.heads.tolist() == [1, 2]
+    assert np.all(np.isfinite(g.edge_features)) and np.all(np.isfinite(g.positions))
+    # A read-only view of a writable array is copied too; a frozen graph's arrays are shared.
+    view = heads.copy()
+    ro = view[:]
+    ro.flags.writeable = False
+    g2 = hioc.Graph(g.indptr, ro, edge_features=g.edge_features)
+    assert not np.shares_memory(g2.heads, view)
+    g3 = g.with_features(np.full((2, 1), 3.0))
+    assert np.shares_memory(g3.heads, g.heads) and np.shares_memory(g3.indptr, g.indptr)
+    # Sparse node features are copied (and made canonical) as well.
+    nf = sp.csr_matrix(np.array([[1.0], [2.0], [3.0]]))
+    gs = hioc.Graph.from_edges(3, [0, 1], [1, 2], node_features=nf)
+    nf.data[:] = np.nan
+    np.testing.assert_array_equal(gs.edge_costs([1.0]), [2.0, 3.0])
+    with pytest.raises(ValueError, match="read-only"):
+        gs.node_features.data[0] = 5.0
+
+
+def test_a_pickled_graph_stays_read_only():
+    import pickle
+
+    g = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 1)))
+    _ = g.tails  # a cached array travels too
+    g2 = pickle.loads(pickle.dumps(g))
+    assert not g2.heads.flags.writeable and not g2.tails.flags.writeable
+    np.testing.assert_array_equal(g2.heads, g.heads)
+
+
+@pytest.mark.parametrize(
+    ("shape", "cells", "kwargs", "match"),
+    [
+        (
+            (4, 3),
+            np.arange(24.0).reshape(3, 4, 2),
+            {},
+            r"cell_features must have shape \(4, 3, d\)",
+        ),
+        ((1, 1), np.ones((3, 4, 2)), {}, r"cell_features must have shape \(1, 1, d\)"),
+        ((4, 4), np.ones((16, 1)), {}, r"cell_features must have shape \(4, 4, d\)"),
+        ((4, 4), np.ones((4, 4)), {}, r"cell_features must have shape \(4, 4, d\)"),
+        ((4, 4), np.ones((4, 4, 0)), {}, r"with d >= 1"),
+        ((True, 4), np.ones((1, 4, 1)), {}, "The 'shape' parameter of Graph.from_grid"),
+        ((4,), np.ones((4, 1, 1)), {}, "The 'shape' parameter of Graph.from_grid"),
+        ((4, 4.0), np.ones((4, 4, 1)), {}, "The 'shape' parameter of Graph.from_grid"),
+        ((0, 4), np.ones((0, 4, 1)), {}, "The 'shape' parameter of Graph.from_grid"),
+        ((4, 4), np.ones((4, 4, 1)), {"connectivity": 4.0}, "'connectivity' parameter.*Got 4.0"),
+        ((4, 4), np.ones((4, 4, 1)), {"connectivity": True}, "'connectivity' parameter"),
+        ((4, 4), np.ones((4, 4, 1)), {"scale_by_length": "no"}, "'scale_by_length' parameter"),
+        ((4, 4), np.ones((4, 4, 1)), {"blocked": np.full((4, 4), "x")}, "blocked must be a bool"),
+        ((4, 4), np.ones((4, 4, 1)), {"blocked": np.zeros((4, 4))}, "blocked must be a bool"),
+        ((4, 4), np.ones((4, 4, 1)), {"blocked": "none"}, "blocked must be a bool"),
+        ((4, 4), np.ones((4, 4, 1)), {"blocked": np.zeros((4, 3), bool)}, "blocked must be a bool"),
+        ((2, 2), [["a", "b"], ["c", "d"]], {}, "cell_features must be an array of numbers"),
+        ((2, 2), np.full((2, 2, 1), np.nan), {}, "cell_features holds NaN or inf"),
+    ],
+)
+def test_from_grid_refuses_what_it_used_to_guess(shape, cells, kwargs, match):
+    """Issue 10, item 4: no silent reshaping, no truthy stand-ins for ints, bools or masks."""
+    with pytest.raises(hioc.HiocError, match=match):
+        hioc.Graph.from_grid(shape, cells, **kwargs)
+
+
+def test_from_grid_keeps_each_cell_its_features():
+    cells = np.arange(24.0).reshape(4, 3, 2)
+    g = hioc.Graph.from_grid((4, 3), cells, scale_by_length=False, connectivity=np.int64(4))
+    for r in range(4):
+        for c in range(3):
+            np.testing.assert_array_equal(g.node_features[r * 3 + c], cells[r, c])
+            np.testing.assert_array_equal(g.positions[r * 3 + c], [r, c])
+
+
+def test_edgeless_graphs_build():
+    """Issue 10, item 9: ``from_edges(3, [], [], np.zeros((0, 1)))`` is a graph of 3 lone nodes."""
+    g = hioc.Graph.from_edges(3, [], [], np.zeros((0, 1)))
+    assert g.n_nodes == 3 and g.n_edges == 0 and g.out_degree.tolist() == [0, 0, 0]
+    assert g.edge_ids([0], [1]).tolist() == [-1]
+    assert g.reaching(2).tolist() == [False, False, True]
+    assert np.unique(g.strong_components).size == 3
+    with pytest.raises(hioc.NoPathError):
+        hioc.cost_to_go(g, np.zeros(0), 2).path(0)
+    gn = hioc.Graph.from_edges(2, np.array([], dtype=int), [], node_features=np.ones((2, 1)))
+    assert gn.n_edges == 0 and gn.edge_costs([1.0]).shape == (0,)
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "match"),
+    [
+        ((3, [0.0], [1.0], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
+        ((3, [True], [False], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
+        ((3, "01", [1], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
+        ((3, None, None, np.ones((1, 1))), {}, "tails must be an array of int node ids"),
+        ((3, [0], [1], [[True]]), {}, "features must be an array of numbers"),
+        ((3, [0], [1], [[1 + 1j]]), {}, "features must be an array of numbers"),
+        ((3, [0], [1], [["1.5"]]), {}, "features must be an array of numbers"),
+        ((3.0, [0], [1], np.ones((1, 1))), {}, "The 'n_nodes' parameter of Graph.from_edges"),
+        ((True, [0], [0], np.ones((1, 1))), {}, "The 'n_nodes' parameter of Graph.from_edges"),
+        ((10**12, [0], [1], np.ones((1, 1))), {}, "The 'n_nodes' parameter of Graph.from_edges"),
+        ((3, [0], [1], np.ones((1, 1))), {"positions": np.ones((2, 2))}, r"positions must have"),
+        ((3, [0], [1], np.ones((1, 1))), {"positions": [[np.nan]] * 3}, "positions holds NaN"),
+        ((3, [0], [1], np.ones((1, 1))), {"node_labels": "abc"}, "node_labels must be a seq"),
+    ],
+)
+def test_from_edges_refuses_malformed_input(args, kwargs, match):
+    with pytest.raises(hioc.HiocError, match=match):
+        hioc.Graph.from_edges(*args, **kwargs)
+
+
+def test_graph_methods_refuse_malformed_input():
+    g = hioc.Graph.from_edges(3, [0, 1], [1, 2], np.ones((2, 1)))
+    with pytest.raises(hioc.InvalidParameterError, match="tails must be an array of int"):
+        g.edge_ids([0.5], [1])
+    with pytest.raises(hioc.InvalidParameterError, match="same shape"):
+        g.edge_ids([0, 1], [1])
+    with pytest.raises(hioc.InvalidParameterError, match="edge weights must be finite"):
+        g.adjacency([1.0, np.nan])
+    with pytest.raises(hioc.InvalidParameterError, match="weights must be an array of numbers"):
+        g.edge_costs(["1"])
+    with pytest.raises(hioc.InvalidParameterError, match="edge costs features @ weights overflow"):
+        hioc.Graph.from_edges(3, [0, 1], [1, 2], np.full((2, 1), 1e300)).edge_costs([1e300])
+    with pytest.raises(hioc.InvalidParameterError, match="edge_visits holds NaN"):
+        g.feature_counts([np.nan, 1.0])
+    with pytest.raises(hioc.InvalidParameterError, match="The 'G' parameter of Graph.from_net"):
+        hioc.Graph.from_networkx({0: [1]}, ["w"])
+    with pytest.raises(hioc.InvalidGraphError, match="attribute 'w' of edge .* real number"):
+        hioc.Graph.from_networkx(nx.Graph([(0, 1, {"w": "heavy"})]), ["w"])
+    with pytest.raises(hioc.InvalidParameterError, match="'feature_attrs' parameter"):
+        hioc.Graph.from_networkx(nx.Graph([(0, 1, {"w": 1.0})]), "w")

@@ -493,5 +493,5 @@ def test_more_bad_arguments_raise():
         sample_paths(graph, c, 15, 0, 2, np.random.default_rng(0), max_length=0)
     with pytest.raises(hioc.InvalidParameterError, match="node -1 is not a node"):
         graph.successors(-1)
-    with pytest.raises(hioc.InvalidGraphError, match="features must be numeric"):
+    with pytest.raises(hioc.InvalidGraphError, match="features must be an array of numbers"):
         hioc.Graph.from_edges(2, [0], [1], [["a"]])

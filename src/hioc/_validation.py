@@ -7,7 +7,17 @@ from typing import Any
 
 import numpy as np
 
-from hioc.errors import InvalidParameterError
+from hioc.errors import HiocError, InvalidParameterError
+
+__all__ = [
+    "as_float_array",
+    "check_choice",
+    "check_memory",
+    "check_param",
+    "check_points",
+    "param_error",
+    "short_repr",
+]
 
 
 def check_param(
@@ -39,21 +49,44 @@ def check_param(
                 f" in {lb}{'-inf' if low is None else low}, {'inf' if high is None else high}{rb}"
             )
         none = " or None" if allow_none else ""
-        raise InvalidParameterError(
-            f"The '{name}' parameter of {owner} must be {_article(names)} {names}{interval}{none}. "
-            f"Got {value!r} instead."
-        )
+        raise param_error(owner, name, f"{_article(names)} {names}{interval}{none}", value)
     return value
+
+
+def param_error(owner: str, name: str, expected: str, value: Any) -> InvalidParameterError:
+    """The one message format for a bad parameter, as an error to raise.
+
+    ``param_error("Graph.from_grid", "connectivity", "one of 4, 8", 6)`` reads "The 'connectivity'
+    parameter of Graph.from_grid must be one of 4, 8. Got 6 instead." Long values are shortened.
+    """
+    return InvalidParameterError(
+        f"The '{name}' parameter of {owner} must be {expected}. Got {short_repr(value)} instead."
+    )
 
 
 def check_choice(owner: str, name: str, value: Any, choices: tuple[Any, ...]) -> Any:
     """Validate that ``value`` is one of ``choices`` and return it."""
-    if value not in choices:
+    # Compare by type as well as value: 4.0 == 4 and True == 1, but neither is the option 4 or 1.
+    if not any(_same_option(value, c) for c in choices):
         opts = ", ".join(repr(c) for c in choices)
-        raise InvalidParameterError(
-            f"The '{name}' parameter of {owner} must be one of {opts}. Got {value!r} instead."
-        )
+        raise param_error(owner, name, f"one of {opts}", value)
     return value
+
+
+def _same_option(value: Any, option: Any) -> bool:
+    if option is None or value is None:
+        return value is option
+    if isinstance(value, (bool, np.bool_)) != isinstance(option, bool):
+        return False
+    if isinstance(option, numbers.Integral):  # numpy ints are ints too
+        if not isinstance(value, numbers.Integral):
+            return False
+    elif not isinstance(value, type(option)):
+        return False
+    try:
+        return bool(value == option)
+    except (TypeError, ValueError):
+        return False
 
 
 def _in_range(value: Any, low: float | None, high: float | None, closed: str) -> bool:
@@ -80,3 +113,113 @@ def _kind_name(kind: type) -> str:
 
 def _article(word: str) -> str:
     return "an" if word[:1] in "aeiou" else "a"
+
+
+def short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (arrays and long lists stay readable)."""
+    try:
+        text = repr(value)
+    except Exception:  # a broken __repr__ must not hide the real error
+        text = f"<{type(value).__name__} object>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def as_float_array(
+    value: Any,
+    name: str,
+    expected: str,
+    error: type[HiocError] = InvalidParameterError,
+) -> np.ndarray:
+    """``value`` as a float64 array, or ``error`` naming ``name`` and its ``expected`` shape.
+
+    The one conversion of the arrays of numbers hioc takes from a user (features, positions,
+    configurations, trajectories). Integers and floats pass (a float64 array is returned as it is,
+    not copied); strings, booleans, complex numbers, None, dicts, sets and ragged nested lists are
+    refused, where ``numpy.asarray(value, dtype=float)`` raises a bare ``ValueError`` or
+    ``TypeError``, or quietly reads ``"1.5"`` and ``True`` as numbers and drops imaginary parts.
+    Shapes and finiteness are the caller's to check (or use :func:`check_points`).
+    """
+    what = f"{name} must be an array of numbers of shape {expected}"
+    if isinstance(value, (str, bytes, dict, set, frozenset)) or value is None:
+        raise error(
+            f"{what}; got {short_repr(value)}, which is not numbers. Give int or float values."
+        )
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        raise error(
+            f"{what}; got {short_repr(value)}, a nested sequence whose rows have different "
+            "lengths. Give every row the same length."
+        ) from None
+    if raw.dtype.kind in "iuf":
+        return raw.astype(np.float64, copy=False)
+    if (
+        raw.dtype.kind == "O"
+        and raw.size
+        and not any(
+            v is None or isinstance(v, (bool, np.bool_, str, bytes, complex)) for v in raw.flat
+        )
+    ):  # numpy reads None as NaN and a bool as 0/1
+        try:
+            return raw.astype(np.float64)
+        except (TypeError, ValueError, OverflowError):
+            pass
+    raise error(
+        f"{what}; got {short_repr(value)} (numpy dtype {raw.dtype}), which is not numbers. Give "
+        "int or float values."
+    )
+
+
+def check_points(
+    value: Any,
+    name: str,
+    shape: tuple[Any, ...],
+    *,
+    min_rows: int = 0,
+    error: type[HiocError] = InvalidParameterError,
+) -> np.ndarray:
+    """A finite float64 array whose shape matches the pattern ``shape``, or ``error`` naming it.
+
+    ``shape`` holds an int for an axis of fixed size, a str for an axis of any size (its symbol in
+    the message) and, first, an ``...`` for any number of leading axes: ``("N", "D")`` is a set of
+    points, ``(..., 3)`` points in space, ``("K", 3, 3)`` rotations. ``min_rows`` is the least size
+    of the first axis.
+    """
+    expected = "(" + ", ".join("..." if s is Ellipsis else str(s) for s in shape) + ")"
+    arr = as_float_array(value, name, expected, error)
+    axes = shape[1:] if shape and shape[0] is Ellipsis else shape
+    ok = arr.ndim == len(axes) if axes is shape else arr.ndim >= len(axes)
+    ok = ok and all(
+        isinstance(want, str) or got == want
+        for got, want in zip(arr.shape[arr.ndim - len(axes) :], axes, strict=True)
+    )
+    if not ok or (arr.ndim and arr.shape[0] < min_rows):
+        rows = f" with at least {min_rows} rows" if min_rows else ""
+        raise error(f"{name} must have shape {expected}{rows}; got shape {arr.shape}.")
+    if not np.all(np.isfinite(arr)):
+        first = np.argwhere(~np.isfinite(arr))[0]
+        raise error(
+            f"{name} holds NaN or inf (first at index {tuple(int(i) for i in first)}); give "
+            "finite numbers."
+        )
+    return arr
+
+
+def check_memory(n_bytes: float, what: str, fix: str) -> None:
+    """Refuse up front a request whose memory estimate exceeds the machine's memory.
+
+    ``what`` says what is being asked ("a roadmap of 1,000,000,000 nodes"), ``fix`` how to ask for
+    less. The estimate and the machine's total (and currently available) memory are in the message.
+    """
+    import psutil
+
+    mem = psutil.virtual_memory()
+    if n_bytes > mem.total:
+        raise InvalidParameterError(
+            f"{what} needs about {_gib(n_bytes)} of memory, more than this machine has "
+            f"({_gib(mem.total)} in all, {_gib(mem.available)} available). {fix}"
+        )
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:,.1f} GiB"

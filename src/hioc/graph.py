@@ -5,6 +5,11 @@ clean structure: edges sorted by tail and then by head, no parallel edges, node 
 features. Edge ``e`` runs from ``tails[e]`` to ``heads[e]``; the out-edges of node ``u`` are the slice
 ``indptr[u]:indptr[u + 1]``.
 
+A graph is **immutable**: its arrays are read-only (the graph keeps copies of arrays the caller could
+still write to) and its attributes cannot be reassigned, so no later write can break the validated
+structure that the compiled kernels rely on. Derive a new graph instead, e.g. with
+:meth:`Graph.with_features`.
+
 Features come in one of two kinds, and the cost of an edge is linear in them:
 
 * **edge features** ``(E, d)``: ``cost[e] = edge_features[e] @ w``;
@@ -15,14 +20,23 @@ Features come in one of two kinds, and the cost of an edge is linear in them:
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import FrozenInstanceError, dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from hioc._validation import (
+    as_float_array,
+    check_choice,
+    check_memory,
+    check_points,
+    param_error,
+    short_repr,
+)
 from hioc.errors import InvalidDemonstrationError, InvalidGraphError, InvalidParameterError
 
 if TYPE_CHECKING:
@@ -31,10 +45,11 @@ if TYPE_CHECKING:
 __all__ = ["Demonstration", "Graph"]
 
 _INDEX = np.int32  # node ids and edge heads; 2**31 nodes is far beyond any graph hioc targets
+_MAX_NODES = np.iinfo(_INDEX).max
 
 
 class Graph:
-    """A directed graph in CSR form with linear cost features.
+    """A directed graph in CSR form with linear cost features; immutable once built.
 
     Build one with :meth:`from_edges`, :meth:`from_grid` or :meth:`from_networkx` rather than with the
     constructor, which expects arrays already in canonical CSR order.
@@ -52,7 +67,13 @@ class Graph:
     positions : array of float, shape (N, p), optional
         Coordinates of the nodes, used for plots and for geometric builders.
     node_labels : sequence, optional
-        Original labels of the nodes (for graphs built from networkx).
+        Original labels of the nodes (for graphs built from networkx); kept as a tuple.
+
+    Notes
+    -----
+    Every array attribute (``indptr``, ``heads``, ``tails``, the features, ``positions``,
+    ``reverse``, ...) is read-only. Arrays the caller passed in are copied unless they are already
+    read-only all the way down (a graph built from another graph's arrays shares them).
     """
 
     def __init__(
@@ -65,28 +86,28 @@ class Graph:
         positions: np.ndarray | None = None,
         node_labels: Sequence[Hashable] | None = None,
     ) -> None:
-        indptr = np.asarray(indptr)
-        heads = np.asarray(heads)
-        if indptr.ndim != 1 or indptr.size < 1 or not np.issubdtype(indptr.dtype, np.integer):
+        indptr = _as_int_array("indptr", indptr, "(n_nodes + 1,)")
+        heads = _as_int_array("heads", heads, "(n_edges,)")
+        if indptr.ndim != 1 or indptr.size < 2:
             raise InvalidGraphError(
-                f"indptr must be a 1-D integer array of length n_nodes + 1; got shape {indptr.shape} "
-                f"and dtype {indptr.dtype}."
+                f"indptr must be a 1-D integer array of length n_nodes + 1 >= 2 (a graph has at "
+                f"least one node); got shape {indptr.shape}."
             )
         n_nodes = indptr.size - 1
-        if heads.ndim != 1 or (heads.size and not np.issubdtype(heads.dtype, np.integer)):
-            raise InvalidGraphError(
-                f"heads must be a 1-D integer array; got shape {heads.shape}, dtype {heads.dtype}."
-            )
+        if n_nodes > _MAX_NODES:
+            raise InvalidGraphError(f"a graph holds at most {_MAX_NODES} nodes; got {n_nodes}.")
+        if heads.ndim != 1:
+            raise InvalidGraphError(f"heads must be a 1-D integer array; got shape {heads.shape}.")
         n_edges = heads.size
-        if indptr[0] != 0 or indptr[-1] != n_edges or np.any(np.diff(indptr) < 0):
+        if int(indptr[0]) != 0 or int(indptr[-1]) != n_edges or np.any(indptr[1:] < indptr[:-1]):
             raise InvalidGraphError(
                 f"indptr must start at 0, be non-decreasing and end at the number of edges "
                 f"({n_edges}); got indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}."
             )
         _check_ids("heads", heads, n_nodes)
         self.n_nodes: int = int(n_nodes)
-        self.indptr: np.ndarray = indptr.astype(np.int64, copy=False)
-        self.heads: np.ndarray = heads.astype(_INDEX, copy=False)
+        self.indptr: np.ndarray = _frozen(indptr, np.int64)
+        self.heads: np.ndarray = _frozen(heads, _INDEX)
         if n_edges > 1:
             # Within a row (same tail), heads must strictly increase: sorted and no parallel edges.
             same_row = self.tails[1:] == self.tails[:-1]
@@ -111,31 +132,59 @@ class Graph:
                 f"{'both' if edge_features is not None else 'neither'}."
             )
         if edge_features is not None:
-            self.feature_kind = "edge"
-            self.edge_features = _check_features("edge_features", edge_features, n_edges)
+            self.feature_kind: str = "edge"
+            self.edge_features = _check_features("edge_features", edge_features, n_edges, "E")
             self.node_features = None
-            self.n_features = int(self.edge_features.shape[1])
+            self.n_features: int = int(self.edge_features.shape[1])
         else:
             self.feature_kind = "node"
             self.edge_features = None
-            self.node_features = _check_features("node_features", node_features, n_nodes)
+            self.node_features = _check_features("node_features", node_features, n_nodes, "N")
             self.n_features = int(self.node_features.shape[1])
 
         if positions is not None:
-            positions = np.asarray(positions, dtype=np.float64)
+            positions = as_float_array(positions, "positions", f"({n_nodes}, p)", InvalidGraphError)
             if positions.ndim == 1:
                 positions = positions[:, None]
-            if positions.shape[0] != n_nodes or not np.all(np.isfinite(positions)):
-                raise InvalidGraphError(
-                    f"positions must be a finite (n_nodes, p) array with n_nodes={n_nodes}; got "
-                    f"shape {positions.shape}."
-                )
-        self.positions: np.ndarray | None = positions
-        if node_labels is not None and len(node_labels) != n_nodes:
-            raise InvalidGraphError(
-                f"node_labels has {len(node_labels)} entries for {n_nodes} nodes."
+            positions = check_points(
+                positions, "positions", (n_nodes, "p"), error=InvalidGraphError
             )
-        self.node_labels = None if node_labels is None else list(node_labels)
+            if positions.shape[1] < 1:
+                raise InvalidGraphError(
+                    f"positions must have shape ({n_nodes}, p) with p >= 1; got {positions.shape}."
+                )
+            positions = _frozen(positions, np.float64)
+        self.positions: np.ndarray | None = positions
+        if node_labels is not None:
+            if isinstance(node_labels, (str, bytes)) or not isinstance(node_labels, Sequence):
+                raise InvalidGraphError(
+                    f"node_labels must be a sequence of {n_nodes} labels; got "
+                    f"{short_repr(node_labels)}."
+                )
+            if len(node_labels) != n_nodes:
+                raise InvalidGraphError(
+                    f"node_labels has {len(node_labels)} entries for {n_nodes} nodes."
+                )
+            node_labels = tuple(node_labels)
+        self.node_labels: tuple[Hashable, ...] | None = node_labels
+        self.__dict__["_sealed"] = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if self.__dict__.get("_sealed", False):
+            raise FrozenInstanceError(
+                f"a Graph is immutable: cannot assign {name!r}. Build a new graph instead (for "
+                "other features, graph.with_features(...))."
+            )
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name: str) -> None:
+        raise FrozenInstanceError(f"a Graph is immutable: cannot delete {name!r}.")
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # Unpickled arrays come back writable: freeze them again (the arrays are the graph's own).
+        for value in state.values():
+            _freeze(value)
+        self.__dict__.update(state)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -148,6 +197,7 @@ class Graph:
         *,
         node_features: Any = None,
         positions: Any = None,
+        node_labels: Sequence[Hashable] | None = None,
     ) -> Graph:
         """Build a graph from an edge list.
 
@@ -157,48 +207,57 @@ class Graph:
             Number of nodes N; node ids are ``0 .. N-1``.
         tails, heads : array of int, shape (E,)
             Edge ``i`` runs from ``tails[i]`` to ``heads[i]``. Any order; the graph sorts them, so
-            look up an edge's new position with :meth:`edge_ids`.
+            look up an edge's new position with :meth:`edge_ids`. May be empty (a graph without
+            edges).
         features : array of float, shape (E, d), optional
             Edge features in the order of ``tails``/``heads``.
         node_features : array of float or sparse matrix, shape (N, d), optional
             Features of entering each node (give this or ``features``).
         positions : array of float, shape (N, p), optional
             Node coordinates.
+        node_labels : sequence, optional
+            Original labels of the nodes, one per node.
         """
-        if not isinstance(n_nodes, (int, np.integer)) or isinstance(n_nodes, bool) or n_nodes < 1:
-            raise InvalidGraphError(f"n_nodes must be a positive int; got {n_nodes!r}.")
-        tails = np.asarray(tails)
-        heads = np.asarray(heads)
+        owner = "Graph.from_edges"
+        if (
+            not isinstance(n_nodes, numbers.Integral)
+            or isinstance(n_nodes, (bool, np.bool_))
+            or not 1 <= n_nodes <= _MAX_NODES
+        ):
+            raise param_error(owner, "n_nodes", f"an int in [1, {_MAX_NODES}]", n_nodes)
+        n_nodes = int(n_nodes)
+        check_memory(
+            24.0 * n_nodes, f"a graph of {n_nodes:,} nodes", "Pass the number of nodes it has."
+        )
+        tails = _as_int_array("tails", tails, "(E,)")
+        heads = _as_int_array("heads", heads, "(E,)")
         if tails.shape != heads.shape or tails.ndim != 1:
             raise InvalidGraphError(
                 f"tails and heads must be 1-D arrays of the same length; got shapes {tails.shape} "
                 f"and {heads.shape}."
             )
         for name, ids in (("tails", tails), ("heads", heads)):
-            if ids.size and not np.issubdtype(ids.dtype, np.integer):
-                raise InvalidGraphError(
-                    f"{name} must hold integer node ids; got dtype {ids.dtype}."
-                )
             _check_ids(name, ids, n_nodes)
         order = np.lexsort((heads, tails))
         indptr = np.zeros(n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(tails, minlength=n_nodes), out=indptr[1:])
         if features is not None:
-            features = _as_float_array("features", features)
+            features = as_float_array(features, "features", "(E, d)", InvalidGraphError)
             if features.ndim == 1:
                 features = features[:, None]
-            if features.shape[0] != tails.size:
+            if features.ndim != 2 or features.shape[0] != tails.size:
                 raise InvalidGraphError(
-                    f"features must have one row per edge: expected {tails.size} rows, got "
-                    f"{features.shape[0]}."
+                    f"features must have shape (E, d), one row per edge: expected {tails.size} "
+                    f"rows; got shape {features.shape}."
                 )
-            features = features[order]
+            features = _freeze(features[order])  # a fresh array: the graph may keep it uncopied
         return cls(
-            indptr,
-            heads[order],
+            _freeze(indptr),
+            _freeze(heads[order]),
             edge_features=features,
             node_features=node_features,
             positions=positions,
+            node_labels=node_labels,
         )
 
     @classmethod
@@ -219,8 +278,9 @@ class Graph:
         Parameters
         ----------
         shape : (height, width)
-        cell_features : array of float, shape (height, width, d) or (height * width, d)
-            Features of entering each cell.
+            Two positive ints.
+        cell_features : array of float, shape (height, width, d)
+            Features of entering each cell, finite; exactly this shape (no reshaping is guessed).
         connectivity : {4, 8}
             4-connected (axis moves) or 8-connected (axis and diagonal moves).
         blocked : array of bool, shape (height, width), optional
@@ -230,33 +290,45 @@ class Graph:
             (1 or sqrt(2)), so that costs measure distance travelled; the graph then stores edge
             features. If False, it stores the cell features as node features.
         """
+        owner = "Graph.from_grid"
         if (
-            not isinstance(shape, Sequence)
+            not isinstance(shape, (tuple, list))
             or len(shape) != 2
-            or not all(isinstance(s, (int, np.integer)) and s >= 1 for s in shape)
-        ):
-            raise InvalidParameterError(
-                f"shape must be (height, width) of positive ints; got {shape!r}."
+            or not all(
+                isinstance(s, numbers.Integral) and not isinstance(s, (bool, np.bool_)) and s >= 1
+                for s in shape
             )
-        if connectivity not in (4, 8):
-            raise InvalidParameterError(f"connectivity must be 4 or 8; got {connectivity!r}.")
+        ):
+            raise param_error(owner, "shape", "a (height, width) pair of positive ints", shape)
+        check_choice(owner, "connectivity", connectivity, (4, 8))
+        if not isinstance(scale_by_length, (bool, np.bool_)):
+            raise param_error(owner, "scale_by_length", "a bool", scale_by_length)
         h, w = int(shape[0]), int(shape[1])
         n = h * w
-        cell_features = np.asarray(cell_features, dtype=np.float64)
-        if cell_features.ndim == 2 and cell_features.shape[:2] == (h, w):
-            cell_features = cell_features[..., None]
-        if cell_features.ndim == 3:
-            cell_features = cell_features.reshape(n, -1)
-        if cell_features.ndim != 2 or cell_features.shape[0] != n:
+        if n > _MAX_NODES:
+            raise param_error(owner, "shape", f"a grid of at most {_MAX_NODES} cells", shape)
+        # An 8-connected grid holds up to 8 edges a cell, each with an id, a head and d features.
+        check_memory(n * (8 * 40.0 + 48.0), f"a {h} x {w} grid", "Ask for a smaller grid.")
+        cells = check_points(cell_features, "cell_features", (h, w, "d"), error=InvalidGraphError)
+        if cells.shape[2] < 1:
             raise InvalidGraphError(
-                f"cell_features must have shape ({h}, {w}, d) or ({n}, d); got {cell_features.shape}."
+                f"cell_features must have shape ({h}, {w}, d) with d >= 1; got {cells.shape}."
             )
+        cells = cells.reshape(n, -1)
         free = np.ones((h, w), dtype=bool)
         if blocked is not None:
-            blocked = np.asarray(blocked, dtype=bool)
-            if blocked.shape != (h, w):
-                raise InvalidGraphError(f"blocked must have shape ({h}, {w}); got {blocked.shape}.")
-            free = ~blocked
+            mask = np.asarray(blocked) if not isinstance(blocked, (str, bytes)) else None
+            if mask is None or mask.dtype != np.bool_ or mask.shape != (h, w):
+                got = (
+                    short_repr(blocked)
+                    if mask is None
+                    else f"shape {mask.shape} and dtype {mask.dtype}"
+                )
+                raise InvalidGraphError(
+                    f"blocked must be a bool array of shape ({h}, {w}), True at obstacle cells; "
+                    f"got {got}. Convert a 0/1 mask with mask.astype(bool)."
+                )
+            free = ~mask
         moves = [(-1, 0), (1, 0), (0, -1), (0, 1)]
         if connectivity == 8:
             moves += [(-1, -1), (-1, 1), (1, -1), (1, 1)]
@@ -273,9 +345,11 @@ class Graph:
         heads_a = np.concatenate(heads)
         positions = np.column_stack([rows.ravel(), cols.ravel()]).astype(np.float64)
         if scale_by_length:
-            feats = cell_features[heads_a] * np.concatenate(lengths)[:, None]
-            return cls.from_edges(n, tails_a, heads_a, feats, positions=positions)
-        return cls.from_edges(n, tails_a, heads_a, node_features=cell_features, positions=positions)
+            feats = cells[heads_a] * np.concatenate(lengths)[:, None]
+            return cls.from_edges(n, tails_a, heads_a, feats, positions=_freeze(positions))
+        return cls.from_edges(
+            n, tails_a, heads_a, node_features=cells, positions=_freeze(positions)
+        )
 
     @classmethod
     def from_networkx(
@@ -298,12 +372,30 @@ class Graph:
         node_feature_attrs : sequence of str, optional
             Node attributes that form the node features (give this or ``feature_attrs``).
         """
+        import networkx as nx
+
+        owner = "Graph.from_networkx"
+        if not isinstance(G, nx.Graph):
+            raise param_error(owner, "G", "a networkx.Graph or networkx.DiGraph", G)
         if G.is_multigraph():
             raise InvalidGraphError(
                 "multigraphs are not supported; merge parallel edges first, e.g. nx.DiGraph(G)."
             )
         if (feature_attrs is None) == (node_feature_attrs is None):
             raise InvalidGraphError("give exactly one of feature_attrs and node_feature_attrs.")
+        for name, attrs in (
+            ("feature_attrs", feature_attrs),
+            ("node_feature_attrs", node_feature_attrs),
+        ):
+            if attrs is not None and (
+                isinstance(attrs, (str, bytes))
+                or not isinstance(attrs, Sequence)
+                or len(attrs) == 0
+                or not all(isinstance(a, str) for a in attrs)
+            ):
+                raise param_error(owner, name, "a non-empty list of attribute names (str)", attrs)
+        if G.number_of_nodes() == 0:
+            raise InvalidGraphError("G has no nodes; a graph needs at least one node.")
         labels = list(G.nodes)
         index = {label: i for i, label in enumerate(labels)}
         edges = list(G.edges(data=True))
@@ -316,26 +408,18 @@ class Graph:
             features = np.empty((len(edges), len(feature_attrs)))
             for i, (u, v, data) in enumerate(edges):
                 for j, attr in enumerate(feature_attrs):
-                    if attr not in data:
-                        raise InvalidGraphError(
-                            f"edge ({u!r}, {v!r}) has no attribute {attr!r}; every edge needs all "
-                            f"of {list(feature_attrs)}."
-                        )
-                    features[i, j] = data[attr]
+                    features[i, j] = _attribute(data, attr, f"edge ({u!r}, {v!r})", feature_attrs)
         else:
             node_features = np.empty((len(labels), len(node_feature_attrs)))
             for i, label in enumerate(labels):
                 data = G.nodes[label]
                 for j, attr in enumerate(node_feature_attrs):
-                    if attr not in data:
-                        raise InvalidGraphError(
-                            f"node {label!r} has no attribute {attr!r}; every node needs all of "
-                            f"{list(node_feature_attrs)}."
-                        )
-                    node_features[i, j] = data[attr]
-        graph = cls.from_edges(len(labels), tails, heads, features, node_features=node_features)
-        graph.node_labels = labels
-        return graph
+                    node_features[i, j] = _attribute(
+                        data, attr, f"node {label!r}", node_feature_attrs
+                    )
+        return cls.from_edges(
+            len(labels), tails, heads, features, node_features=node_features, node_labels=labels
+        )
 
     # ------------------------------------------------------------------ structure
     @property
@@ -346,12 +430,12 @@ class Graph:
     @cached_property
     def tails(self) -> np.ndarray:
         """Tail node of every edge, shape (E,)."""
-        return np.repeat(np.arange(self.n_nodes, dtype=_INDEX), np.diff(self.indptr))
+        return _freeze(np.repeat(np.arange(self.n_nodes, dtype=_INDEX), np.diff(self.indptr)))
 
     @cached_property
     def out_degree(self) -> np.ndarray:
         """Number of out-edges of every node, shape (N,)."""
-        return np.diff(self.indptr)
+        return _freeze(np.diff(self.indptr))
 
     @cached_property
     def reverse(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -363,7 +447,7 @@ class Graph:
         order = np.argsort(self.heads, kind="stable").astype(np.int64)
         rev_indptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(self.heads, minlength=self.n_nodes), out=rev_indptr[1:])
-        return rev_indptr, order, self.tails[order]
+        return _freeze(rev_indptr), _freeze(order), _freeze(self.tails[order])
 
     # ------------------------------------------------------------------ the graph layer
     # Every module that needs a scipy matrix, components or reachability asks the graph for it, so
@@ -374,11 +458,19 @@ class Graph:
         Parameters
         ----------
         weights : array of float, shape (E,), optional
-            Edge weights in edge order (for example costs, for ``scipy.sparse.csgraph.dijkstra``);
-            default: ones. Explicit zeros stay stored, so csgraph reads them as zero-cost edges.
+            Finite edge weights in edge order (for example costs, for
+            ``scipy.sparse.csgraph.dijkstra``); default: ones. Explicit zeros stay stored, so
+            csgraph reads them as zero-cost edges.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (N, N)
+            The caller's own matrix (its arrays are fresh copies, free to modify).
         """
         data = self._edge_weights(weights)
-        return sp.csr_matrix((data, self.heads, self.indptr), shape=(self.n_nodes,) * 2)
+        return sp.csr_matrix(
+            (data, self.heads.copy(), self.indptr.copy()), shape=(self.n_nodes,) * 2
+        )
 
     def reverse_adjacency(self, weights: Any = None) -> sp.csr_matrix:
         """The reversed graph as an (N, N) CSR matrix: row ``v`` holds the in-edges of ``v``.
@@ -388,14 +480,17 @@ class Graph:
         """
         data = self._edge_weights(weights)
         rev_indptr, rev_edges, rev_tails = self.reverse
-        return sp.csr_matrix((data[rev_edges], rev_tails, rev_indptr), shape=(self.n_nodes,) * 2)
+        return sp.csr_matrix(
+            (data[rev_edges], rev_tails.copy(), rev_indptr.copy()), shape=(self.n_nodes,) * 2
+        )
 
     @cached_property
     def strong_components(self) -> np.ndarray:
         """Strongly connected component label of every node, shape (N,) (computed once)."""
         from scipy.sparse.csgraph import connected_components
 
-        return connected_components(self.adjacency(), directed=True, connection="strong")[1]
+        labels = connected_components(self.adjacency(), directed=True, connection="strong")[1]
+        return _freeze(labels)
 
     def reaching(self, goal: int) -> np.ndarray:
         """Bool (N,): the nodes from which ``goal`` can be reached along edges (``goal`` included).
@@ -419,8 +514,7 @@ class Graph:
 
         mask = np.zeros(self.n_nodes, dtype=bool)
         mask[breadth_first_order(adj, source, directed=True, return_predecessors=False)] = True
-        mask.flags.writeable = False
-        return mask
+        return _freeze(mask)
 
     @cached_property
     def _reach_cache(self) -> dict[int, np.ndarray]:
@@ -429,45 +523,58 @@ class Graph:
     def _edge_weights(self, weights: Any) -> np.ndarray:
         if weights is None:
             return np.ones(self.n_edges, dtype=np.float64)
-        data = np.asarray(weights, dtype=np.float64)
+        data = as_float_array(weights, "edge weights", f"({self.n_edges},)")
         if data.shape != (self.n_edges,):
             raise InvalidParameterError(
                 f"edge weights must have shape ({self.n_edges},), one per edge; got {data.shape}."
             )
-        return data
+        if not np.all(np.isfinite(data)):
+            raise InvalidParameterError(
+                f"edge weights must be finite; edge {int(np.flatnonzero(~np.isfinite(data))[0])} "
+                "has a NaN or inf weight."
+            )
+        return np.array(data, dtype=np.float64)  # the matrix's own copy
 
     def _check_node(self, node: Any, name: str) -> int:
         if (
-            isinstance(node, bool)
-            or not isinstance(node, (int, np.integer))
+            isinstance(node, (bool, np.bool_))
+            or not isinstance(node, numbers.Integral)
             or not (0 <= node < self.n_nodes)
         ):
             raise InvalidParameterError(
-                f"{name} {node!r} is not a node of the graph (ids 0..{self.n_nodes - 1})."
+                f"{name} {short_repr(node)} is not a node of the graph (ids 0..{self.n_nodes - 1})."
             )
         return int(node)
 
     @cached_property
     def _keys(self) -> np.ndarray:
         """``tail * N + head`` of every edge, increasing (edge lookups by binary search)."""
-        return self._keys_of(self.tails, self.heads)
+        return _freeze(self._keys_of(self.tails, self.heads))
 
     def _keys_of(self, tails: np.ndarray, heads: np.ndarray) -> np.ndarray:
         return tails.astype(np.int64) * self.n_nodes + heads.astype(np.int64)
 
     def edge_ids(self, tails: Any, heads: Any) -> np.ndarray:
-        """Edge id of every ``(tails[i], heads[i])`` pair, -1 where there is no such edge."""
-        tails = np.asarray(tails, dtype=np.int64)
-        heads = np.asarray(heads, dtype=np.int64)
+        """Edge id of every ``(tails[i], heads[i])`` pair, -1 where there is no such edge.
+
+        ``tails`` and ``heads`` are int arrays of one shape (ids outside the graph have no edge);
+        the result has that shape.
+        """
+        tails = _as_int_array("tails", tails, "(n,)", InvalidParameterError).astype(np.int64)
+        heads = _as_int_array("heads", heads, "(n,)", InvalidParameterError).astype(np.int64)
+        if tails.shape != heads.shape:
+            raise InvalidParameterError(
+                f"tails and heads must have the same shape; got {tails.shape} and {heads.shape}."
+            )
         in_range = (tails >= 0) & (tails < self.n_nodes) & (heads >= 0) & (heads < self.n_nodes)
-        keys = self._keys_of(tails, heads)
+        keys = self._keys_of(np.where(in_range, tails, 0), np.where(in_range, heads, 0))
         pos = np.searchsorted(self._keys, keys)
         pos_c = np.minimum(pos, max(self.n_edges - 1, 0))
         found = (pos < self.n_edges) & (self._keys[pos_c] == keys) if self.n_edges else pos < 0
         return np.where(found & in_range, pos_c, -1)
 
     def successors(self, node: int) -> np.ndarray:
-        """Heads of the out-edges of ``node``."""
+        """Heads of the out-edges of ``node`` (a read-only view)."""
         node = self._check_node(node, "node")
         return self.heads[self.indptr[node] : self.indptr[node + 1]]
 
@@ -475,17 +582,21 @@ class Graph:
     def edge_costs(self, weights: Any) -> np.ndarray:
         """Linear edge costs ``c = features @ w``, shape (E,)."""
         w = self._check_weights(weights)
-        if self.feature_kind == "edge":
-            return self.edge_features @ w
-        return np.asarray(self.node_features @ w).ravel()[self.heads]
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.feature_kind == "edge":
+                costs = self.edge_features @ w
+            else:
+                costs = np.asarray(self.node_features @ w).ravel()[self.heads]
+        if not np.all(np.isfinite(costs)):
+            raise InvalidParameterError(
+                f"the edge costs features @ weights overflow to inf or NaN (weights up to "
+                f"{np.abs(w).max():.3g}); give smaller weights."
+            )
+        return costs
 
     def feature_counts(self, edge_visits: Any) -> np.ndarray:
         """Feature counts ``sum_e visits[e] * f_e``, shape (d,), for edge visit counts (E,)."""
-        visits = np.asarray(edge_visits, dtype=np.float64)
-        if visits.shape != (self.n_edges,):
-            raise InvalidParameterError(
-                f"edge_visits must have shape ({self.n_edges},); got {visits.shape}."
-            )
+        visits = check_points(edge_visits, "edge_visits", (self.n_edges,))
         if self.feature_kind == "edge":
             return visits @ self.edge_features
         node_visits = np.bincount(self.heads, weights=visits, minlength=self.n_nodes)
@@ -503,7 +614,7 @@ class Graph:
         )
 
     def _check_weights(self, weights: Any) -> np.ndarray:
-        w = np.asarray(weights, dtype=np.float64)
+        w = as_float_array(weights, "weights", f"({self.n_features},)")
         if w.shape != (self.n_features,) or not np.all(np.isfinite(w)):
             raise InvalidParameterError(
                 f"weights must be a finite array of shape ({self.n_features},) to match the "
@@ -608,21 +719,93 @@ def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
         )
 
 
-def _as_float_array(name: str, values: Any) -> np.ndarray:
+def _as_int_array(
+    name: str, values: Any, expected: str, error: type[Exception] = InvalidGraphError
+) -> np.ndarray:
+    """``values`` as an integer array (an empty list gives an empty int64 array).
+
+    Floats, booleans, strings and None are refused rather than truncated or read as 0/1.
+    """
+    if isinstance(values, (str, bytes, dict, set)) or values is None:
+        raise error(
+            f"{name} must be an array of int node ids of shape {expected}; got {short_repr(values)}."
+        )
     try:
-        return np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+        arr = np.asarray(values)
+    except (TypeError, ValueError, OverflowError):
+        arr = None
+    if arr is not None and arr.size == 0 and arr.dtype.kind in "fO":
+        arr = arr.astype(np.int64)  # [] reads as float64
+    if arr is None or arr.dtype.kind not in "iu":
+        what = short_repr(values) if arr is None else f"dtype {arr.dtype}"
+        raise error(f"{name} must be an array of int node ids of shape {expected}; got {what}.")
+    if arr.dtype == np.uint64 and arr.size and arr.max() > np.iinfo(np.int64).max:
+        raise error(f"{name} holds {int(arr.max())}, beyond any node id or edge count.")
+    return arr
+
+
+def _attribute(data: dict, attr: str, where: str, attrs: Sequence[str]) -> float:
+    if attr not in data:
         raise InvalidGraphError(
-            f"{name} must be numeric; could not read it as floats ({exc})."
-        ) from exc
+            f"{where} has no attribute {attr!r}; every one needs all of {list(attrs)}."
+        )
+    value = data[attr]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InvalidGraphError(
+            f"attribute {attr!r} of {where} must be a real number; got {short_repr(value)}."
+        )
+    return float(value)
 
 
-def _check_features(name: str, features: Any, n_rows: int) -> np.ndarray | sp.csr_matrix:
+def _is_frozen(a: np.ndarray) -> bool:
+    """True when no array in ``a``'s chain of bases can be written: nobody can change its data."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return a is None or isinstance(a, bytes)
+
+
+def _frozen(a: np.ndarray, dtype: Any) -> np.ndarray:
+    """A read-only ``dtype`` array equal to ``a``: ``a`` itself when frozen, else the graph's copy."""
+    out = a.astype(dtype, copy=False)
+    if out is a and not _is_frozen(a):
+        out = a.copy()
+    out.flags.writeable = False
+    return out
+
+
+def _freeze(value: Any) -> Any:
+    """Make an array (or a sparse matrix's arrays, or a tuple's arrays) read-only, in place."""
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif sp.issparse(value):
+        for part in (value.data, value.indices, value.indptr):
+            part.flags.writeable = False
+    elif isinstance(value, tuple):
+        for part in value:
+            _freeze(part)
+    return value
+
+
+def _check_features(name: str, features: Any, n_rows: int, rows: str) -> np.ndarray | sp.csr_matrix:
     if sp.issparse(features):
-        features = sp.csr_matrix(features, dtype=np.float64)
+        if features.dtype.kind not in "iuf":
+            raise InvalidGraphError(
+                f"{name} must hold int or float values; got a sparse matrix of dtype {features.dtype}."
+            )
+        shared = (
+            all(_is_frozen(a) for a in (features.data, features.indices, features.indptr))
+            if features.format == "csr"
+            else False
+        )
+        features = sp.csr_matrix(features, dtype=np.float64, copy=not shared)
+        if not features.has_canonical_format:
+            features = features.copy()
+            features.sum_duplicates()  # sorted indices, no duplicates: nothing sorts in place later
         values = features.data
     else:
-        features = _as_float_array(name, features)
+        features = as_float_array(features, name, f"({rows}, d)", InvalidGraphError)
         if features.ndim == 1:
             features = features[:, None]
         values = features
@@ -634,4 +817,6 @@ def _check_features(name: str, features: Any, n_rows: int) -> np.ndarray | sp.cs
         raise InvalidGraphError(
             f"{name} holds non-finite values (NaN or inf); features must be finite."
         )
-    return features
+    if sp.issparse(features):
+        return _freeze(features)
+    return _frozen(features, np.float64)
