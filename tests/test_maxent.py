@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from tests.conftest import enumerate_paths
 
 import hioc
-from hioc.maxent import maxent_objective
+from hioc.estimators.maxent import maxent_objective
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -23,7 +23,7 @@ from hioc.gibbs import (
     gibbs_policy,
 )
 from hioc.graph import Demonstration, Graph
-from hioc.maxent import MaxEntIOC, maxent_objective
+from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.planning import (
     CostToGo,
     SoftCostToGo,

@@ -223,3 +223,130 @@ def check_memory(n_bytes: float, what: str, fix: str) -> None:
 
 def _gib(n_bytes: float) -> str:
     return f"{n_bytes / 2**30:,.1f} GiB"
+
+
+# ------------------------------------------------------------------ declarative constraints
+# The estimators' ``_parameter_constraints`` tables (hioc.estimators.base) are lists of these
+# objects, of the string "array-like", or of None (the value None is allowed). A value is valid when
+# it satisfies any constraint of its list; the message lists them all in check_param's format.
+
+
+class Interval:
+    """Numbers of ``kind`` (int or float) in an interval; ``None`` bounds are infinite.
+
+    ``closed`` is one of "neither", "left", "right", "both". Infinite and NaN values are outside
+    every interval (as in :func:`check_param`). ``Interval(float, ...)`` accepts ints too.
+    """
+
+    def __init__(
+        self, kind: type, low: float | None, high: float | None, *, closed: str = "neither"
+    ) -> None:
+        if kind not in (int, float) or closed not in ("neither", "left", "right", "both"):
+            raise InvalidParameterError(
+                f"Interval(kind={kind!r}, closed={closed!r}): kind must be int or float and closed "
+                "one of 'neither', 'left', 'right', 'both'."
+            )
+        self.kind, self.low, self.high, self.closed = kind, low, high, closed
+
+    def is_satisfied_by(self, value: Any) -> bool:
+        return _is_kind(value, self.kind) and _in_range(value, self.low, self.high, self.closed)
+
+    def __str__(self) -> str:
+        name = _kind_name(self.kind)
+        if self.low is None and self.high is None:
+            return f"{_article(name)} {name}"
+        lb = "[" if self.closed in ("left", "both") else "("
+        rb = "]" if self.closed in ("right", "both") else ")"
+        low = "-inf" if self.low is None else self.low
+        high = "inf" if self.high is None else self.high
+        return f"{_article(name)} {name} in {lb}{low}, {high}{rb}"
+
+
+class Options:
+    """One of a fixed set of values (by type as well as value, as :func:`check_choice`)."""
+
+    def __init__(self, *values: Any) -> None:
+        self.values = values
+
+    def is_satisfied_by(self, value: Any) -> bool:
+        return any(_same_option(value, v) for v in self.values)
+
+    def __str__(self) -> str:
+        return "one of " + ", ".join(repr(v) for v in self.values)
+
+
+class InstanceOf:
+    """An instance of ``cls`` (``InstanceOf(bool)`` does not accept ints, nor numpy bools)."""
+
+    def __init__(self, cls: type | tuple[type, ...]) -> None:
+        self.cls = cls
+
+    def is_satisfied_by(self, value: Any) -> bool:
+        return isinstance(value, self.cls)
+
+    def __str__(self) -> str:
+        classes = self.cls if isinstance(self.cls, tuple) else (self.cls,)
+        names = " or ".join(_kind_name(c) for c in classes)
+        return f"{_article(names)} {names}"
+
+
+class _ArrayLike:
+    """A non-empty, finite, real numeric array (lists, tuples, ndarrays; no strings or bools)."""
+
+    def is_satisfied_by(self, value: Any) -> bool:
+        if isinstance(value, (str, bytes, dict, set)) or value is None:
+            return False
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError):
+            return False
+        return (
+            arr.ndim >= 1
+            and arr.size > 0
+            and arr.dtype.kind in "iuf"
+            and bool(np.all(np.isfinite(arr)))
+        )
+
+    def __str__(self) -> str:
+        return "an array-like of finite numbers"
+
+
+class _NoneConstraint:
+    def is_satisfied_by(self, value: Any) -> bool:
+        return value is None
+
+    def __str__(self) -> str:
+        return "None"
+
+
+def _as_constraint(c: Any) -> Any:
+    if c is None:
+        return _NoneConstraint()
+    if c == "array-like":
+        return _ArrayLike()
+    if hasattr(c, "is_satisfied_by"):
+        return c
+    raise InvalidParameterError(
+        f"unknown parameter constraint {c!r}; use Interval, Options, InstanceOf, 'array-like' or None."
+    )
+
+
+def validate_parameter(owner: str, name: str, value: Any, constraints: list[Any]) -> Any:
+    """Check ``value`` against any of ``constraints`` and return it; raise InvalidParameterError.
+
+    The message is check_param's: "The 'l2' parameter of MaxEntIOC must be a float in [0.0, inf).
+    Got -1 instead." Several constraints are listed as "A, B or C" (None last).
+    """
+    cons = [_as_constraint(c) for c in constraints]
+    if any(c.is_satisfied_by(value) for c in cons):
+        return value
+    cons.sort(key=lambda c: isinstance(c, _NoneConstraint))  # "... or None" at the end
+    words = [str(c) for c in cons]
+    what = words[0] if len(words) == 1 else ", ".join(words[:-1]) + " or " + words[-1]
+    raise param_error(owner, name, what, value)
+
+
+def validate_parameters(owner: str, params: dict[str, Any], table: dict[str, list[Any]]) -> None:
+    """Check every entry of ``params`` that ``table`` constrains (see :func:`validate_parameter`)."""
+    for name, constraints in table.items():
+        validate_parameter(owner, name, params[name], constraints)

@@ -12,6 +12,7 @@ __all__ = [
     "InvalidDemonstrationError",
     "InvalidGraphError",
     "InvalidParameterError",
+    "ModelFileError",
     "NoPathError",
     "NotFittedError",
 ]
@@ -51,3 +52,7 @@ class ConvergenceError(HiocError, ArithmeticError):
 
 class NotFittedError(HiocError, AttributeError):
     """An estimator was used before ``fit``."""
+
+
+class ModelFileError(HiocError, ValueError):
+    """A saved model file is unreadable: truncated, corrupt, foreign, or holding invalid values."""

@@ -1,11 +1,16 @@
 """Optimisers shared by every estimator: exponentiated gradient (paper 000, Algorithm 1) and L-BFGS.
 
 Both minimise ``fun(w) -> (loss, grad)`` and keep the same per-iteration history, a list of dicts with
-keys ``iteration``, ``loss``, ``grad_norm``, ``step`` and ``seconds`` (wall time since the start).
+keys ``iteration`` (0 for the start point), ``loss``, ``grad_norm``, ``step``, ``seconds`` (wall time
+since the start) and ``diverged`` (how many evaluations since the previous record fell outside the
+objective's domain and were backed off).
 
 An objective may be infinite where a parameter leaves its domain (the MaxEnt partition function
-diverges, so the negative log-likelihood is +inf there): ``fun`` may return ``inf`` or raise
+diverges, so the negative log-likelihood is +inf there): ``fun`` may return ``inf`` or NaN or raise
 :class:`hioc.DivergenceError`, and both optimisers then back off the step instead of failing.
+
+Both call ``callback(w, record)`` with every record (the start included); a callback that returns
+True stops the optimisation there (``stopped=True``, ``converged=False``, history kept).
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ class OptimizeResult:
     message : str
     history : list of dict
         One record per accepted iteration (see the module docstring).
+    stopped : bool
+        Whether the callback stopped the optimisation.
     """
 
     x: np.ndarray
@@ -49,6 +56,11 @@ class OptimizeResult:
     converged: bool
     message: str
     history: list[dict[str, Any]] = field(default_factory=list)
+    stopped: bool = False
+
+
+Callback = Callable[[np.ndarray, dict[str, Any]], Any]
+_STOPPED = "stopped by the callback"
 
 
 def _safe(fun: Objective, w: np.ndarray) -> tuple[float, np.ndarray]:
@@ -75,7 +87,7 @@ def exponentiated_gradient(
     max_backtracks: int = 40,
     progress: bool = False,
     desc: str = "exponentiated gradient",
-    callback: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
+    callback: Callback | None = None,
 ) -> OptimizeResult:
     """Minimise ``fun`` by exponentiated gradient descent (paper 000, Algorithm 1).
 
@@ -86,7 +98,8 @@ def exponentiated_gradient(
     negative) take plain gradient steps ``w <- w - step * g``.
 
     The step adapts: a step that raises the loss, or leaves the objective's domain (infinite loss,
-    divergence), is halved and retried; an accepted step grows the next one by 1.2.
+    divergence), is halved and retried; an accepted step grows the next one by 1.2. The record of
+    the accepted step counts the tries outside the domain in ``diverged``.
 
     Parameters
     ----------
@@ -101,8 +114,9 @@ def exponentiated_gradient(
         Stop when the relative decrease of the loss falls below ``tol``.
     positive : array of bool, shape (d,), optional
         Which coordinates are kept positive (default: all).
-    callback : callable ``(w, record) -> None``, optional
-        Called with every accepted iterate (a copy) and its history record, the start included.
+    callback : callable ``(w, record) -> bool | None``, optional
+        Called with every accepted iterate (a copy) and its history record, the start included;
+        returning True stops the optimisation there.
     """
     w = np.array(w0, dtype=np.float64)
     if w.ndim != 1:
@@ -126,16 +140,18 @@ def exponentiated_gradient(
             "or use a finite horizon."
         )
     history = [_record(0, loss, grad, 0.0, t0)]
-    if callback is not None:
-        callback(w.copy(), history[-1])
-    converged, message = False, "iteration limit reached"
+    if callback is not None and callback(w.copy(), history[-1]):
+        return OptimizeResult(w, loss, False, _STOPPED, history, stopped=True)
+    converged, message, stopped = False, "iteration limit reached", False
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
     for it in range(1, max_iter + 1):
+        diverged = 0
         for _ in range(max_backtracks):
             trial = np.where(pos, w * np.exp(-np.clip(step * grad, -50, 50)), w - step * grad)
             new_loss, new_grad = _safe(fun, trial)
             if new_loss <= loss:
                 break
+            diverged += new_loss == np.inf
             step *= 0.5
         else:
             # Stalled, not converged: not even a tiny step lowers the loss (a kink, or noise).
@@ -143,17 +159,18 @@ def exponentiated_gradient(
             break
         decrease = loss - new_loss
         w, loss, grad = trial, new_loss, new_grad
-        history.append(_record(it, loss, grad, step, t0))
-        if callback is not None:
-            callback(w.copy(), history[-1])
+        history.append(_record(it, loss, grad, step, t0, diverged))
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.6g}")
+        if callback is not None and callback(w.copy(), history[-1]):
+            converged, message, stopped = False, _STOPPED, True
+            break
         step *= 1.2
         if decrease <= tol * max(1.0, abs(loss)):
             converged, message = True, "relative decrease below tol"
             break
     bar.close()
-    return OptimizeResult(w, loss, converged, message, history)
+    return OptimizeResult(w, loss, converged, message, history, stopped=stopped)
 
 
 def lbfgs(
@@ -165,33 +182,39 @@ def lbfgs(
     tol: float = 1e-7,
     progress: bool = False,
     desc: str = "L-BFGS",
-    callback: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
+    callback: Callback | None = None,
 ) -> OptimizeResult:
     """Minimise ``fun`` with scipy's L-BFGS-B.
 
     Parameters
     ----------
     fun : callable ``w -> (loss, grad)``
-        May return ``inf`` (or raise DivergenceError) outside its domain; the line search backs off.
+        May return ``inf`` (or raise DivergenceError) outside its domain; the line search backs off
+        (it sees ``inf``, a loss above any finite one) and the next record counts those evaluations
+        in ``diverged``. The result is the best point evaluated, never a point outside the domain.
     w0 : array, shape (d,)
     bounds : sequence of (low, high) pairs, optional
         Box constraints, e.g. ``[(1e-6, None)] * d`` to keep weights positive.
     max_iter : int
     tol : float
         Relative tolerance on the loss (scipy's ``ftol``); the gradient tolerance is ``tol`` too.
-    callback : callable ``(w, record) -> None``, optional
-        Called with every iterate (a copy) and its history record, the start included.
+    callback : callable ``(w, record) -> bool | None``, optional
+        Called with every iterate (a copy) and its history record, the start included; returning
+        True stops the optimisation there.
     """
     w0 = np.array(w0, dtype=np.float64)
     t0 = time.perf_counter()
     history: list[dict[str, Any]] = []
     best = {"x": w0, "loss": np.inf, "grad": np.full_like(w0, np.nan)}
+    diverged = [0]  # evaluations outside the domain since the last record
+    stopped = [False]
 
     def wrapped(w: np.ndarray) -> tuple[float, np.ndarray]:
         loss, grad = _safe(fun, w)
         if loss < best["loss"]:
             best.update(x=w.copy(), loss=loss, grad=grad)
         if not np.isfinite(loss):
+            diverged[0] += 1
             return np.inf, np.zeros_like(w)
         return loss, grad
 
@@ -203,15 +226,21 @@ def lbfgs(
             "or use a finite horizon."
         )
     history.append(_record(0, initial, g0, None, t0))
-    if callback is not None:
-        callback(w0.copy(), history[-1])
+    if callback is not None and callback(w0.copy(), history[-1]):
+        bar.close()
+        return OptimizeResult(w0, float(initial), False, _STOPPED, history, stopped=True)
 
     def on_iterate(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
-        history.append(_record(len(history), intermediate_result.fun, best["grad"], None, t0))
-        if callback is not None:
-            callback(np.array(intermediate_result.x, dtype=np.float64), history[-1])
+        record = _record(len(history), intermediate_result.fun, best["grad"], None, t0, diverged[0])
+        history.append(record)
+        diverged[0] = 0
         bar.update(1)
         bar.set_postfix(loss=f"{best['loss']:.6g}")
+        if callback is not None and callback(
+            np.array(intermediate_result.x, dtype=np.float64), record
+        ):
+            stopped[0] = True
+            raise StopIteration  # scipy >= 1.11 ends the minimisation at this iterate
 
     res = minimize(
         wrapped,
@@ -223,13 +252,17 @@ def lbfgs(
         options={"maxiter": max_iter, "ftol": tol, "gtol": tol},
     )
     bar.close()
+    if stopped[0]:
+        return OptimizeResult(
+            best["x"], float(best["loss"]), False, _STOPPED, history, stopped=True
+        )
     return OptimizeResult(
         best["x"], float(best["loss"]), bool(res.success), str(res.message), history
     )
 
 
 def _record(
-    it: int, loss: float, grad: np.ndarray, step: float | None, t0: float
+    it: int, loss: float, grad: np.ndarray, step: float | None, t0: float, diverged: int = 0
 ) -> dict[str, Any]:
     return {
         "iteration": it,
@@ -237,4 +270,5 @@ def _record(
         "grad_norm": float(np.linalg.norm(grad)),
         "step": None if step is None else float(step),  # None: the line search chose it (L-BFGS)
         "seconds": time.perf_counter() - t0,
+        "diverged": int(diverged),
     }

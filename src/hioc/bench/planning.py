@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from hioc.errors import DivergenceError
+from hioc.estimators.maxent import group_demonstrations, grouped_objective, maxent_objective
 from hioc.experiments._base import ExperimentResult, markdown_table, to_jsonable
 from hioc.graph import Demonstration, Graph
-from hioc.maxent import _group, _objective, maxent_objective
 from hioc.planning import cost_to_go, expected_edge_visits, soft_cost_to_go
 from hioc.planning import kernels as K
 from hioc.planning.linear import OrderedSystem
@@ -285,15 +285,15 @@ def run(config: Config, *, progress: bool = True) -> Result:
 
     # Inside a fit every evaluation after the first is warm-started from the previous soft values
     # (no Dijkstra, the renumbered graph reused): time the next step at weights 5% larger.
-    groups = _group([demo])
+    groups = group_demonstrations([demo])
     warm: dict = {}
-    _objective(weights, groups, 1, 0.0, None, config.tol, warm)
+    grouped_objective(weights, groups, 1, 0.0, None, config.tol, warm)
     first = warm.copy()
 
     def warm_step():
         warm.clear()
         warm.update(first)
-        return _objective(1.05 * weights, groups, 1, 0.0, None, config.tol, warm)
+        return grouped_objective(1.05 * weights, groups, 1, 0.0, None, config.tol, warm)
 
     t_warm, (wnll, _) = best_of(warm_step, reps)
     cold_nll = maxent_objective(1.05 * weights, [demo], tol=config.tol)[0]

@@ -19,7 +19,7 @@ import numpy as np
 
 from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.graph import Demonstration
-from hioc.maxent import MaxEntIOC, maxent_objective
+from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.planning import cost_to_go, sample_paths
 from hioc.worlds.grid2d import GridWorld, random_grid_world
 

@@ -936,7 +936,7 @@ def _decisions(
 
 def _maxent_row(config, full_graph, train, test_steps, record, failures, progress_on) -> None:
     try:
-        from hioc.maxent import MaxEntIOC
+        from hioc.estimators.maxent import MaxEntIOC
         from hioc.planning import soft_policy
     except ImportError:
         return

@@ -18,20 +18,18 @@ count of their starts), so a fit costs one pair of passes per distinct (graph, g
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from hioc._io import load_model, save_model
-from hioc._validation import check_choice, check_param
+from hioc._validation import InstanceOf, Interval, Options
 from hioc.errors import (
     ConvergenceError,
     DivergenceError,
     InvalidDemonstrationError,
     InvalidParameterError,
-    NotFittedError,
 )
+from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.graph import Demonstration, Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
 from hioc.planning import (
@@ -43,11 +41,16 @@ from hioc.planning import (
     soft_policy,
 )
 
-__all__ = ["MaxEntIOC", "maxent_objective"]
+__all__ = ["MaxEntIOC", "group_demonstrations", "grouped_objective", "maxent_objective"]
 
 
-def _group(demos: Sequence[Demonstration]) -> list[tuple[Graph, int, np.ndarray, np.ndarray]]:
-    """Group demonstrations by (graph, goal): ``(graph, goal, start_mass (N,), feature_sum (d,))``."""
+def group_demonstrations(
+    demos: Sequence[Demonstration],
+) -> list[tuple[Graph, int, np.ndarray, np.ndarray]]:
+    """Group demonstrations by (graph, goal): ``(graph, goal, start_mass (N,), feature_sum (d,))``.
+
+    Demonstrations of one group share one backward and one forward pass of the objective.
+    """
     groups: dict[tuple[int, int], list[Demonstration]] = {}
     for demo in demos:
         groups.setdefault((id(demo.graph), demo.goal), []).append(demo)
@@ -77,7 +80,7 @@ def maxent_objective(
     """
     w = np.asarray(weights, dtype=np.float64)
     demos = _check_horizon_fits(_check_demos(demos, "maxent_objective"), horizon)
-    return _objective(w, _group(demos), len(demos), l2, horizon, tol)
+    return grouped_objective(w, group_demonstrations(demos), len(demos), l2, horizon, tol)
 
 
 def _check_horizon_fits(demos: list[Demonstration], horizon: int | None) -> list[Demonstration]:
@@ -93,9 +96,21 @@ def _check_horizon_fits(demos: list[Demonstration], horizon: int | None) -> list
     return demos
 
 
-def _objective(w, groups, n_demos, l2, horizon, tol, warm=None):
-    """The objective over grouped demonstrations; ``warm`` (a dict) keeps each group's last soft
-    values to warm-start the next evaluation (:func:`hioc.soft_cost_to_go`'s ``warm_start``)."""
+def grouped_objective(
+    w: np.ndarray,
+    groups: list[tuple[Graph, int, np.ndarray, np.ndarray]],
+    n_demos: int,
+    l2: float,
+    horizon: int | None,
+    tol: float,
+    warm: dict[tuple[int, int], Any] | None = None,
+) -> tuple[float, np.ndarray]:
+    """The objective over :func:`group_demonstrations`' groups of ``n_demos`` demonstrations.
+
+    ``warm`` (a dict) keeps each group's last soft values to warm-start the next evaluation
+    (:func:`hioc.soft_cost_to_go`'s ``warm_start``). Returns ``(nll, grad (d,))`` as
+    :func:`maxent_objective`.
+    """
     nll = 0.0
     grad = np.zeros_like(w)
     cost_cache: dict[int, np.ndarray] = {}
@@ -149,7 +164,7 @@ def _check_demos(demos: Any, owner: str) -> list[Demonstration]:
     return demos
 
 
-class MaxEntIOC:
+class MaxEntIOC(Estimator):
     """Maximum-entropy IOC with linear costs on graphs.
 
     Parameters
@@ -165,8 +180,9 @@ class MaxEntIOC:
         a step that makes some cost negative is treated as outside the model's domain (infinite loss).
     horizon : int or None, default None
         Bound on the number of edges of a path (finite-horizon MaxEnt), or None for all paths.
-    init : array of shape (d,) or None, default None
-        Starting weights. Default: ones, doubled until the partition function is finite.
+    init : None, float or array of shape (d,), default None
+        Starting weights (a float: that value for every weight). Default: ones, doubled until the
+        partition function is finite.
     max_iter : int, default 100
     tol : float, default 1e-6
         Relative tolerance on the loss.
@@ -180,7 +196,8 @@ class MaxEntIOC:
     weights_ : array, shape (d,)
         The fitted cost weights.
     history_ : list of dict
-        One record per iteration: ``iteration``, ``loss``, ``grad_norm``, ``step``, ``seconds``.
+        One record per iteration: ``iteration``, ``loss``, ``grad_norm``, ``step``, ``seconds``,
+        ``stage`` (``"fit"``), ``diverged`` (see :mod:`hioc.optim`).
     loss_ : float
         Final mean negative log-likelihood (with the L2 term).
     converged_ : bool
@@ -197,7 +214,18 @@ class MaxEntIOC:
     (1,)
     """
 
-    _KIND = "hioc.MaxEntIOC"
+    _kind = "hioc.MaxEntIOC"
+    _parameter_constraints: ClassVar[dict[str, list[Any]]] = {
+        "l2": [Interval(float, 0.0, None, closed="left")],
+        "optimizer": [Options("lbfgs", "eg")],
+        "positive": [InstanceOf(bool)],
+        "horizon": [Interval(int, 1, None, closed="left"), None],
+        "init": [None, Interval(float, None, None), "array-like"],
+        "max_iter": [Interval(int, 1, None, closed="left")],
+        "tol": [Interval(float, 0.0, None)],
+        "step": [Interval(float, 0.0, None)],
+        "progress": [InstanceOf(bool)],
+    }
 
     def __init__(
         self,
@@ -223,32 +251,23 @@ class MaxEntIOC:
         self.progress = progress
 
     # ---------------------------------------------------------------------------------- fitting
-    def get_params(self) -> dict[str, Any]:
-        """The hyperparameters, as given to ``__init__``."""
-        init = None if self.init is None else np.asarray(self.init, dtype=float).tolist()
-        return {
-            "l2": self.l2, "optimizer": self.optimizer, "positive": self.positive,
-            "horizon": self.horizon, "init": init, "max_iter": self.max_iter, "tol": self.tol,
-            "step": self.step, "progress": self.progress,
-        }  # fmt: skip
+    def fit(
+        self, demos: Sequence[Demonstration], *, callback: EstimatorCallback | None = None
+    ) -> MaxEntIOC:
+        """Fit the cost weights to demonstrations (each may have its own graph, start and goal).
 
-    def _validate_params(self) -> None:
-        name = type(self).__name__
-        check_param(name, "l2", self.l2, float, 0.0, None, closed="left")
-        check_choice(name, "optimizer", self.optimizer, ("lbfgs", "eg"))
-        check_param(name, "positive", self.positive, bool)
-        check_param(name, "horizon", self.horizon, int, 1, None, closed="left", allow_none=True)
-        check_param(name, "max_iter", self.max_iter, int, 1, None, closed="left")
-        check_param(name, "tol", self.tol, float, 0.0, None)
-        check_param(name, "step", self.step, float, 0.0, None)
-        check_param(name, "progress", self.progress, bool)
-
-    def fit(self, demos: Sequence[Demonstration]) -> MaxEntIOC:
-        """Fit the cost weights to demonstrations (each may have its own graph, start and goal)."""
+        ``callback(model, record)`` is called with every history record (``model.weights_`` is
+        the iterate meanwhile); returning True stops the fit there.
+        """
         self._validate_params()
         demos = _check_horizon_fits(_check_demos(demos, type(self).__name__), self.horizon)
         d = demos[0].graph.n_features
-        w0 = np.ones(d) if self.init is None else np.asarray(self.init, dtype=np.float64)
+        if self.init is None:
+            w0 = np.ones(d)
+        elif isinstance(self.init, (int, float, np.number)):
+            w0 = np.full(d, float(self.init))
+        else:
+            w0 = np.asarray(self.init, dtype=np.float64)
         if w0.shape != (d,) or not np.all(np.isfinite(w0)):
             raise InvalidParameterError(
                 f"The 'init' parameter of MaxEntIOC must be a finite array of shape ({d},) to match "
@@ -259,12 +278,12 @@ class MaxEntIOC:
                 "The 'init' parameter of MaxEntIOC must be non-negative when positive=True or "
                 f"optimizer='eg'. Got min {w0.min():.3g} instead."
             )
-        groups = _group(demos)
+        groups = group_demonstrations(demos)
         n = len(demos)
         warm: dict[tuple[int, int], Any] = {}
 
         def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
-            return _objective(w, groups, n, self.l2, self.horizon, 1e-10, warm)
+            return grouped_objective(w, groups, n, self.l2, self.horizon, 1e-10, warm)
 
         if self.init is None:
             # Ones may lie where the partition function diverges (cheap edges, many loops): double
@@ -278,31 +297,25 @@ class MaxEntIOC:
                 "the MaxEnt partition function diverges at the starting weights (or some cost is "
                 "negative): start from larger weights with init=..., or pass horizon=T."
             )
+        on_record = self._optimizer_callback(callback, "fit")
         if self.optimizer == "eg":
             res: OptimizeResult = exponentiated_gradient(
                 fun, np.maximum(w0, 1e-8), step=self.step, max_iter=self.max_iter, tol=self.tol,
-                progress=self.progress, desc="MaxEntIOC (EG)",
+                progress=self.progress, desc="MaxEntIOC (EG)", callback=on_record,
             )  # fmt: skip
         else:
             bounds = [(0.0, None)] * d if self.positive else None
             res = lbfgs(
                 fun, w0, bounds=bounds, max_iter=self.max_iter, tol=self.tol,
-                progress=self.progress, desc="MaxEntIOC (L-BFGS)",
+                progress=self.progress, desc="MaxEntIOC (L-BFGS)", callback=on_record,
             )  # fmt: skip
+        self._finish_fit({"fit": res})
         self.weights_ = res.x
         self.loss_ = res.loss
-        self.history_ = res.history
-        self.converged_ = res.converged
-        self.n_iter_ = len(res.history) - 1
         self.n_features_in_ = d
         return self
 
     # ------------------------------------------------------------------------------- prediction
-    def _check_fitted(self) -> np.ndarray:
-        if not hasattr(self, "weights_"):
-            raise NotFittedError("this MaxEntIOC is not fitted yet; call fit(demos) first.")
-        return self.weights_
-
     def costs(self, graph: Graph) -> np.ndarray:
         """Learned edge costs of ``graph``, shape (E,)."""
         return graph.edge_costs(self._check_fitted())
@@ -343,32 +356,3 @@ class MaxEntIOC:
     def most_likely_path(self, graph: Graph, start: int, goal: int) -> np.ndarray:
         """The most probable (cheapest) path under the fitted costs."""
         return most_likely_path(graph, self.costs(graph), start, goal, self.horizon)
-
-    # ----------------------------------------------------------------------------- persistence
-    def save(self, path: str | Path) -> Path:
-        """Save the fitted model (weights, hyperparameters, history) to a versioned ``.npz``."""
-        w = self._check_fitted()
-        return save_model(
-            path, self._KIND, self.get_params(), {"weights": w},
-            {"history": self.history_, "loss": self.loss_, "converged": self.converged_},
-        )  # fmt: skip
-
-    @classmethod
-    def load(cls, path: str | Path) -> MaxEntIOC:
-        """Load a model written by :meth:`save`."""
-        header, arrays = load_model(path, cls._KIND)
-        model = cls(**header["params"])
-        model.weights_ = arrays["weights"]
-        model.n_features_in_ = int(model.weights_.size)
-        model.history_ = header["extra"].get("history", [])
-        model.loss_ = header["extra"].get("loss", np.nan)
-        model.converged_ = header["extra"].get("converged", False)
-        model.n_iter_ = max(len(model.history_) - 1, 0)
-        return model
-
-    def __repr__(self) -> str:
-        changed = {k: v for k, v in self.get_params().items() if v != _DEFAULTS.get(k)}
-        return f"MaxEntIOC({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
-
-
-_DEFAULTS = MaxEntIOC().get_params()
