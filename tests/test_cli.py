@@ -58,3 +58,27 @@ def test_show_and_bench_print_only_json_under_json(tmp_path, capsys):
     rows = json.loads(captured.out)["rows"]
     assert code == 0 and captured.err == ""
     assert rows[0]["nodes"] == 2000 and rows[0]["k"] == 6
+
+
+def test_common_options_mean_the_same_for_every_command(tmp_path, capsys):
+    # --seed, --quick, --json and --out on a benchmark, exactly as on an experiment.
+    out = tmp_path / "g"
+    assert cli.main(["bench", "gibbs", "--quick", "--seed", "2", "--json", "--out", str(out)]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["config"]["seed"] == 2 and payload["config"]["side"] == 40
+    assert json.loads((out / "results.json").read_text())["config"]["seed"] == 2
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "gibbs", "--help"])
+    help_text = capsys.readouterr().out
+    for option in ("--out", "--seed", "--quick", "--json", "--side", "--n-trips"):
+        assert option in help_text
+
+
+def test_list_shows_every_registered_name_with_its_line(capsys):
+    from hioc.runs import registry
+
+    assert cli.main(["bench", "--list"]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    expected = [e for e in registry.entries("bench", listed_only=True)]
+    assert [line.split()[0] for line in listing] == [e.name for e in expected]
+    assert all(e.description in line for e, line in zip(expected, listing, strict=True))

@@ -1,4 +1,4 @@
-"""The ``hioc`` command line: a thin layer over the experiment, showcase and benchmark modules.
+"""The ``hioc`` command line: a thin layer over :mod:`hioc.runs` (the registry and its protocol).
 
     hioc demo                       the 2-D navigation demo of MaxEnt IOC
     hioc reproduce NAME             a table or figure of the papers   (hioc reproduce --list)
@@ -7,59 +7,23 @@
 
 Every command takes ``--out DIR``, ``--seed N``, ``--quick`` and ``--json`` with the same meaning, plus
 one ``--field-name VALUE`` option per field of the module's ``Config`` (see
-:mod:`hioc.experiments._base`). The library never imports this module.
+:mod:`hioc.runs.protocol`). The library never imports this module.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import json
-import pkgutil
 import sys
-import types
 import typing
 from pathlib import Path
 from typing import Any
 
 from hioc import __version__
 from hioc.errors import HiocError
-from hioc.experiments._base import to_jsonable
-
-_PACKAGES = {
-    "reproduce": "hioc.experiments",
-    "show": "hioc.showcase",
-    "bench": "hioc.bench",
-}
-_COMMON = ("out", "quick", "json")
-
-
-def available(command: str, *, hidden: bool = False) -> dict[str, str]:
-    """Names offered by ``command`` and their one-line descriptions (``hidden``: with the demo)."""
-    package = importlib.import_module(_PACKAGES[command])
-    names = {}
-    for info in pkgutil.iter_modules(package.__path__):
-        if info.name.startswith("_") or (not hidden and info.name == "demo"):
-            continue
-        try:
-            module = importlib.import_module(f"{package.__name__}.{info.name}")
-        except ImportError as exc:  # an optional extra is missing: still list it
-            names[info.name.replace("_", "-")] = f"(unavailable: {exc})"
-            continue
-        doc = (module.__doc__ or "").strip().splitlines()
-        names[info.name.replace("_", "-")] = doc[0] if doc else ""
-    return names
-
-
-def _load(command: str, name: str) -> types.ModuleType:
-    module_name = name.replace("-", "_")
-    package = importlib.import_module(_PACKAGES[command])
-    names = {info.name for info in pkgutil.iter_modules(package.__path__)}
-    if module_name.startswith("_") or module_name not in names:
-        listing = ", ".join(sorted(available(command))) or "none"
-        raise HiocError(f"'hioc {command}' has no {name!r}; choose one of: {listing}.")
-    return importlib.import_module(f"{_PACKAGES[command]}.{module_name}")  # only the one asked for
+from hioc.runs import registry
+from hioc.runs.protocol import make_config, to_jsonable
 
 
 def _field_type(tp: Any) -> Any:
@@ -72,35 +36,35 @@ def _field_type(tp: Any) -> Any:
 
 def _config_parser(command: str, name: str, config_cls: type) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=f"hioc {command} {name}")
-    parser.add_argument("--out", type=Path, default=Path("out") / name, help="output folder")
-    parser.add_argument("--quick", action="store_true", help="the small configuration CI runs")
-    parser.add_argument("--json", action="store_true", help="print the results as JSON only")
+    common = parser.add_argument_group("options of every command")
+    common.add_argument(
+        "--out", type=Path, default=Path("out") / name, help="output folder (default: out/NAME)"
+    )
+    common.add_argument("--seed", type=int, default=None, help="random seed (default: 0)")
+    common.add_argument("--quick", action="store_true", help="the small configuration CI runs")
+    common.add_argument("--json", action="store_true", help="print the results as JSON only")
+    own = parser.add_argument_group(f"options of {name} (fields of its Config)")
     hints = typing.get_type_hints(config_cls)
     for f in dataclasses.fields(config_cls):
-        if f.name in ("quick", "json", "out"):
+        if f.name == "seed":
             continue
         tp = _field_type(hints.get(f.name, f.type))
         flag = "--" + f.name.replace("_", "-")
         if tp is bool:
-            parser.add_argument(
-                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None
-            )
+            own.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None)
         else:
-            parser.add_argument(flag, dest=f.name, type=tp, default=None, metavar=f.name.upper())
+            own.add_argument(flag, dest=f.name, type=tp, default=None, metavar=f.name.upper())
     return parser
 
 
 def _run(command: str, name: str, argv: list[str]) -> int:
-    module = _load(command, name)
+    module = registry.entry(command, name).load()
     config_cls = module.Config
     args = _config_parser(command, name, config_cls).parse_args(argv)
-    config = config_cls.quick() if args.quick else config_cls()
-    overrides = {
-        f.name: getattr(args, f.name)
-        for f in dataclasses.fields(config_cls)
-        if f.name not in _COMMON and getattr(args, f.name, None) is not None
-    }
-    config = dataclasses.replace(config, **overrides)
+    fields = {f.name for f in dataclasses.fields(config_cls)}
+    config = make_config(
+        config_cls, quick=args.quick, **{k: v for k, v in vars(args).items() if k in fields}
+    )
     result = module.run(config, progress=not args.json)
     paths = result.write(args.out)
     if args.json:
@@ -114,8 +78,8 @@ def _run(command: str, name: str, argv: list[str]) -> int:
 
 
 def _list(command: str) -> int:
-    for name, doc in sorted(available(command).items()):
-        print(f"{name:<20} {doc}")
+    for e in registry.entries(command, listed_only=True):
+        print(f"{e.name:<20} {e.description}")
     return 0
 
 
@@ -129,14 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--version", action="version", version=f"hioc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.add_parser(
-        "demo", help="2-D navigation demo of MaxEnt IOC (about a minute)", add_help=False
-    )
-    for command, what in (
-        ("reproduce", "reproduce a table or figure of the papers"),
-        ("show", "draw a world, a graph or a trajectory"),
-        ("bench", "measure speed and scale"),
-    ):
+    sub.add_parser("demo", help="2-D navigation demo of MaxEnt IOC (seconds)", add_help=False)
+    for command, what in registry.COMMANDS.items():
         p = sub.add_parser(command, help=what, add_help=False)
         p.add_argument("name", nargs="?")
         p.add_argument("--list", action="store_true")

@@ -454,7 +454,7 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     points = _check_points(points)
     n = points.shape[0]
     k = check_param("knn_query", "k", k, int, 1, n - 1, closed="both")
-    # leafsize 32 and a sliding-midpoint tree measured fastest for 7-D roadmaps (bench_roadmap.py).
+    # leafsize 32 and a sliding-midpoint tree measured fastest for 7-D roadmaps (hioc bench roadmap).
     tree = cKDTree(points, leafsize=32, balanced_tree=False)
     # Query in the tree's own leaf order: consecutive queries then walk the same leaves (cache).
     order = tree.indices

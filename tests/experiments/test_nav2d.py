@@ -7,13 +7,13 @@ import json
 import numpy as np
 
 from hioc.experiments import nav2d
-from hioc.experiments._base import ExperimentResult
+from hioc.runs.protocol import RunResult
 
 
 def test_quick_run_writes_results_and_four_panels(tmp_path):
     config = nav2d.Config.quick()
     result = nav2d.run(config, progress=False)
-    assert isinstance(result, ExperimentResult)
+    assert isinstance(result, RunResult)
     paths = result.write(tmp_path)
     names = {p.name for p in paths}
     assert {"results.json", "results.md"} <= names

@@ -22,12 +22,12 @@ import numpy as np
 
 from hioc.errors import DivergenceError
 from hioc.estimators.maxent import group_demonstrations, grouped_objective, maxent_objective
-from hioc.experiments._base import ExperimentResult, markdown_table, to_jsonable
 from hioc.graph import Demonstration, Graph
 from hioc.planning import cost_to_go, expected_edge_visits, soft_cost_to_go
 from hioc.planning import kernels as K
 from hioc.planning.linear import OrderedSystem
 from hioc.roadmap import sample_roadmap
+from hioc.runs.protocol import RunResult, markdown_table, to_jsonable
 
 # WAM-like joint limits (radians), used only to shape the sampled graph.
 _LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.8, -1.6, -2.2])
@@ -131,7 +131,7 @@ def naive_gradient(graph, costs, weights, demo, tol):
 
 # ---------------------------------------------------------------------------------------- the run
 @dataclass
-class Result(ExperimentResult):
+class Result(RunResult):
     config: Config
     rows: list[dict[str, Any]]
 

@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.graph import Demonstration
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.planning import cost_to_go, sample_paths
+from hioc.runs.protocol import RunResult, markdown_table
 from hioc.worlds.grid2d import GridWorld, random_grid_world
 
 
@@ -44,7 +44,7 @@ class Config:
 
 
 @dataclass
-class Result(ExperimentResult):
+class Result(RunResult):
     config: Config
     world: GridWorld
     true_weights: np.ndarray

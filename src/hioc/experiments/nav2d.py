@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from hioc._progress import progress as progress_iter
-from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import (
     DecisionSet,
     expert_augmentation_loss,
@@ -35,6 +34,7 @@ from hioc.gibbs import (
 from hioc.graph import Demonstration, Graph
 from hioc.optim import exponentiated_gradient
 from hioc.planning import cost_to_go
+from hioc.runs.protocol import RunResult, markdown_table
 from hioc.worlds.grid2d import rbf_features
 
 __all__ = ["Config", "Nav2DResult", "build_world", "run"]
@@ -154,7 +154,7 @@ def _optimise_and_track(
 
 
 @dataclass
-class Nav2DResult(ExperimentResult):
+class Nav2DResult(RunResult):
     """Curves, weights and the paper-claim checks of Sec. 5.1."""
 
     config: Config

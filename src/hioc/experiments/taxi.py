@@ -42,9 +42,9 @@ from scipy import stats
 from hioc._progress import progress
 from hioc._validation import check_param
 from hioc.errors import HiocError, InvalidParameterError
-from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.gibbs import DecisionSet, GibbsIOC, decisions_from_path, gibbs_policy
 from hioc.graph import Graph
+from hioc.runs.protocol import RunResult, markdown_table
 from hioc.value_features import ValueFeatures
 from hioc.worlds.roads import (
     BASIC_FEATURES,
@@ -217,7 +217,7 @@ class ModelScore:
 
 
 @dataclass
-class Result(ExperimentResult):
+class Result(RunResult):
     """Table 1 and Table 2 reproduced, with the data summary and the significance test."""
 
     config: Config

@@ -18,7 +18,7 @@ import numpy as np
 
 from hioc._validation import check_choice, check_param
 from hioc.errors import InvalidParameterError
-from hioc.experiments._base import ExperimentResult, markdown_table
+from hioc.runs.protocol import RunResult, markdown_table
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.kinematics import forward_kinematics, sphere_centers
 from hioc.worlds.arm.robots import ARMS
@@ -75,7 +75,7 @@ class Config:
 
 
 @dataclass
-class ArmSceneResult(ExperimentResult):
+class ArmSceneResult(RunResult):
     """The scene, the trajectory and its metrics."""
 
     config: Config

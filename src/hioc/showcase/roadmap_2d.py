@@ -18,7 +18,6 @@ import numpy as np
 
 from hioc._validation import check_param
 from hioc.errors import InvalidParameterError
-from hioc.experiments._base import ExperimentResult, markdown_table
 from hioc.graph import Demonstration
 from hioc.planning import cost_to_go
 from hioc.roadmap import (
@@ -28,6 +27,7 @@ from hioc.roadmap import (
     projection_objective,
     sample_roadmap,
 )
+from hioc.runs.protocol import RunResult, markdown_table
 
 __all__ = ["Config", "Roadmap2DResult", "run"]
 
@@ -78,7 +78,7 @@ class Config:
 
 
 @dataclass
-class Roadmap2DResult(ExperimentResult):
+class Roadmap2DResult(RunResult):
     """The roadmap, the demonstration, its projection and the shortest path."""
 
     config: Config

@@ -1,4 +1,4 @@
-"""``hioc show arm-scene``: the protocol of hioc.experiments._base and the files it writes."""
+"""``hioc show arm-scene``: the protocol of hioc.runs.protocol and the files it writes."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from hioc.errors import InvalidParameterError
-from hioc.experiments._base import ExperimentResult
+from hioc.runs.protocol import RunResult
 from hioc.showcase import arm_scene
 
 
@@ -24,7 +24,7 @@ def test_config_protocol():
 def test_run_writes_json_markdown_and_png(tmp_path, arm, task):
     cfg = dataclasses.replace(arm_scene.Config.quick(), arm=arm, task=task)
     result = arm_scene.run(cfg, progress=False)
-    assert isinstance(result, ExperimentResult)
+    assert isinstance(result, RunResult)
     paths = result.write(tmp_path)
     names = sorted(p.name for p in paths)
     assert names == ["arm_scene.png", "results.json", "results.md"]

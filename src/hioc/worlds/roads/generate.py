@@ -5,7 +5,7 @@ neighbours: every 8th street is a primary road, every 4th a secondary one, the r
 some residential streets are one-way (alternating directions, as in many grid cities) and a few
 street pieces are missing. With ``size=305`` it has about 315,000-322,000 directed segments,
 depending on ``rng`` (322,065 with ``rng=np.random.default_rng([0, 2])``, as the taxi experiment's
-Table 1 uses; 315,648 with ``benchmarks/bench_roads.py``'s), close to the K = 1 size of the paper's
+Table 1 uses; 315,648 with ``hioc bench roads``'s), close to the K = 1 size of the paper's
 Pittsburgh network (315,704, Table 1); ``size=282`` gives 272,760 (with the first of those seeds).
 """
 

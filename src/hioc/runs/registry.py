@@ -1,0 +1,178 @@
+"""The one list of everything ``hioc reproduce``, ``hioc show`` and ``hioc bench`` can run.
+
+Each entry names its command, its name on the command line, the module that implements it (on the
+protocol of :mod:`hioc.runs.protocol`) and a one-line description. Listing the names imports
+nothing; only the module that is run (or asked for its options) is imported, so a missing optional
+extra of one module does not break the others. A new experiment, picture or benchmark is one line
+here.
+
+>>> [e.name for e in entries("show")]
+['arm-scene', 'roadmap-2d']
+"""
+
+from __future__ import annotations
+
+import importlib
+import types
+from dataclasses import dataclass
+from typing import Any
+
+from hioc.errors import HiocError
+from hioc.runs.protocol import RunResult, make_config
+
+__all__ = ["COMMANDS", "REGISTRY", "RunEntry", "entries", "entry", "run"]
+
+#: The commands and what each runs.
+COMMANDS: dict[str, str] = {
+    "reproduce": "reproduce a table or figure of the papers",
+    "show": "draw a world, a graph or a trajectory",
+    "bench": "measure speed and scale",
+}
+
+
+@dataclass(frozen=True)
+class RunEntry:
+    """One runnable: ``hioc COMMAND NAME`` runs ``MODULE.run(MODULE.Config...)``.
+
+    Attributes
+    ----------
+    command : str
+        ``"reproduce"``, ``"show"`` or ``"bench"``.
+    name : str
+        The name on the command line (words joined by ``-``).
+    module : str
+        Dotted path of the module.
+    description : str
+        One line, the first line of the module's docstring.
+    listed : bool
+        Shown by ``hioc COMMAND --list`` (the demo has its own command, ``hioc demo``).
+    """
+
+    command: str
+    name: str
+    module: str
+    description: str
+    listed: bool = True
+
+    def load(self) -> types.ModuleType:
+        """Import the module (only now)."""
+        return importlib.import_module(self.module)
+
+
+REGISTRY: tuple[RunEntry, ...] = (
+    RunEntry(
+        "reproduce",
+        "demo",
+        "hioc.experiments.demo",
+        "2-D navigation demo: learn a hidden cost map from sampled demonstrations with MaxEnt IOC.",
+        listed=False,
+    ),
+    RunEntry(
+        "reproduce",
+        "nav2d",
+        "hioc.experiments.nav2d",
+        "Paper 000, Sec. 5.1 and Fig. 2: Gibbs IOC on a 2-D navigation problem vs the convex "
+        "surrogates.",
+    ),
+    RunEntry(
+        "reproduce",
+        "taxi",
+        "hioc.experiments.taxi",
+        "Turn prediction on a real road network (paper 000, Sec. 5.2, Tables 1 and 2).",
+    ),
+    RunEntry(
+        "show",
+        "arm-scene",
+        "hioc.showcase.arm_scene",
+        "A 7-DOF arm (WAM or Panda) in a random task scene, with a start-to-goal trajectory, in 3-D.",
+    ),
+    RunEntry(
+        "show",
+        "roadmap-2d",
+        "hioc.showcase.roadmap_2d",
+        "The joint-space roadmap and the projection of a demonstration in 2-D (Figs. 2 and 3 of "
+        "paper 002).",
+    ),
+    RunEntry(
+        "bench",
+        "planning",
+        "hioc.bench.planning",
+        "Speed of the inference engine on a paper-sized joint-space graph, against plain numpy.",
+    ),
+    RunEntry(
+        "bench",
+        "arm-features",
+        "hioc.bench.arm_features",
+        "All arm features for a 210,000-configuration graph (paper 002's M), per arm, against "
+        "the numpy backend.",
+    ),
+    RunEntry(
+        "bench",
+        "roadmap",
+        "hioc.bench.roadmap",
+        "The paper's 7-D joint-space roadmap (002, Sec. 4.2: M = 210,000, k = 15, m = 21) and "
+        "the projection of a demonstration.",
+    ),
+    RunEntry(
+        "bench",
+        "gibbs",
+        "hioc.bench.gibbs",
+        "One Gibbs / IOHC NLL + gradient (paper 000, Eq. 3) at the taxi scale of Table 1, against "
+        "one Dijkstra per action.",
+    ),
+    RunEntry(
+        "bench",
+        "roads",
+        "hioc.bench.roads",
+        "One IOHC NLL + gradient over all training turns on a city-sized road network, against "
+        "one Dijkstra per destination.",
+    ),
+)
+
+
+def entries(command: str | None = None, *, listed_only: bool = False) -> list[RunEntry]:
+    """The registered runnables of ``command`` (all commands when None), sorted by name."""
+    if command is not None and command not in COMMANDS:
+        raise HiocError(f"no command {command!r}; choose one of: {', '.join(COMMANDS)}.")
+    out = [
+        e
+        for e in REGISTRY
+        if (command is None or e.command == command) and (e.listed or not listed_only)
+    ]
+    return sorted(out, key=lambda e: (e.command, e.name))
+
+
+def entry(command: str, name: str) -> RunEntry:
+    """The entry ``hioc COMMAND NAME`` runs.
+
+    Raises
+    ------
+    HiocError
+        When ``command`` has no ``name``; the message lists the names it has.
+    """
+    for e in entries(command):
+        if e.name == name:
+            return e
+    listing = ", ".join(e.name for e in entries(command, listed_only=True)) or "none"
+    raise HiocError(f"'hioc {command}' has no {name!r}; choose one of: {listing}.")
+
+
+def run(
+    command: str, name: str, *, quick: bool = False, progress: bool = False, **overrides: Any
+) -> RunResult:
+    """Run ``hioc COMMAND NAME`` in-process and return its result (nothing written).
+
+    Parameters
+    ----------
+    command, name : str
+        As on the command line, e.g. ``run("bench", "roads", quick=True)``.
+    quick : bool
+        Start from ``Config.quick()``.
+    progress : bool
+        Progress bars on a terminal.
+    **overrides
+        ``Config`` fields to change (e.g. ``seed=3``).
+    """
+    module = entry(command, name).load()
+    config = make_config(module.Config, quick=quick, **overrides)
+    return module.run(config, progress=progress)
