@@ -169,6 +169,9 @@ def test_errors_name_the_problem(tmp_path):
         hioc.MaxEntIOC(optimizer="adam").fit([demo])
     with pytest.raises(hioc.InvalidParameterError, match=r"'init' .* shape \(3,\)"):
         hioc.MaxEntIOC(init=[1.0]).fit([demo])
+    for bad in (["a"], [[1.0, 2.0, 3.0]], [1.0, np.nan, 1.0], "ones", True):
+        with pytest.raises(hioc.InvalidParameterError, match=r"The 'init' parameter of MaxEntIOC"):
+            hioc.MaxEntIOC(init=bad).fit([demo])
     with pytest.raises(hioc.DivergenceError, match="starting weights"):
         hioc.MaxEntIOC(init=[1e-3, 0.0, 0.0]).fit([demo])
     with pytest.raises(hioc.InvalidDemonstrationError, match="more than horizon=1, .* at least 2"):
@@ -191,3 +194,12 @@ def test_parameter_messages_reject_infinite_and_nan_values():
             hioc.InvalidParameterError, match=r"'tol' parameter of MaxEntIOC .* \(0.0, inf\)"
         ):
             hioc.MaxEntIOC(tol=bad).fit([demo])
+
+
+def test_a_float_init_starts_every_weight_there():
+    graph, rng = _grid_world(1, size=5)
+    demos = _demos_from(graph, np.array([2.0, 1.0, 1.0]), [(0, 24)], 10, rng)
+    a = hioc.MaxEntIOC(init=3.0, progress=False, max_iter=30).fit(demos)
+    b = hioc.MaxEntIOC(init=np.full(3, 3.0), progress=False, max_iter=30).fit(demos)
+    np.testing.assert_array_equal(a.weights_, b.weights_)
+    assert a.history_[0]["loss"] == maxent_objective(np.full(3, 3.0), demos)[0]

@@ -1,0 +1,96 @@
+"""Every estimator in hioc passes hioc.testing.check_estimator (the contract of CONTRACT.md).
+
+ESTIMATORS is the list the estimators' owners extend: add ``(factory, data)`` for yours, where
+``factory()`` returns an unfitted instance with small settings and ``data()`` a small dataset its
+``fit`` accepts (GibbsIOC: gibbs; MCE IOC: mdp; LQR / manipulation: their owners).
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import pytest
+
+import hioc
+from hioc.testing import check_estimator
+
+
+def _grid_demos(seed: int = 0, size: int = 5, n: int = 6) -> list[hioc.Demonstration]:
+    rng = np.random.default_rng(seed)
+    feats = rng.uniform(0.2, 1.0, (size, size, 3))
+    feats[..., 0] = 1.0
+    graph = hioc.Graph.from_grid((size, size), feats, connectivity=4)
+    costs = graph.edge_costs(np.array([2.0, 1.0, 1.5]))
+    goal = size * size - 1
+    paths = hioc.sample_paths(graph, costs, 0, goal, n, rng)
+    return [hioc.Demonstration(graph, p) for p in paths]
+
+
+# Extend this list with every estimator of the package (one entry per configuration worth checking).
+ESTIMATORS = [
+    pytest.param(
+        lambda: hioc.MaxEntIOC(progress=False, max_iter=20), _grid_demos, id="maxent-lbfgs"
+    ),
+    pytest.param(
+        lambda: hioc.MaxEntIOC(optimizer="eg", l2=0.1, max_iter=15, progress=False),
+        _grid_demos,
+        id="maxent-eg-l2",
+    ),
+    pytest.param(
+        lambda: hioc.MaxEntIOC(horizon=12, init=2.0, max_iter=10, progress=False),
+        _grid_demos,
+        id="maxent-horizon",
+    ),
+]
+
+
+@pytest.mark.parametrize(("factory", "data"), ESTIMATORS)
+def test_estimator_follows_the_contract(factory, data):
+    check_estimator(factory(), data())
+
+
+# ----------------------------------------------------------- the check itself catches breakage
+class _StoresMore(hioc.MaxEntIOC):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._cache = {}
+
+    __init__.__signature__ = inspect.signature(hioc.MaxEntIOC.__init__)
+
+
+class _IgnoresCallback(hioc.MaxEntIOC):
+    def fit(self, demos, *, callback=None):
+        return super().fit(demos)
+
+
+class _SummedLoss(hioc.MaxEntIOC):
+    def fit(self, demos, *, callback=None):
+        super().fit(demos, callback=callback)
+        self.loss_ = self.loss_ * len(demos)
+        return self
+
+
+class _NoValidation(hioc.MaxEntIOC):
+    def _validate_params(self):
+        pass
+
+
+class _ScoreIsASum(hioc.MaxEntIOC):
+    def score(self, demos):
+        return float(np.sum(self.log_likelihood(demos)))
+
+
+@pytest.mark.parametrize(
+    ("cls", "match"),
+    [
+        (_StoresMore, "__init__ must store exactly its parameters"),
+        (_IgnoresCallback, "the callback saw 0 records"),
+        (_SummedLoss, "loss_ .* is not -score"),
+        (_NoValidation, "instead of InvalidParameterError|did not raise InvalidParameterError"),
+        (_ScoreIsASum, "is not mean"),
+    ],
+)
+def test_check_estimator_catches_a_broken_estimator(cls, match):
+    with pytest.raises(AssertionError, match=match):
+        check_estimator(cls(progress=False, max_iter=10), _grid_demos())
