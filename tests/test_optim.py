@@ -88,3 +88,38 @@ def test_callback_sees_every_recorded_iterate(which):
     for w, _, loss in seen:  # each reported iterate has the recorded loss
         assert quadratic(w)[0] == pytest.approx(loss)
     np.testing.assert_allclose(seen[-1][0], res.x)
+
+
+def test_fixed_step_eg_is_algorithm_1_literally():
+    """line_search=False: w_{k+1} = w_k * exp(-alpha g(w_k)) for every k, even where the loss rises."""
+    step = 0.4  # too large for this quadratic: the loss rises at some steps
+    seen = []
+    res = exponentiated_gradient(
+        quadratic,
+        np.array([5.0, 5.0, 5.0]),
+        step=step,
+        max_iter=12,
+        tol=0.0,
+        line_search=False,
+        callback=lambda w, rec: seen.append(w),
+    )
+    w = np.array([5.0, 5.0, 5.0])
+    want = [w]
+    for _ in range(12):
+        w = w * np.exp(-np.clip(step * quadratic(w)[1], -50, 50))
+        want.append(w)
+    assert len(seen) == len(res.history) == 13
+    np.testing.assert_allclose(np.array(seen), np.array(want), rtol=1e-12)
+    np.testing.assert_allclose(res.x, want[-1], rtol=1e-12)
+    losses = [h["loss"] for h in res.history]
+    assert any(np.diff(losses) > 0)  # no line search: rises are kept
+    assert {h["step"] for h in res.history[1:]} == {step}
+    assert not res.converged and res.message == "iteration limit reached"
+
+
+def test_fixed_step_eg_stops_where_the_loss_becomes_infinite():
+    res = exponentiated_gradient(
+        walled, np.array([1.5, 1.0, 1.0]), step=5.0, max_iter=50, line_search=False
+    )
+    assert not res.converged and "infinite" in res.message
+    assert np.isfinite(res.loss)

@@ -88,6 +88,7 @@ def exponentiated_gradient(
     progress: bool = False,
     desc: str = "exponentiated gradient",
     callback: Callback | None = None,
+    line_search: bool = True,
 ) -> OptimizeResult:
     """Minimise ``fun`` by exponentiated gradient descent (paper 000, Algorithm 1).
 
@@ -117,6 +118,12 @@ def exponentiated_gradient(
     callback : callable ``(w, record) -> bool | None``, optional
         Called with every accepted iterate (a copy) and its history record, the start included;
         returning True stops the optimisation there.
+    line_search : bool
+        False takes Algorithm 1's update literally with one fixed step ``alpha_k = step``: every
+        step is accepted (the loss may rise), the step never changes, and the run stops at
+        ``max_iter``, at a relative change below ``tol``, where the loss becomes infinite, or
+        when the callback says so; the result's ``x`` is then the last iterate, not necessarily
+        the best.
     """
     w = np.array(w0, dtype=np.float64)
     if w.ndim != 1:
@@ -145,6 +152,24 @@ def exponentiated_gradient(
     converged, message, stopped = False, "iteration limit reached", False
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
     for it in range(1, max_iter + 1):
+        if not line_search:
+            trial = np.where(pos, w * np.exp(-np.clip(step * grad, -50, 50)), w - step * grad)
+            new_loss, new_grad = _safe(fun, trial)
+            if not np.isfinite(new_loss):
+                message = "the loss became infinite (fixed step, no line search)"
+                break
+            change = abs(loss - new_loss)
+            w, loss, grad = trial, new_loss, new_grad
+            history.append(_record(it, loss, grad, step, t0))
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.6g}")
+            if callback is not None and callback(w.copy(), history[-1]):
+                converged, message, stopped = False, _STOPPED, True
+                break
+            if change <= tol * max(1.0, abs(loss)):
+                converged, message = True, "relative change below tol"
+                break
+            continue
         diverged = 0
         for _ in range(max_backtracks):
             trial = np.where(pos, w * np.exp(-np.clip(step * grad, -50, 50)), w - step * grad)

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from hioc.graph import Demonstration
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
+from hioc.graph import Demonstration
 from hioc.planning import cost_to_go, sample_paths
 from hioc.runs.protocol import RunResult, markdown_table
 from hioc.worlds.grid2d import GridWorld, random_grid_world
@@ -112,31 +112,64 @@ class Result(RunResult):
         vmax = np.nanpercentile(np.concatenate([true_map.ravel(), learned_map.ravel()]), 99)
         fig, axes = plt.subplots(2, 2, figsize=(10, 10), constrained_layout=True)
 
+        obstacle = "#3a3a3a"
+
         def draw(ax, image, title):
+            from matplotlib.colors import ListedColormap
+
             im = ax.imshow(image, cmap="viridis", vmin=0, vmax=vmax, origin="upper")
-            ax.imshow(np.where(world.blocked, 1.0, np.nan), cmap="Greys", vmin=0, vmax=1.2)
+            ax.imshow(
+                np.where(world.blocked, 1.0, np.nan), cmap=ListedColormap([obstacle]), vmin=0,
+                vmax=1,
+            )  # fmt: skip
             ax.set_title(title)
             ax.set_xticks([])
             ax.set_yticks([])
             return im
 
-        def paths(ax, node_paths, color, alpha):
+        def paths(ax, node_paths, color, alpha, lw=1.2):
             for p in node_paths:
                 rc = np.array([world.cell(n) for n in p])
-                ax.plot(rc[:, 1], rc[:, 0], color=color, alpha=alpha, lw=1.2)
-                ax.plot(rc[0, 1], rc[0, 0], "o", color="white", ms=4)
-                ax.plot(rc[-1, 1], rc[-1, 0], "*", color="red", ms=8)
+                ax.plot(rc[:, 1], rc[:, 0], color=color, alpha=alpha, lw=lw)
+                ax.plot(rc[0, 1], rc[0, 0], "o", color="white", mec="k", ms=6)
+                ax.plot(rc[-1, 1], rc[-1, 0], "*", color="red", mec="k", ms=11)
 
-        im = draw(axes[0, 0], true_map, "true cost (hidden)")
-        draw(axes[0, 1], learned_map, f"learned cost (cosine {self.cosine:.3f})")
-        draw(axes[1, 0], true_map, "training demonstrations")
+        def legend(ax, lines):
+            from matplotlib.lines import Line2D
+            from matplotlib.patches import Patch
+
+            handles = [Line2D([], [], color=c, lw=w, label=t) for t, c, w in lines]
+            handles += [
+                Line2D([], [], ls="", marker="o", color="white", mec="k", ms=6, label="start"),
+                Line2D([], [], ls="", marker="*", color="red", mec="k", ms=11, label="goal"),
+                Patch(color=obstacle, label="obstacle"),
+            ]
+            ax.legend(
+                handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=3,
+                fontsize=8, facecolor="#6a6a6a", labelcolor="white", framealpha=1.0,
+            )  # fmt: skip
+
+        im = draw(axes[0, 0], true_map, "true cost (hidden from the learner)")
+        draw(axes[0, 1], learned_map, f"learned cost (cosine similarity {self.cosine:.3f})")
+        draw(axes[1, 0], true_map, f"{len(self.train)} training demonstrations, on the true cost")
         paths(axes[1, 0], [d.nodes for d in self.train], "white", 0.6)
-        draw(axes[1, 1], learned_map, "paths sampled from the learned model (held-out pair)")
+        legend(axes[1, 0], [("training demonstration", "white", 1.2)])
+        draw(
+            axes[1, 1], learned_map,
+            f"{len(self.samples)} paths sampled from the learned model\nfor a held-out start-goal pair",
+        )  # fmt: skip
         paths(axes[1, 1], self.samples, "orange", 0.7)
-        paths(axes[1, 1], [self.test[0].nodes], "white", 1.0)
-        fig.colorbar(im, ax=axes, shrink=0.6, label="cost of entering a cell")
+        paths(axes[1, 1], [self.test[0].nodes], "white", 1.0, lw=2.0)
+        legend(
+            axes[1, 1],
+            [
+                ("held-out demonstration", "white", 2.0),
+                ("sampled from the learned model", "orange", 1.2),
+            ],
+        )
+        fig.colorbar(im, ax=axes, shrink=0.6, label="cost of entering a cell (one scale for all)")
         path = out_dir / "demo.png"
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
 
         fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)

@@ -1,18 +1,22 @@
 """Paper 000, Sec. 5.1 and Fig. 2: Gibbs IOC on a 2-D navigation problem vs the convex surrogates.
 
-A grid world with an obstacle in the middle, 10 demonstrations from one start to one goal that take
-several distinct routes (around either side of the obstacle, with different waypoints), cost
-features = 14 randomly placed radial basis functions plus a constant, no regularisation. We optimise
-by exponentiated gradient from the same start ``w_c = 1``, twice: Algorithm 1 as printed (a fixed
-step; the figures) and hioc's adaptive exponentiated gradient (backtracking, growing step):
+The world (:func:`hioc.worlds.nav2d.nav2d_world`): a grid with an obstacle in the middle, 10
+demonstrations from one start to one goal along several routes, cost features = 14 random radial
+basis functions plus a constant, no regularisation. From the same start ``w_c = 1`` we minimise, by
+exponentiated gradient,
 
 * the NLL of Eq. 3 directly ("direct");
-* the perceptron objective (Eq. 6);
+* the perceptron objective h (Eq. 6);
 * the expert-augmentation ("replacement") objective (Sec. 4.2);
-* the soft-backup objective (Algorithm 2, Theorem 4.1),
+* the soft-backup objective l~ (Algorithm 2, Theorem 4.1),
 
-and record the true NLL of every iterate (the right panel of Fig. 2), the cost maps learned directly
-and by the soft backup (the centre panels) and the examples (the left panel).
+under two step rules: Algorithm 1 as we read it (the paper's step is an unspecified per-iteration
+``alpha_k``; we take one fixed ``alpha`` for every k, the figures) and hioc's adaptive exponentiated
+gradient (backtracking, growing step). The optimiser's callback records, at every iterate, the true
+NLL (the right panel of Fig. 2) and, every ``record_every`` iterates, the value of every surrogate
+(how they bound the NLL). The whole experiment runs on ``n_seeds`` seeds (the world and its
+demonstrations are redrawn for each), and every verdict printed comes from a stated rule in
+:mod:`hioc.verdicts` applied across the seeds.
 """
 
 from __future__ import annotations
@@ -23,488 +27,489 @@ from typing import Any
 
 import numpy as np
 
-from hioc._progress import progress as progress_iter
-from hioc.gibbs import (
-    DecisionSet,
-    expert_augmentation_loss,
-    gibbs_nll,
-    perceptron_loss,
-    soft_backup_loss,
-)
-from hioc.graph import Demonstration, Graph
+import hioc
+from hioc.gibbs import expert_augmentation_loss, perceptron_loss, soft_backup_loss
 from hioc.optim import exponentiated_gradient
-from hioc.planning import cost_to_go
 from hioc.runs.protocol import RunResult, markdown_table
-from hioc.worlds.grid2d import rbf_features
+from hioc.verdicts import (
+    Verdict,
+    best_of,
+    count_outcome,
+    describe_curve,
+    end_trend,
+    levels_off,
+    rises_from_minimum,
+)
+from hioc.worlds.nav2d import Nav2DWorld, nav2d_world
 
 __all__ = ["Config", "Nav2DResult", "build_world", "run"]
 
 METHODS = ("direct", "perceptron", "replacement", "soft_backup")
-_OBJECTIVES = {
-    "direct": gibbs_nll,
+SURROGATES = ("perceptron", "replacement", "soft_backup")
+PROTOCOLS = ("algorithm1", "adaptive")
+OBJECTIVES = {
+    "direct": hioc.gibbs_nll,
     "perceptron": perceptron_loss,
     "replacement": expert_augmentation_loss,
     "soft_backup": soft_backup_loss,
 }
-_PROTOCOLS = {
-    "algorithm1": "Algorithm 1 as printed: fixed-step exponentiated gradient (the figures)",
-    "adaptive": "hioc.optim.exponentiated_gradient: backtracking, growing step",
-}
-_LABELS = {
+LABELS = {
     "direct": "direct NLL (Eq. 3)",
-    "perceptron": "perceptron (Eq. 6)",
+    "perceptron": "perceptron h (Eq. 6)",
     "replacement": "replacement / expert augmentation (Sec. 4.2)",
-    "soft_backup": "soft backup (Algorithm 2)",
+    "soft_backup": "soft backup l~ (Algorithm 2)",
 }
+SHORT = {
+    "direct": "direct NLL",
+    "perceptron": "perceptron",
+    "replacement": "replacement",
+    "soft_backup": "soft backup",
+}
+
+
+def protocol_title(proto: str, config: Config) -> str:
+    """The step rule of a protocol, in words."""
+    if proto == "algorithm1":
+        return (
+            f"Algorithm 1 as we read it: a fixed step alpha_k = {config.fixed_step:g} for every k "
+            "(the paper does not give alpha_k)"
+        )
+    return (
+        f"hioc's adaptive exponentiated gradient: first step {config.step:g}, halved while the "
+        "objective rises, grown by 1.2 after each accepted step"
+    )
 
 
 @dataclass(frozen=True)
 class Config:
-    """Settings of the Sec. 5.1 experiment (defaults reproduce the paper's setup)."""
+    """Settings of the Sec. 5.1 experiment (defaults reproduce the paper's setup on 5 seeds).
+
+    ``seed`` is the first seed; seeds ``seed, seed + 1, ..., seed + n_seeds - 1`` are run and the
+    figures show the first. ``rel_margin``, ``alpha`` and ``tol``/``window`` are the parameters of
+    the verdict rules (:func:`hioc.verdicts.best_of`, :func:`hioc.verdicts.end_trend`).
+    """
 
     seed: int = 0
+    n_seeds: int = 5
     size: int = 32
     n_rbf: int = 14
     rbf_width: float = 0.12
     n_examples: int = 10
-    n_iter: int = 300
+    n_iter: int = 1000
     fixed_step: float = 2e-4
     step: float = 0.05
-    levels_off_tol: float = 0.01
+    record_every: int = 5
+    rel_margin: float = 0.01
+    alpha: float = 0.05
+    tol: float = 0.02
+    window: float = 0.2
 
     @classmethod
     def quick(cls) -> Config:
-        """A small, fast variant for CI."""
-        return cls(size=16, n_iter=25)
+        """A small, fast variant for CI (3 seeds, the fewest the best-of rule decides on)."""
+        return cls(size=16, n_iter=40, n_seeds=3, record_every=2)
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(range(self.seed, self.seed + self.n_seeds))
 
 
-@dataclass
-class World:
-    """The grid world: graph, obstacle mask, cell features and the demonstrations."""
-
-    graph: Graph
-    blocked: np.ndarray  # (size, size) bool
-    cell_features: np.ndarray  # (size, size, n_rbf + 1)
-    centres: np.ndarray  # (n_rbf, 2) (row, col)
-    start: int
-    goal: int
-    examples: list[np.ndarray]  # node paths
-
-
-def build_world(config: Config) -> World:
-    """Grid, obstacle, RBF features and the 10 stochastic demonstrations (seeded by ``config``)."""
-    rng = np.random.default_rng(config.seed)
-    n = int(config.size)
-    blocked = np.zeros((n, n), dtype=bool)
-    lo, hi = round(0.38 * n), round(0.62 * n)
-    blocked[lo:hi, lo:hi] = True
-    free = np.argwhere(~blocked)
-    centres = free[rng.choice(free.shape[0], size=config.n_rbf, replace=False)].astype(float)
-    centres += rng.uniform(-0.5, 0.5, centres.shape)
-    cells = rbf_features((n, n), centres, config.rbf_width * n)
-    graph = Graph.from_grid((n, n), cells, connectivity=8, blocked=blocked)
-    start = (n - 3) * n + 2  # bottom left
-    goal = 2 * n + (n - 3)  # top right
-    # Waypoints: half the examples pass above-left of the obstacle, half below-right, at
-    # different distances from it, so the demonstrations disagree (stochastic behaviour).
-    unit = graph.edge_costs(np.r_[np.zeros(config.n_rbf), 1.0])
-    examples = []
-    band = max(lo - 2, 1)  # free rows/cols between the border and the obstacle
-    for i in range(config.n_examples):
-        dr, dc = (int(v) for v in rng.integers(0, band, size=2))
-        if i % 2 == 0:  # above-left of the obstacle
-            r, c = lo - 1 - dr, lo - 1 - dc
-        else:  # below-right
-            r, c = hi + dr, hi + dc
-        r, c = int(np.clip(r, 1, n - 2)), int(np.clip(c, 1, n - 2))
-        waypoint = r * n + c
-        leg1 = cost_to_go(graph, unit, waypoint).path(start)
-        leg2 = cost_to_go(graph, unit, goal).path(waypoint)
-        path = np.concatenate([leg1, leg2[1:]])
-        first = int(np.flatnonzero(path == goal)[0])
-        examples.append(path[: first + 1])
-    return World(graph, blocked, cells, centres, start, goal, examples)
+def build_world(config: Config, seed: int | None = None) -> Nav2DWorld:
+    """The world of one seed (``config.seed`` by default)."""
+    seed = config.seed if seed is None else seed
+    return nav2d_world(
+        config.size,
+        config.n_rbf,
+        config.rbf_width,
+        config.n_examples,
+        rng=np.random.default_rng(seed),
+    )
 
 
-def _optimise_and_track(
-    data: DecisionSet, method: str, config: Config, progress: bool
-) -> dict[str, Any]:
-    """EG on one objective from w = 1; the objective and the true NLL of every accepted iterate."""
-    objective = _OBJECTIVES[method]
-    iterates: list[np.ndarray] = []  # every accepted iterate, the start included
-    w0 = np.ones(data.n_weights)
+class _Track:
+    """Optimiser callback: the NLL of every iterate and every surrogate every ``every`` iterates."""
+
+    def __init__(self, data: hioc.DecisionSet, method: str, every: int) -> None:
+        self.data, self.method, self.every = data, method, every
+        self.objective: list[float] = []
+        self.nll: list[float] = []
+        self.bounds: dict[str, list[float]] = {"iteration": [], **{m: [] for m in METHODS}}
+        self.best_w: np.ndarray | None = None
+        self.last_w: np.ndarray | None = None
+
+    def _bounds_at(self, i: int, w: np.ndarray, nll: float) -> None:
+        self.bounds["iteration"].append(i)
+        self.bounds["direct"].append(nll)
+        for m in SURROGATES:
+            self.bounds[m].append(OBJECTIVES[m](self.data, w)[0])
+
+    def __call__(self, w: np.ndarray, record: dict[str, Any]) -> None:
+        i = len(self.nll)
+        loss = float(record["loss"])
+        nll = loss if self.method == "direct" else hioc.gibbs_nll(self.data, w)[0]
+        if not self.nll or nll < min(self.nll):
+            self.best_w = w
+        self.objective.append(loss)
+        self.nll.append(nll)
+        self.last_w = w
+        if i % self.every == 0:
+            self._bounds_at(i, w, nll)
+
+    def finish(self) -> None:
+        last = len(self.nll) - 1
+        if self.bounds["iteration"][-1] != last:
+            self._bounds_at(last, self.last_w, self.nll[-1])
+
+
+def _optimise(data: hioc.DecisionSet, method: str, proto: str, config: Config) -> dict[str, Any]:
+    """Minimise one objective from w = 1 under one step rule, tracked by the callback."""
+    track = _Track(data, method, config.record_every)
+    fixed = proto == "algorithm1"
     res = exponentiated_gradient(
-        lambda w: objective(data, w),
-        w0,
-        step=config.step,
+        lambda w: OBJECTIVES[method](data, w),
+        np.ones(data.n_weights),
+        step=config.fixed_step if fixed else config.step,
         max_iter=config.n_iter,
         tol=0.0,
-        progress=progress,
-        desc=f"nav2d {method}",
-        callback=lambda w, _record: iterates.append(w),
+        line_search=not fixed,
+        callback=track,
     )
-    nll = [gibbs_nll(data, w)[0] for w in iterates]
+    track.finish()
+    nll = np.asarray(track.nll)
     return {
-        "objective": [rec["loss"] for rec in res.history],
-        "nll": nll,
-        "weights": res.x,
+        "objective": track.objective,
+        "nll": track.nll,
+        "bounds": track.bounds,
+        "weights": track.last_w,
+        "best_weights": track.best_w,
+        "argmin": int(np.argmin(nll)),
+        "iterations": len(nll) - 1,
         "message": res.message,
-        "iterates": iterates,
     }
+
+
+def _summarise_seed(
+    data: hioc.DecisionSet, runs: dict[str, dict[str, Any]], config: Config
+) -> dict[str, Any]:
+    """Per-method curve statistics of one seed and one protocol, and the bound order."""
+    rules = {"tol": config.tol, "window": config.window}
+    out: dict[str, Any] = {"methods": {}}
+    alphas = np.geomspace(1e-2, 1e3, 61)
+    for m, r in runs.items():
+        nll = np.asarray(r["nll"])
+        # Shape vs scale: scaling w_c keeps every shortest path, so the NLL of the best
+        # rescaling alpha * w separates the cost map's shape from its size.
+        rescaled = [hioc.gibbs_nll(data, a * r["weights"])[0] for a in alphas]
+        out["methods"][m] = {
+            "nll_start": float(nll[0]),
+            "nll_min": float(nll.min()),
+            "argmin": int(nll.argmin()),
+            "nll_final": float(nll[-1]),
+            "iterations": int(nll.size - 1),
+            "end": end_trend(nll, window=config.window, tol=config.tol).kind,
+            "levels_off": levels_off(nll, **rules).outcome,
+            "rises": rises_from_minimum(nll, tol=config.tol).outcome,
+            "description": describe_curve(nll, **rules),
+            "weight_norm": float(np.linalg.norm(r["weights"])),
+            "nll_after_rescale": float(min(rescaled)),
+        }
+    w_star = runs["direct"]["weights"]
+    gaps = {"nll": hioc.gibbs_nll(data, w_star)[0]}
+    gaps |= {m: OBJECTIVES[m](data, w_star)[0] for m in SURROGATES}
+    out["values_at_direct_final"] = gaps
+    out["gaps_at_direct_final"] = {
+        "perceptron": gaps["nll"] - gaps["perceptron"],
+        "soft_backup": gaps["nll"] - gaps["soft_backup"],
+        "replacement": gaps["replacement"] - gaps["nll"],
+    }
+    order, paper_order = True, True
+    for r in runs.values():
+        b = {k: np.asarray(v) for k, v in r["bounds"].items()}
+        order &= bool(
+            np.all(b["perceptron"] <= b["soft_backup"] + 1e-9)
+            and np.all(b["soft_backup"] <= b["direct"] + 1e-9)
+            and np.all(b["direct"] <= b["replacement"] + 1e-9)
+        )
+        paper_order &= bool(np.all(b["direct"] <= b["soft_backup"] + 1e-9))
+    out["order_h_le_softbackup_le_nll_le_replacement"] = order
+    out["paper_order_nll_le_softbackup"] = paper_order
+    return out
+
+
+def _verdicts(per_seed: list[dict[str, Any]], config: Config) -> list[Verdict]:
+    """The paper's claims (Sec. 4.3, 5.1) and ours, each decided by a rule over the seeds."""
+    q = [s["methods"] for s in per_seed]
+    seeds = config.seeds
+    rank = {"rel_margin": config.rel_margin, "alpha": config.alpha}
+
+    def per_seed_values(key: str, methods: tuple[str, ...]) -> dict[str, list[float]]:
+        return {m: [s[m][key] for s in q] for m in methods}
+
+    def show(values: dict[str, list[float]]) -> str:
+        return "; ".join(
+            f"{SHORT[m]} " + " / ".join(f"{v:.4g}" for v in vs) for m, vs in values.items()
+        )
+
+    def ranked(claim: str, values: dict[str, list[float]], what: str) -> Verdict:
+        r = best_of({SHORT[m]: v for m, v in values.items()}, **rank)
+        evidence = f"{what} on seeds {', '.join(map(str, seeds))}: {show(values)} -> {r.summary()}"
+        return Verdict(claim, r.outcome_for(SHORT["soft_backup"]), r.rule, evidence)
+
+    def per_seed_claim(claim: str, flags: list[bool], rule: str, evidence: str) -> Verdict:
+        return Verdict(claim, count_outcome(flags), rule, evidence)
+
+    def seed_texts(method: str, key: str = "description") -> str:
+        return "; ".join(f"seed {s}: {x[method][key]}" for s, x in zip(seeds, q, strict=True))
+
+    curve_rule = levels_off([0.0] * 10, tol=config.tol, window=config.window).rule
+    gaps = {m: [s["gaps_at_direct_final"][m] for s in per_seed] for m in SURROGATES}
+    direct_final = [x["direct"]["nll_final"] for x in q]
+    sb = [x["soft_backup"] for x in q]
+    return [
+        ranked(
+            "the soft-backup approximation performs best of the approximations (Sec. 5.1)",
+            per_seed_values("nll_min", SURROGATES),
+            "lowest NLL reached",
+        ),
+        ranked(
+            "(ours) soft backup learns the best cost-map shape",
+            per_seed_values("nll_after_rescale", SURROGATES),
+            "NLL of the best rescaling alpha * w of the final weights",
+        ),
+        ranked(
+            "soft backup is the tightest approximation (Sec. 4.3)",
+            gaps,
+            "distance between surrogate and NLL at the direct run's final weights",
+        ),
+        per_seed_claim(
+            "soft backup converges to a suboptimal solution (Sec. 5.1): its NLL levels off above "
+            "the direct NLL",
+            [
+                x["levels_off"] == "yes" and x["nll_final"] > d
+                for x, d in zip(sb, direct_final, strict=True)
+            ],
+            f"per seed: levels off ({curve_rule}) and its final NLL > the direct run's",
+            seed_texts("soft_backup"),
+        ),
+        per_seed_claim(
+            "soft backup's NLL levels off and does not rise significantly from its minimum "
+            "(Sec. 5.1)",
+            [x["levels_off"] == "yes" for x in sb],
+            f"per seed: {curve_rule}",
+            "end of the curve: " + seed_texts("soft_backup", "end"),
+        ),
+        per_seed_claim(
+            "the perceptron and replacement NLLs rise from their minimum (Sec. 5.1)",
+            [x["perceptron"]["rises"] == "yes" and x["replacement"]["rises"] == "yes" for x in q],
+            f"per seed, both: final - min > {100 * config.tol:g}% of the curve's range",
+            "perceptron: "
+            + seed_texts("perceptron")
+            + ". Replacement: "
+            + seed_texts("replacement"),
+        ),
+        per_seed_claim(
+            "(ours) the direct NLL has levelled off by the last iteration",
+            [x["direct"]["levels_off"] == "yes" for x in q],
+            f"per seed: {curve_rule}",
+            seed_texts("direct"),
+        ),
+        per_seed_claim(
+            "Eq. 9: h <= l <= l~ <= h + T log n_actions (we find h <= l~ <= l <= replacement)",
+            [s["paper_order_nll_le_softbackup"] for s in per_seed],
+            "per seed: l <= l~ at every recorded iterate of every run",
+            "h <= l~ <= l <= replacement at every recorded iterate: "
+            + ", ".join(
+                f"seed {s}: {p['order_h_le_softbackup_le_nll_le_replacement']}"
+                for s, p in zip(seeds, per_seed, strict=True)
+            ),
+        ),
+    ]
 
 
 @dataclass
 class Nav2DResult(RunResult):
-    """Curves, weights and the paper-claim checks of Sec. 5.1."""
+    """Curves, weights and the verdicts of Sec. 5.1 over several seeds.
+
+    ``worlds[k]`` and ``runs[k][protocol][method]`` belong to seed ``config.seeds[k]``;
+    ``summary["protocols"][protocol]`` holds the per-seed statistics and the verdicts.
+    """
 
     config: Config
-    world: World
-    runs: dict[str, dict[str, Any]]
+    worlds: list[Nav2DWorld]
+    runs: list[dict[str, dict[str, dict[str, Any]]]]
     summary: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def world(self) -> Nav2DWorld:
+        """The world of the first seed (the one the figures show)."""
+        return self.worlds[0]
+
     def to_dict(self) -> dict[str, Any]:
+        keep = ("nll", "objective", "bounds", "weights", "best_weights", "argmin", "message")
         return {
             "experiment": "nav2d",
             "paper": "000 (Ratliff et al. 2009, IOHC), Sec. 5.1, Fig. 2",
             "config": asdict(self.config),
-            "world": {
-                "size": self.config.size,
-                "n_nodes": self.world.graph.n_nodes,
-                "n_edges": self.world.graph.n_edges,
-                "start": self.world.start,
-                "goal": self.world.goal,
-                "rbf_centres": self.world.centres,
-                "examples": [p.tolist() for p in self.world.examples],
-                "n_decisions": int(sum(p.size - 1 for p in self.world.examples)),
-            },
-            "runs": {
-                proto: {
-                    m: {
-                        "nll": r["nll"],
-                        "objective": r["objective"],
-                        "weights": r["weights"],
-                        "message": r["message"],
-                    }
-                    for m, r in runs.items()
+            "seeds": [
+                {
+                    "seed": seed,
+                    "world": {
+                        "size": self.config.size,
+                        "n_nodes": w.graph.n_nodes,
+                        "n_edges": w.graph.n_edges,
+                        "start": w.start,
+                        "goal": w.goal,
+                        "rbf_centres": w.centres,
+                        "examples": [p.tolist() for p in w.examples],
+                        "n_decisions": w.n_decisions,
+                    },
+                    "runs": {
+                        p: {m: {k: r[k] for k in keep} for m, r in runs[p].items()}
+                        for p in PROTOCOLS
+                    },
                 }
-                for proto, runs in self.runs.items()
-            },
+                for seed, w, runs in zip(self.config.seeds, self.worlds, self.runs, strict=True)
+            ],
             "summary": self.summary,
         }
 
     def _protocol_markdown(self, proto: str) -> list[str]:
         s = self.summary["protocols"][proto]
-        rows = []
-        for m in METHODS:
-            q = s["methods"][m]
-            rows.append(
-                [
-                    _LABELS[m],
-                    q["nll_start"],
-                    q["nll_min"],
-                    q["argmin"],
-                    q["nll_final"],
-                    q["drift"],
-                    "yes" if q["levels_off"] else "no",
-                    q["weight_norm"],
-                    q["nll_after_rescale"],
-                ]
-            )
+        per_seed = [x["methods"] for x in s["per_seed"]]
+
+        def col(m: str, key: str, fmt: str = "{:.4g}") -> str:
+            return " / ".join(fmt.format(x[m][key]) for x in per_seed)
+
+        rows = [
+            [
+                LABELS[m],
+                col(m, "nll_start"),
+                col(m, "nll_min"),
+                col(m, "argmin", "{}"),
+                col(m, "nll_final"),
+                col(m, "iterations", "{}"),
+                col(m, "end", "{}"),
+                col(m, "nll_after_rescale"),
+            ]
+            for m in METHODS
+        ]
         table = markdown_table(
             [
-                "method",
-                "NLL start",
-                "min NLL",
-                "at iter",
+                "objective minimised",
+                "NLL at start",
+                "lowest NLL",
+                "at iteration",
                 "final NLL",
-                "final - min",
-                "levels off",
-                "final norm of w",
+                "iterations run",
+                "end of the curve",
                 "NLL of best alpha * w_final",
             ],
             rows,
         )
-        gaps = s["gaps_at_direct_optimum"]
-        gap_table = markdown_table(
-            ["surrogate", "value at w_direct", "gap to l"],
+        gap_rows = [
+            [name, " / ".join(f"{x['values_at_direct_final'][k]:.4g}" for x in s["per_seed"])]
+            for name, k in (
+                ("NLL l", "nll"),
+                ("perceptron h", "perceptron"),
+                ("soft backup l~", "soft_backup"),
+                ("replacement", "replacement"),
+            )
+        ]
+        rules: list[str] = []
+        for v in s["verdicts"]:
+            if v["rule"] not in rules:
+                rules.append(v["rule"])
+        verdicts = markdown_table(
+            ["claim", "holds?", "rule", "numbers (seeds in order)"],
             [
-                ["NLL l", gaps["nll"], 0.0],
-                ["perceptron h", gaps["perceptron"], gaps["nll"] - gaps["perceptron"]],
-                ["soft backup l~", gaps["soft_backup"], gaps["nll"] - gaps["soft_backup"]],
-                ["replacement", gaps["replacement"], gaps["replacement"] - gaps["nll"]],
+                [v["claim"], v["outcome"], f"R{rules.index(v['rule']) + 1}", v["evidence"]]
+                for v in s["verdicts"]
             ],
         )
-        claims = markdown_table(
-            ["paper's claim (Sec. 4.3, 5.1)", "ours", "holds?"],
-            [[c["claim"], c["ours"], c["holds"]] for c in s["claims"]],
+        verdicts += "\n\nRules: " + "; ".join(f"**R{i + 1}** {r}" for i, r in enumerate(rules))
+        seeds = ", ".join(map(str, self.config.seeds))
+        early = sorted(
+            {
+                f"{SHORT[m]}: {r['message']}"
+                for runs in self.runs
+                for m, r in runs[proto].items()
+                if r["iterations"] < self.config.n_iter
+            }
+        )
+        stops = (
+            f"Runs that stopped before {self.config.n_iter} iterations, and why: "
+            + "; ".join(early)
+            + "."
+            if early
+            else f"Every run took all {self.config.n_iter} iterations."
         )
         return [
-            f"## {_PROTOCOLS[proto]}",
+            f"## {protocol_title(proto, self.config)}",
+            f"Every cell lists seeds {seeds} in order (true NLL of Eq. 3 of each objective's "
+            "iterates).",
             table,
-            "Tightness at this protocol's direct optimum (order found: h <= l~ <= l <= "
+            stops,
+            "Values at the direct run's final weights (the order we find: h <= l~ <= l <= "
             "replacement):",
-            gap_table,
-            claims,
+            markdown_table(["quantity", "value (per seed)"], gap_rows),
+            verdicts,
         ]
 
     def to_markdown(self) -> str:
-        n_dec = sum(p.size - 1 for p in self.world.examples)
-        c = self.config
+        c, w = self.config, self.world
         parts = [
             "# nav2d: paper 000 Sec. 5.1 / Fig. 2 (Gibbs IOC vs convex approximations)",
-            f"{c.size}x{c.size} 8-connected grid with a central obstacle, "
-            f"{len(self.world.examples)} demonstrations ({n_dec} decisions) from one start to one "
-            f"goal along several routes, {c.n_rbf} random RBF features + a constant, no "
-            f"regularisation, from w = 1, {c.n_iter} iterations on each objective. The NLL columns "
-            "are the true Eq. 3 NLL (summed over decisions) of each objective's iterates; the "
-            f"uniform policy has NLL {self.summary['uniform_policy_nll']:.4g}. Seed {c.seed}. "
-            "Two protocols: Algorithm 1 as printed (fixed step, the figures) and hioc's adaptive "
-            "exponentiated gradient (backtracking, step grown by 1.2 after each accepted step).",
+            f"{c.size}x{c.size} 8-connected grid with a central obstacle, {len(w.examples)} "
+            f"demonstrations from one start to one goal along several routes (seed {c.seed}: "
+            f"{w.n_decisions} decisions), {c.n_rbf} random RBF features + a constant, no "
+            f"regularisation, from w = 1, up to {c.n_iter} iterations on each objective, seeds "
+            f"{', '.join(map(str, c.seeds))} (each draws its own world). The NLL is the true "
+            "Eq. 3 NLL, summed over decisions; the uniform policy's NLL is "
+            + " / ".join(f"{u:.4g}" for u in self.summary["uniform_policy_nll"])
+            + ".",
         ]
-        for proto in self.runs:
+        for proto in PROTOCOLS:
             parts += self._protocol_markdown(proto)
         parts.append(
             "The paper gives Fig. 2 as a plot only (no numbers); its claims are qualitative. "
-            "'Levels off' means final - min <= "
-            f"{100 * c.levels_off_tol:g}% of min."
+            "Every 'holds?' above comes from the stated rule (hioc.verdicts) applied to the "
+            "numbers beside it: 'tie' means no method beat the others by the rule, 'on k of n "
+            "seeds' that a per-seed claim held on some seeds only."
         )
         return "\n\n".join(parts)
 
     def figures(self, out_dir: Path) -> list[Path]:
-        import matplotlib
+        from hioc.experiments.nav2d_figures import draw_all
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        out_dir = Path(out_dir)
-        n = self.config.size
-        blocked = self.world.blocked
-        paths = []
-
-        def cost_map(w: np.ndarray) -> np.ndarray:
-            c = self.world.cell_features @ w
-            return np.ma.array(c, mask=blocked)
-
-        def draw_examples(ax: Any) -> None:
-            for p in self.world.examples:
-                rc = self.world.graph.positions[p]
-                ax.plot(rc[:, 1], rc[:, 0], "-", lw=1.5, alpha=0.8)
-            s = divmod(self.world.start, n)
-            g = divmod(self.world.goal, n)
-            ax.plot(s[1], s[0], "go", ms=8, label="start")
-            ax.plot(g[1], g[0], "rX", ms=10, label="goal")
-
-        def grid_axes(ax: Any, title: str) -> None:
-            ax.set_xlim(-0.5, n - 0.5)
-            ax.set_ylim(n - 0.5, -0.5)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(title, fontsize=10)
-
-        panels = {
-            "fig2_examples.png": "examples",
-            "fig2_cost_direct.png": "direct",
-            "fig2_cost_soft_backup.png": "soft_backup",
-            "fig2_nll.png": "algorithm1",
-            "nll_adaptive_eg.png": "adaptive",
-        }
-        primary = self.runs["algorithm1"]
-        for name, what in panels.items():
-            fig, ax = plt.subplots(
-                figsize=(4.5, 4.2) if what in ("examples", "direct", "soft_backup") else (5.5, 4.2)
-            )
-            if what == "examples":
-                ax.imshow(np.where(blocked, 0.0, 1.0), cmap="gray", vmin=0, vmax=1)
-                draw_examples(ax)
-                ax.legend(loc="lower right", fontsize=8)
-                grid_axes(ax, "training examples")
-            elif what in ("direct", "soft_backup"):
-                im = ax.imshow(cost_map(primary[what]["weights"]), cmap="viridis")
-                fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="cost per cell")
-                draw_examples(ax)
-                title = "cost learned: direct NLL" if what == "direct" else "cost: soft backup"
-                grid_axes(ax, title)
-            else:
-                runs = self.runs[what]
-                for m in METHODS:
-                    ax.plot(runs[m]["nll"], label=_LABELS[m], lw=1.8)
-                ax.axhline(
-                    self.summary["uniform_policy_nll"],
-                    color="gray",
-                    ls=":",
-                    lw=1,
-                    label="uniform policy",
-                )
-                ax.set_xlabel("iteration")
-                ax.set_ylabel("negative log-likelihood (Eq. 3)")
-                ax.set_title(f"NLL of each objective's iterates: {what}", fontsize=10)
-                ax.legend(fontsize=7)
-                ax.grid(alpha=0.3)
-            fig.tight_layout()
-            path = out_dir / name
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            paths.append(path)
-        return paths
+        return draw_all(self, Path(out_dir))
 
 
 def run(config: Config | None = None, *, progress: bool = True) -> Nav2DResult:
-    """Run the Sec. 5.1 experiment under both protocols and check the paper's claims."""
+    """Run the Sec. 5.1 experiment on every seed under both step rules and decide the claims."""
+    from hioc._progress import progress as progress_iter
+
     config = Config() if config is None else config
-    world = build_world(config)
-    data = DecisionSet([Demonstration(world.graph, p) for p in world.examples])
-    runs = {
-        "algorithm1": {m: _algorithm1(data, m, config, progress) for m in METHODS},
-        "adaptive": {m: _optimise_and_track(data, m, config, progress) for m in METHODS},
-    }
+    worlds, all_runs, summaries, uniform = [], [], {p: [] for p in PROTOCOLS}, []
+    jobs = [(p, m) for p in PROTOCOLS for m in METHODS]
+    for seed in config.seeds:
+        world = build_world(config, seed)
+        data = hioc.DecisionSet([hioc.Demonstration(world.graph, p) for p in world.examples])
+        runs: dict[str, dict[str, Any]] = {p: {} for p in PROTOCOLS}
+        for p, m in progress_iter(jobs, desc=f"nav2d seed {seed}", enabled=progress):
+            runs[p][m] = _optimise(data, m, p, config)
+        for p in PROTOCOLS:
+            summaries[p].append(_summarise_seed(data, runs[p], config))
+        worlds.append(world)
+        all_runs.append(runs)
+        uniform.append(float(data.log_n_actions.sum()))
     summary = {
-        "uniform_policy_nll": float(data.log_n_actions.sum()),
-        "protocols": {p: _summarise(data, r, config) for p, r in runs.items()},
+        "uniform_policy_nll": uniform,
+        "protocols": {
+            p: {
+                "per_seed": summaries[p],
+                "verdicts": [v.to_dict() for v in _verdicts(summaries[p], config)],
+            }
+            for p in PROTOCOLS
+        },
     }
-    return Nav2DResult(config, world, runs, summary)
-
-
-def _algorithm1(data: DecisionSet, method: str, config: Config, progress: bool) -> dict[str, Any]:
-    """Algorithm 1 as printed: ``w <- w * exp(-alpha g)`` with a fixed step, from ``w = 1``."""
-    objective = _OBJECTIVES[method]
-    w = np.ones(data.n_weights)
-    iterates, values = [], []
-    for _ in progress_iter(range(config.n_iter + 1), desc=f"nav2d {method}", enabled=progress):
-        loss, grad = objective(data, w)
-        iterates.append(w.copy())
-        values.append(loss)
-        w = w * np.exp(-np.clip(config.fixed_step * grad, -50, 50))
-    return {
-        "objective": values,
-        "nll": [gibbs_nll(data, v)[0] for v in iterates],
-        "weights": iterates[-1],
-        "message": f"{config.n_iter} fixed steps of size {config.fixed_step}",
-        "iterates": iterates,
-    }
-
-
-def _summarise(
-    data: DecisionSet, runs: dict[str, dict[str, Any]], config: Config
-) -> dict[str, Any]:
-    """Per-method curve statistics, tightness, bound order and the paper-claim checks."""
-    summary: dict[str, Any] = {"methods": {}}
-    for m, r in runs.items():
-        nll = np.asarray(r["nll"])
-        i = int(np.argmin(nll))
-        drift = float(nll[-1] - nll[i])
-        summary["methods"][m] = {
-            "nll_start": float(nll[0]),
-            "nll_min": float(nll[i]),
-            "argmin": i,
-            "nll_final": float(nll[-1]),
-            "drift": drift,
-            "relative_drift": drift / float(nll[i]),
-            "levels_off": bool(drift <= config.levels_off_tol * float(nll[i])),
-            "iterations": int(nll.size - 1),
-        }
-    w_star = runs["direct"]["weights"]
-    gaps = {
-        "nll": gibbs_nll(data, w_star)[0],
-        "perceptron": perceptron_loss(data, w_star)[0],
-        "soft_backup": soft_backup_loss(data, w_star)[0],
-        "replacement": expert_augmentation_loss(data, w_star)[0],
-    }
-    summary["gaps_at_direct_optimum"] = gaps
-    # Shape vs scale: the NLL after the best rescaling alpha * w of each method's final weights
-    # (scaling w_c keeps every shortest path, so this separates the cost map's shape from its size).
-    alphas = np.geomspace(1e-2, 1e3, 61)
-    for m, r in runs.items():
-        vals = [gibbs_nll(data, a * r["weights"])[0] for a in alphas]
-        i = int(np.argmin(vals))
-        summary["methods"][m]["best_rescale"] = float(alphas[i])
-        summary["methods"][m]["nll_after_rescale"] = float(vals[i])
-        summary["methods"][m]["weight_norm"] = float(np.linalg.norm(r["weights"]))
-    # Bounds checked at every iterate of every run: h <= l~ <= l <= replacement.
-    order_ok, paper_order_ok = True, True
-    for r in runs.values():
-        for w in r["iterates"]:
-            h, l = perceptron_loss(data, w)[0], gibbs_nll(data, w)[0]
-            lt, ea = soft_backup_loss(data, w)[0], expert_augmentation_loss(data, w)[0]
-            order_ok &= h - 1e-9 <= lt <= l + 1e-9 <= ea + 2e-9
-            paper_order_ok &= l <= lt + 1e-9
-    summary["order_h_le_softbackup_le_nll_le_replacement"] = bool(order_ok)
-    summary["paper_order_nll_le_softbackup"] = bool(paper_order_ok)
-    q = summary["methods"]
-    approx = ("perceptron", "replacement", "soft_backup")
-    best_approx = min(approx, key=lambda m: q[m]["nll_min"])
-    tight = {
-        "perceptron": gaps["nll"] - gaps["perceptron"],
-        "soft_backup": gaps["nll"] - gaps["soft_backup"],
-        "replacement": gaps["replacement"] - gaps["nll"],
-    }
-    tightest = min(tight, key=tight.get)
-    best_shape = min(approx, key=lambda m: q[m]["nll_after_rescale"])
-    summary["best_approximation_by_min_nll"] = best_approx
-    summary["best_approximation_after_rescale"] = best_shape
-    summary["tightest_at_direct_optimum"] = tightest
-    summary["claims"] = [
-        {
-            "claim": "the soft-backup approximation performs best of the approximations",
-            "ours": f"lowest NLL reached: {best_approx} ({q[best_approx]['nll_min']:.4g}); "
-            + ", ".join(f"{m} {q[m]['nll_min']:.4g}" for m in approx),
-            "holds": "yes" if best_approx == "soft_backup" else "no",
-        },
-        {
-            "claim": "(our addition) soft backup learns the best cost-map shape",
-            "ours": f"NLL after the best rescaling of the final weights: {best_shape} "
-            + "("
-            + ", ".join(f"{m} {q[m]['nll_after_rescale']:.4g}" for m in approx)
-            + ")",
-            "holds": "yes" if best_shape == "soft_backup" else "no",
-        },
-        {
-            "claim": "soft backup is the tightest approximation (Sec. 4.3)",
-            "ours": f"smallest gap to l at the direct optimum: {tightest} "
-            + "("
-            + ", ".join(f"{m} {v:.4g}" for m, v in tight.items())
-            + ")",
-            "holds": "yes" if tightest == "soft_backup" else "no",
-        },
-        {
-            "claim": "soft backup converges to a suboptimal solution",
-            "ours": f"final NLL {q['soft_backup']['nll_final']:.4g} vs direct "
-            f"{q['direct']['nll_final']:.4g}",
-            "holds": "yes"
-            if q["soft_backup"]["nll_final"] > q["direct"]["nll_final"] + 1e-6
-            else "no",
-        },
-        {
-            "claim": "soft backup's NLL levels off (no significant rise from its minimum)",
-            "ours": f"final - min = {q['soft_backup']['drift']:.4g} "
-            f"({100 * q['soft_backup']['relative_drift']:.2g}% of min)",
-            "holds": "yes" if q["soft_backup"]["levels_off"] else "no",
-        },
-        {
-            "claim": "(our addition) soft backup's NLL drifts the least of the approximations",
-            "ours": "final - min: " + ", ".join(f"{m} {q[m]['drift']:.4g}" for m in approx),
-            "holds": "yes" if min(approx, key=lambda m: q[m]["drift"]) == "soft_backup" else "no",
-        },
-        {
-            "claim": "perceptron and replacement NLLs drift up from their minimum",
-            "ours": ", ".join(
-                f"{m}: final - min = {q[m]['drift']:.4g} ({100 * q[m]['relative_drift']:.2g}%)"
-                for m in ("perceptron", "replacement")
-            ),
-            "holds": "yes"
-            if not q["perceptron"]["levels_off"] and not q["replacement"]["levels_off"]
-            else (
-                "partly"
-                if not (q["perceptron"]["levels_off"] and q["replacement"]["levels_off"])
-                else "no"
-            ),
-        },
-        {
-            "claim": "Eq. 9: h <= l <= l~ <= h + T log n_actions",
-            "ours": "h <= l~ <= l <= replacement at every iterate: "
-            f"{summary['order_h_le_softbackup_le_nll_le_replacement']}; l <= l~ at every "
-            f"iterate: {summary['paper_order_nll_le_softbackup']}",
-            "holds": "yes" if summary["paper_order_nll_le_softbackup"] else "no (l~ <= l)",
-        },
-    ]
-    return summary
+    return Nav2DResult(config, worlds, all_runs, summary)
