@@ -160,7 +160,11 @@ def test_covariance_and_kernel():
         ([-1.0, 2.0], [1.0, 1.0], r"joint 1 .* negative range"),
         ([-1.0, np.nan], [1.0, 1.0], r"lower must be finite"),
         ([-1.0, 0.0], [1.0], r"same number of joints; got 2 and 1"),
-        (["a", "b"], [1.0, 1.0], r"lower must be a 1-D array of joint values"),
+        (
+            ["a", "b"],
+            [1.0, 1.0],
+            r"lower must be an array of numbers of shape \(D,\) of joint values",
+        ),
     ],
 )
 def test_joint_variances_refuse_empty_or_bad_ranges(lower, upper, match):
@@ -404,10 +408,16 @@ def test_bad_configurations(which, value, match):
 def test_configurations_must_be_numbers():
     # Before: booleans and numeric strings were read as numbers ([True, False] -> [1.0, 0.0]).
     for start in ([True, False], ["0.5", "0.5"]):
-        with pytest.raises(InvalidParameterError, match=r"^start must be a 1-D array of joint val"):
+        with pytest.raises(
+            InvalidParameterError,
+            match=r"^start must be an array of numbers of shape \(D,\) of joint val",
+        ):
             sample_roadmap(start, *ARGS[1:], n_nodes=50, k=4, rng=np.random.default_rng(0))
     rm = sample_roadmap(*ARGS, n_nodes=50, k=4, rng=np.random.default_rng(0))
-    with pytest.raises(InvalidDemonstrationError, match=r"must be a \(T, 2\) array of floats"):
+    with pytest.raises(
+        InvalidDemonstrationError,
+        match=r"^trajectory must be an array of numbers of shape \(T, 2\)",
+    ):
         project_demonstration(rm, [["0", "0"], ["1", "1"]])
 
 
@@ -538,11 +548,13 @@ def test_knn_kernels_refuse_k_at_least_n():
             fn(pts, 10)
         with pytest.raises(InvalidParameterError, match=r"'k' parameter of knn_query .* Got 0"):
             fn(pts, 0)
-    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+    with pytest.raises(InvalidParameterError, match=r"^points holds NaN or inf"):
         knn_query(np.full((10, 2), np.nan), 3)
-    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+    with pytest.raises(InvalidParameterError, match=r"^points must have shape \(N, D\)"):
         knn_query(np.arange(5.0), 2)
-    with pytest.raises(InvalidParameterError, match=r"^points must be a finite \(N, D\) array"):
+    with pytest.raises(InvalidParameterError, match=r"^points must have shape \(N, D\) with at "):
+        knn_query(np.zeros((1, 2)), 1)
+    with pytest.raises(InvalidParameterError, match=r"^points must be an array of numbers"):
         knn_csr([["a"]], 1)
     nbr, dist = knn_query(pts, 3)
     bad = nbr.copy()
@@ -586,9 +598,9 @@ def test_edge_lengths_and_objective_check_their_inputs():
     with pytest.raises(InvalidParameterError, match=r"edge_lengths needs a hioc.Graph; got str"):
         edge_lengths("graph")
     demo = np.zeros((3, 2))
-    with pytest.raises(InvalidParameterError, match=r"^positions must be a finite \(N, D\) array"):
+    with pytest.raises(InvalidParameterError, match=r"^positions must be an array of numbers"):
         projection_objective("x", [0, 1], demo)
-    with pytest.raises(InvalidParameterError, match=r"^positions must be a finite \(N, D\) array"):
+    with pytest.raises(InvalidParameterError, match=r"^positions must have shape \(N, D\)"):
         projection_objective(np.zeros(5), [0, 1], demo)
     # Before: an IndexError, and float node ids silently truncated.
     with pytest.raises(
@@ -623,3 +635,63 @@ def test_roadmap_record_checks_its_fields():
         dataclasses.replace(rm, waypoint_index=[0, 1])
     with pytest.raises(InvalidParameterError, match=r"Roadmap.scales must have shape \(1,\)"):
         dataclasses.replace(rm, waypoints=[[0.0, 0.0]])  # one waypoint, 21 scales
+
+
+def test_knn_query_refuses_coordinates_whose_distances_overflow():
+    # Before: with 1e300 coordinates the squared distances overflowed and the tree returned
+    # neighbour id N (and inf distances) for every point.
+    pts = np.random.default_rng(0).random((10, 2)) * 1e300
+    for fn in (knn_query, knn_csr):
+        with pytest.raises(InvalidParameterError, match=r"^points spread over 9.*overflow"):
+            fn(pts, 3)
+    # A far-away but compact cloud is fine: only the spread matters.
+    nbr, dist = knn_query(1e100 + np.random.default_rng(1).random((10, 2)) * 1e90, 3)
+    assert nbr.max() < 10 and np.all(np.isfinite(dist))
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda nb, d: d.__setitem__((2, 1), np.nan), r"dist\[2, 1\] = nan"),
+        (lambda nb, d: d.__setitem__((3, 0), -1.0), r"dist\[3, 0\] = -1\.0"),
+        (lambda nb, d: d.__setitem__((3, 0), np.inf), r"finite, non-negative lengths"),
+        (lambda nb, d: nb.__setitem__((5, 2), nb[5, 0]), r"node 5 lists node \d twice"),
+    ],
+)
+def test_symmetric_csr_refuses_bad_lengths_and_repeated_neighbours(edit, match):
+    nbr, dist = knn_query(np.random.default_rng(0).random((10, 2)), 3)
+    nbr, dist = nbr.copy(), dist.copy()
+    edit(nbr, dist)
+    with pytest.raises(InvalidParameterError, match=match):
+        symmetric_csr(nbr, dist)
+
+
+def test_sample_roadmap_refuses_requests_beyond_the_machines_memory():
+    import psutil
+
+    with pytest.raises(
+        InvalidParameterError, match=r"1,000,000,000 nodes .* needs about [\d,.]+ GiB"
+    ):
+        sample_roadmap(*ARGS, n_nodes=10**9, k=15, rng=np.random.default_rng(0))
+    # The estimate grows linearly and stays below the machine for the paper's 210,000 nodes.
+    from hioc.roadmap import roadmap_bytes
+
+    assert roadmap_bytes(210_000, 15, 7) < psutil.virtual_memory().total
+    assert roadmap_bytes(2 * 10**5, 15, 7) == pytest.approx(2 * roadmap_bytes(10**5, 15, 7))
+    with pytest.raises(InvalidParameterError, match=r"'progress' parameter of sample_roadmap"):
+        sample_roadmap(*ARGS, n_nodes=50, k=4, rng=np.random.default_rng(0), progress="yes")
+
+
+def test_the_roadmap_memory_estimate_bounds_the_measured_peak():
+    """roadmap_bytes is an upper estimate of what a build really allocates (numpy's tracer)."""
+    import tracemalloc
+
+    from hioc.roadmap import roadmap_bytes
+
+    lower, upper = -np.pi * np.ones(7), np.pi * np.ones(7)
+    start, goal = -np.ones(7), np.ones(7)
+    tracemalloc.start()
+    sample_roadmap(start, goal, lower, upper, n_nodes=20_000, k=15, rng=np.random.default_rng(0))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < roadmap_bytes(20_000, 15, 7) < 4 * peak

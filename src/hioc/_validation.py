@@ -185,7 +185,8 @@ def check_points(
     points, ``(..., 3)`` points in space, ``("K", 3, 3)`` rotations. ``min_rows`` is the least size
     of the first axis.
     """
-    expected = "(" + ", ".join("..." if s is Ellipsis else str(s) for s in shape) + ")"
+    parts = ["..." if s is Ellipsis else str(s) for s in shape]
+    expected = f"({parts[0]},)" if len(parts) == 1 else "(" + ", ".join(parts) + ")"
     arr = as_float_array(value, name, expected, error)
     axes = shape[1:] if shape and shape[0] is Ellipsis else shape
     ok = arr.ndim == len(axes) if axes is shape else arr.ndim >= len(axes)

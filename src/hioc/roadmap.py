@@ -26,26 +26,24 @@ deviation is a quarter of the line, so the end Gaussians get ``exp(-2) = 0.14`` 
 variance and samples.
 
 A continuous demonstration ``xi_1 .. xi_T`` is then projected onto the graph by a modified Dijkstra
-search (Eq. 3), see :func:`project_demonstration`.
+search (Eq. 3), see :func:`hioc.projection.project_demonstration` (importable from here too).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import numba
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import breadth_first_order
 from scipy.spatial import cKDTree
 
-from hioc._validation import check_param
-from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
-from hioc.graph import Demonstration, Graph
-from hioc.planning import check_node
+from hioc._progress import progress_bar
+from hioc._validation import as_float_array, check_memory, check_param, check_points, param_error
+from hioc.errors import InvalidParameterError, NoPathError
+from hioc.graph import Graph
+from hioc.projection import DEFAULT_GAMMA, project_demonstration, projection_objective
 
 __all__ = [
     "DEFAULT_GAMMA",
@@ -61,6 +59,7 @@ __all__ = [
     "knn_query",
     "project_demonstration",
     "projection_objective",
+    "roadmap_bytes",
     "sample_roadmap",
     "symmetric_csr",
     "waypoint_counts",
@@ -73,8 +72,6 @@ DEFAULT_K = 15
 """k, the number of nearest neighbours each node is joined to (002, Sec. 4.2)."""
 DEFAULT_N_WAYPOINTS = 21
 """m, the number of waypoints on the straight line from start to goal (002, Sec. 4.2)."""
-DEFAULT_GAMMA = 1.0
-"""gamma, the weight of the transition length in the projection (Eq. 3 of 002; not in the paper)."""
 MAX_JOINT_RANGE = 2.0 * math.pi
 """The cap on a joint's range of motion when the covariance is built (002, Sec. 3.1)."""
 
@@ -243,11 +240,7 @@ def joint_variances(lower: Any, upper: Any) -> np.ndarray:
 
 def _as_joint_vector(value: Any, name: str) -> np.ndarray:
     """``value`` as a finite float array (D,), D >= 1, or an InvalidParameterError naming it."""
-    a = _as_numbers(value)
-    if a is None:
-        raise InvalidParameterError(
-            f"{name} must be a 1-D array of joint values, shape (D,); got {value!r}."
-        )
+    a = as_float_array(value, name, "(D,) of joint values")
     if a.ndim != 1 or a.size < 1:
         raise InvalidParameterError(
             f"{name} must be a 1-D array of joint values, shape (D,); got shape {a.shape}."
@@ -255,22 +248,6 @@ def _as_joint_vector(value: Any, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise InvalidParameterError(f"{name} must be finite; got {a.tolist()}.")
     return a
-
-
-def _as_numbers(value: Any) -> np.ndarray | None:
-    """``value`` as float64 if it holds ints or floats only; None for strings, booleans, ragged."""
-    try:
-        raw = np.asarray(value)
-    except (TypeError, ValueError):
-        return None
-    if raw.dtype.kind in "iuf":
-        return raw.astype(np.float64, copy=False)
-    if raw.dtype.kind == "O" and not any(v is None or isinstance(v, bool | str) for v in raw.flat):
-        try:
-            return raw.astype(np.float64)
-        except (TypeError, ValueError):
-            return None
-    return None
 
 
 def _check_ordered(lo: np.ndarray, hi: np.ndarray) -> None:
@@ -417,7 +394,9 @@ def _sample_inside(
     return np.concatenate(kept, axis=0) if kept else np.empty((0, d))
 
 
-def knn_csr(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def knn_csr(
+    points: np.ndarray, k: int, *, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Symmetrised k-nearest-neighbour graph of ``points`` (N, D) in CSR form.
 
     Node ``u`` gets an edge to each of its ``k`` nearest other points and from each of them, once:
@@ -431,11 +410,13 @@ def knn_csr(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     lengths : array of float64, shape (E,)
         Euclidean length of every edge.
     """
-    nbr, dist = knn_query(points, k)
+    nbr, dist = knn_query(points, k, progress=progress)
     return symmetric_csr(nbr, dist)
 
 
-def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def knn_query(
+    points: np.ndarray, k: int, *, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` nearest other points of every point, by a KD-tree on all cores.
 
     Parameters
@@ -443,6 +424,8 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     points : array of float, shape (N, D)
     k : int
         In ``1 .. N - 1``.
+    progress : bool
+        Show a progress bar over the queries (on a terminal only, never in CI).
 
     Returns
     -------
@@ -451,14 +434,29 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     dist : array of float, shape (N, k)
         Their Euclidean distances.
     """
-    points = _check_points(points)
+    points = check_points(points, "points", ("N", "D"), min_rows=2)
     n = points.shape[0]
     k = check_param("knn_query", "k", k, int, 1, n - 1, closed="both")
+    # Squared distances must not overflow: beyond that the tree reports no neighbour (id N, inf).
+    extent = float(np.max(np.ptp(points, axis=0))) if n else 0.0
+    if not extent * math.sqrt(points.shape[1]) < _MAX_EXTENT:
+        raise InvalidParameterError(
+            f"points spread over {extent:.3g} along one axis: their distances overflow float64 "
+            f"(the k-NN search needs spreads below {_MAX_EXTENT:.0e} / sqrt(D)). Rescale the "
+            "points (for example to metres or radians)."
+        )
     # leafsize 32 and a sliding-midpoint tree measured fastest for 7-D roadmaps (hioc bench roadmap).
     tree = cKDTree(points, leafsize=32, balanced_tree=False)
     # Query in the tree's own leaf order: consecutive queries then walk the same leaves (cache).
     order = tree.indices
-    dist, nbr = tree.query(points[order], k=k + 1, workers=-1)
+    dist = np.empty((n, k + 1))
+    nbr = np.empty((n, k + 1), dtype=np.intp)
+    block = 1 << 16  # queries per call: large enough for every core, small enough for a bar
+    with progress_bar(total=n, desc="k-NN search", enabled=progress and n > block) as bar:
+        for lo in range(0, n, block):
+            hi = min(lo + block, n)
+            dist[lo:hi], nbr[lo:hi] = tree.query(points[order[lo:hi]], k=k + 1, workers=-1)
+            bar.update(hi - lo)
     inv = np.empty(n, dtype=np.int64)
     inv[order] = np.arange(n)
     dist, nbr = dist[inv], nbr[inv]
@@ -471,37 +469,33 @@ def knn_query(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return nbr[keep].reshape(n, k), dist[keep].reshape(n, k)
 
 
-def _check_points(points: Any, name: str = "points") -> np.ndarray:
-    try:
-        pts = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError):
-        pts = None
-    if pts is None or pts.ndim != 2 or pts.shape[0] < 2 or not np.all(np.isfinite(pts)):
-        what = "not numbers" if pts is None else f"shape {pts.shape}"
-        if pts is not None and pts.ndim == 2 and pts.shape[0] >= 2:
-            what = "NaN or inf values"
-        raise InvalidParameterError(
-            f"{name} must be a finite (N, D) array of floats with N >= 2, one point per row; got "
-            f"{what}."
-        )
-    return pts
+_MAX_EXTENT = 1e150
+"""Largest spread of the points along an axis for which squared distances stay finite (times sqrt D)."""
 
 
 def _check_neighbours(nbr: Any, dist: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbour lists (N, k) of ids in [0, N) without self loops, and their lengths (N, k).
+    """Neighbour lists (N, k) of ids in [0, N), no self loops, no repeats within a row, and their
+    finite, non-negative lengths (N, k).
 
-    Out-of-range ids would make scipy build an invalid CSR matrix and corrupt memory.
+    Out-of-range ids would make scipy build an invalid CSR matrix and corrupt memory; a repeated
+    neighbour would become a parallel edge; NaN or negative lengths are no lengths.
     """
-    nb = np.asarray(nbr)
+    nb = np.asarray(nbr) if not isinstance(nbr, (str, bytes)) else np.asarray(None)
     if nb.ndim != 2 or not np.issubdtype(nb.dtype, np.integer):
         raise InvalidParameterError(
             f"nbr must be an int array (N, k) of neighbour ids; got shape {nb.shape} and dtype "
             f"{nb.dtype}."
         )
     n = nb.shape[0]
-    d = np.asarray(dist, dtype=np.float64)
+    d = as_float_array(dist, "dist", "(N, k), the shape of nbr")
     if d.shape != nb.shape:
         raise InvalidParameterError(f"dist must have the shape of nbr, {nb.shape}; got {d.shape}.")
+    bad = np.flatnonzero(~(d >= 0) | ~np.isfinite(d))  # NaN fails both comparisons
+    if bad.size:
+        r, c = divmod(int(bad[0]), nb.shape[1])
+        raise InvalidParameterError(
+            f"dist must hold finite, non-negative lengths; dist[{r}, {c}] = {float(d[r, c])}."
+        )
     if nb.size:
         lo, hi = int(nb.min()), int(nb.max())
         if lo < 0 or hi >= n:
@@ -513,6 +507,15 @@ def _check_neighbours(nbr: Any, dist: Any) -> tuple[np.ndarray, np.ndarray]:
         if loops.size:
             raise InvalidParameterError(
                 f"nbr must not hold self loops; node {int(loops[0])} lists itself as a neighbour."
+            )
+        ordered = np.sort(nb, axis=1)
+        repeats = np.flatnonzero(np.any(ordered[:, 1:] == ordered[:, :-1], axis=1))
+        if repeats.size:
+            u = int(repeats[0])
+            v = int(ordered[u, 1:][ordered[u, 1:] == ordered[u, :-1]][0])
+            raise InvalidParameterError(
+                f"nbr must not repeat a neighbour within a row; node {u} lists node {v} twice. "
+                "Give every node distinct neighbours (as knn_query does)."
             )
     return nb, d
 
@@ -592,6 +595,7 @@ def sample_roadmap(
     n_waypoints: int = DEFAULT_N_WAYPOINTS,
     sigma: float | None = None,
     rng: np.random.Generator,
+    progress: bool = True,
 ) -> Roadmap:
     """Sample a joint-space roadmap from a start to a goal configuration (Algorithm 1 of 002).
 
@@ -612,6 +616,8 @@ def sample_roadmap(
         Variance of the kernel over waypoint indices; ``None`` for ``((m - 1) / 4)^2``.
     rng : numpy.random.Generator
         Source of randomness.
+    progress : bool
+        Show progress of the k-NN search on a terminal (never in CI or a pipe).
 
     Returns
     -------
@@ -621,7 +627,8 @@ def sample_roadmap(
     Raises
     ------
     InvalidParameterError
-        Bad parameters, a start or goal outside the joint limits, or a start equal to the goal.
+        Bad parameters, a start or goal outside the joint limits, a start equal to the goal, or a
+        roadmap too large for this machine's memory (the estimate is in the message).
     NoPathError
         The start and goal ended in different connected parts of the graph: raise ``k`` or
         ``n_nodes``.
@@ -644,17 +651,23 @@ def sample_roadmap(
         sigma = default_sigma(n_waypoints)
     sigma = float(check_param(_OWNER, "sigma", sigma, float, 0, None))
     if not isinstance(rng, np.random.Generator):
-        raise InvalidParameterError(
-            f"The 'rng' parameter of {_OWNER} must be a numpy.random.Generator. Got {rng!r} "
-            "instead; pass numpy.random.default_rng(seed)."
+        raise param_error(
+            _OWNER, "rng", "a numpy.random.Generator (numpy.random.default_rng(seed))", rng
         )
+    if not isinstance(progress, (bool, np.bool_)):
+        raise param_error(_OWNER, "progress", "a bool", progress)
     start, goal, lower, upper = _check_limits(start, goal, lower, upper)
     k, n_waypoints, n_nodes = int(k), int(n_waypoints), int(n_nodes)
+    check_memory(
+        roadmap_bytes(n_nodes, k, start.size),
+        f"a roadmap of {n_nodes:,} nodes with k = {k} in {start.size}-D",
+        "Lower n_nodes or k.",
+    )
 
     positions, waypoint_index, waypoints, variances, scales, counts = _sample_nodes(
         start, goal, lower, upper, n_nodes, n_waypoints, sigma, rng
     )
-    indptr, heads, lengths = knn_csr(positions, k)
+    indptr, heads, lengths = knn_csr(positions, k, progress=progress)
     graph = Graph(indptr, heads, node_features=np.ones((n_nodes, 1)), positions=positions)
     start_node, goal_node = 0, n_nodes - 1
     _check_connected(graph, start_node, goal_node, k, n_nodes)
@@ -676,302 +689,21 @@ def sample_roadmap(
     return roadmap
 
 
+def roadmap_bytes(n_nodes: int, k: int, n_dims: int) -> float:
+    """Estimated peak memory (bytes) of :func:`sample_roadmap` for M nodes, k neighbours, D joints.
+
+    The k-NN search holds ``(k + 1)`` distances and ids per node (and their reordered copies), the
+    symmetrisation up to ``2 k`` edges per node in three sparse matrices, and the positions sit in
+    the tree and the graph.
+    """
+    return float(n_nodes) * (24.0 * n_dims + 40.0 * (k + 1) + 80.0 * k)
+
+
 def _check_connected(graph: Graph, start: int, goal: int, k: int, n_nodes: int) -> None:
-    adj = csr_matrix(
-        (np.ones(graph.n_edges, dtype=np.int8), graph.heads, graph.indptr),
-        shape=(graph.n_nodes, graph.n_nodes),
-    )
-    reached = breadth_first_order(adj, start, directed=True, return_predecessors=False)
-    if not np.any(reached == goal):
+    reached = graph.reachable_from(start)
+    if not reached[goal]:
         raise NoPathError(
             f"the sampled roadmap does not connect the start to the goal (k={k}, "
-            f"n_nodes={n_nodes}; {reached.size} of {n_nodes} nodes reachable from the start): the "
-            "graph is too sparse. Raise k or n_nodes."
+            f"n_nodes={n_nodes}; {int(reached.sum())} of {n_nodes} nodes reachable from the start): "
+            "the graph is too sparse. Raise k or n_nodes."
         )
-
-
-# ---------------------------------------------------------------------- projection (Eq. 3)
-def project_demonstration(
-    graph: Graph | Roadmap,
-    trajectory: Any,
-    *,
-    gamma: float = DEFAULT_GAMMA,
-    start: int | None = None,
-    goal: int | None = None,
-) -> Demonstration:
-    """Project a continuous demonstration onto the graph (the modified Dijkstra of 002, Eq. 3).
-
-    Paper 002 grows a path from the start vertex ``V_s``: from a parent vertex ``V_p`` it steps to
-    the neighbour
-
-        V_n = argmin_{V_j in E(V_p)}  gamma ||V_j - V_p|| + min_{k = p .. T} ||V_j - xi_k||   (3)
-
-    where ``xi_p`` is the point of the demonstration closest to the parent within the part not yet
-    passed (``xi_1`` at the start vertex): the first term is the transition length, the second the
-    distance to the *remaining* demonstration. Summed over the steps this is the objective
-    (see :func:`projection_objective`)
-
-        C(V_0 .. V_n) = sum_t  gamma ||V_t - V_{t-1}|| + ||V_t - xi_{p_t}||,
-        p_t = argmin_{k >= p_{t-1}} ||V_t - xi_k||,   p_0 = 1,
-
-    and Dijkstra's algorithm finds the path from ``V_s`` to ``V_g`` that minimises it. The step cost
-    depends on the progress ``p`` along the demonstration, not on the vertex alone, so the search
-    runs over states (vertex, progress). It stays exact while it settles, per vertex, only states of
-    strictly smaller progress than those already settled: a state with less progress and no more
-    cost reaches every continuation at no more cost (its minimum in Eq. 3 is over a longer suffix,
-    and its next progress is never larger). Settled paths never revisit a vertex, and the search
-    stops when it settles the goal.
-
-    Parameters
-    ----------
-    graph : Graph or Roadmap
-        A graph with node positions (N, D) (a Roadmap's start and goal nodes are the defaults).
-    trajectory : array of float, shape (T, D)
-        The demonstration ``xi_1 .. xi_T``, in the same space as the positions.
-    gamma : float
-        Weight of the transition length (>= 0); larger gives shorter, straighter paths.
-    start, goal : int, optional
-        Start and goal vertices. Default: the Roadmap's; for a plain Graph, the nodes nearest to the
-        first and the last point of the demonstration.
-
-    Returns
-    -------
-    Demonstration
-        The projected path on ``graph`` (the Roadmap's graph), from ``start`` to ``goal``.
-
-    Raises
-    ------
-    InvalidDemonstrationError
-        The trajectory is not a finite (T, D) array with T >= 2 and the graph's D.
-    NoPathError
-        The goal cannot be reached from the start: sample the roadmap with a larger k or n_nodes.
-    """
-    owner = "project_demonstration"
-    roadmap = graph if isinstance(graph, Roadmap) else None
-    if roadmap is not None:
-        graph = roadmap.graph
-    if not isinstance(graph, Graph):
-        raise InvalidParameterError(
-            f"The 'graph' parameter of {owner} must be a hioc.Graph or a Roadmap. Got "
-            f"{type(graph).__name__} instead."
-        )
-    if graph.positions is None:
-        raise InvalidParameterError(
-            f"{owner} needs node positions (N, D) to measure distances; build the graph with "
-            "positions=..., as sample_roadmap does."
-        )
-    gamma = float(check_param(owner, "gamma", gamma, float, 0, None, closed="left"))
-    traj = _check_trajectory(trajectory, graph.positions.shape[1])
-    pos = graph.positions
-    if start is None:
-        start = roadmap.start_node if roadmap is not None else _nearest(pos, traj[0])
-    if goal is None:
-        goal = roadmap.goal_node if roadmap is not None else _nearest(pos, traj[-1])
-    start, goal = check_node(graph, start, "start"), check_node(graph, goal, "goal")
-    if start == goal:
-        raise InvalidParameterError(
-            f"start and goal are the same node ({start}); a projected path needs two distinct "
-            "end nodes. Pass other start/goal nodes."
-        )
-    nodes = _projection_search(graph.indptr, graph.heads, pos, traj, gamma, start, goal)
-    if nodes.size == 0:
-        raise NoPathError(
-            f"the goal node {goal} cannot be reached from the start node {start}: the graph is too "
-            "sparse to connect them. Sample the roadmap with a larger k or n_nodes."
-        )
-    return Demonstration(graph, nodes)
-
-
-def projection_objective(
-    positions: Any, nodes: Any, trajectory: Any, gamma: float = DEFAULT_GAMMA
-) -> float:
-    """The objective that :func:`project_demonstration` minimises (Eq. 3 of 002, summed).
-
-    ``sum_t gamma ||q_t - q_{t-1}|| + min_{k >= p_{t-1}} ||q_t - xi_k||`` over the steps of the path
-    ``q_0 .. q_n``, with the progress ``p_t`` the (first) minimiser, ``p_0 = 0``.
-
-    Parameters
-    ----------
-    positions : array of float, shape (N, D)
-    nodes : array of int, shape (n + 1,)
-        A node path.
-    trajectory : array of float, shape (T, D)
-    gamma : float
-    """
-    pos = _check_points(positions, "positions")
-    gamma = float(
-        check_param("projection_objective", "gamma", gamma, float, 0, None, closed="left")
-    )
-    ids = np.asarray(nodes)
-    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
-        raise InvalidParameterError(
-            f"nodes must be a 1-D int array of node ids (a path); got shape {ids.shape} and dtype "
-            f"{ids.dtype}."
-        )
-    if ids.size and (ids.min() < 0 or ids.max() >= pos.shape[0]):
-        bad = int(ids.max()) if ids.max() >= pos.shape[0] else int(ids.min())
-        raise InvalidParameterError(
-            f"nodes must be node ids in [0, {pos.shape[0] - 1}]; got {bad}."
-        )
-    nodes = ids.astype(np.int64)
-    traj = _check_trajectory(trajectory, pos.shape[1])
-    total, progress = 0.0, 0
-    for prev, node in itertools.pairwise(nodes):
-        dist = np.linalg.norm(traj[progress:] - pos[node], axis=1)
-        step = int(np.argmin(dist))
-        total += gamma * float(np.linalg.norm(pos[node] - pos[prev])) + float(dist[step])
-        progress += step
-    return total
-
-
-def _check_trajectory(trajectory: Any, n_dims: int) -> np.ndarray:
-    traj = _as_numbers(trajectory)
-    if traj is None:
-        raise InvalidDemonstrationError(
-            f"a continuous demonstration must be a (T, {n_dims}) array of floats; got "
-            f"{type(trajectory).__name__} that does not hold numbers only (strings, booleans or "
-            "rows of different lengths)."
-        )
-    if traj.ndim != 2 or traj.shape[1] != n_dims or traj.shape[0] < 2:
-        raise InvalidDemonstrationError(
-            f"a continuous demonstration must have shape (T, {n_dims}) with T >= 2 points of the "
-            f"graph's {n_dims} dimensions; got shape {traj.shape}. Pass one configuration per row."
-        )
-    bad = np.flatnonzero(~np.all(np.isfinite(traj), axis=1))
-    if bad.size:
-        raise InvalidDemonstrationError(
-            f"the demonstration has non-finite values (NaN or inf) at point {int(bad[0])} (and "
-            f"{bad.size - 1} more points); interpolate or drop those points first."
-        )
-    return np.ascontiguousarray(traj)
-
-
-def _nearest(positions: np.ndarray, point: np.ndarray) -> int:
-    return int(np.argmin(np.einsum("ij,ij->i", positions - point, positions - point)))
-
-
-@numba.njit(cache=True, nogil=True)
-def _projection_search(
-    indptr: np.ndarray,
-    heads: np.ndarray,
-    pos: np.ndarray,
-    traj: np.ndarray,
-    gamma: float,
-    start: int,
-    goal: int,
-) -> np.ndarray:
-    """Dijkstra over (vertex, progress) states with dominance pruning; returns the node path.
-
-    An empty array means the goal was not reached. The heap is binary, over parallel arrays.
-    """
-    n, d = pos.shape
-    t_len = traj.shape[0]
-    # best[v]: smallest progress of a settled state of v (t_len: none yet). A popped state (v, p)
-    # is dominated, and skipped, when best[v] <= p.
-    best = np.full(n, t_len, dtype=np.int64)
-    # The last label pushed for every vertex, (progress, cost): a new label with no less progress
-    # and no less cost is dominated by it (that label, or one dominating it, will be settled first).
-    pushed_prog = np.full(n, t_len, dtype=np.int64)
-    pushed_cost = np.full(n, np.inf)
-    cap = 1024
-    h_cost = np.empty(cap)
-    h_node = np.empty(cap, dtype=np.int64)
-    h_prog = np.empty(cap, dtype=np.int64)
-    h_par = np.empty(cap, dtype=np.int64)
-    s_node = np.empty(cap, dtype=np.int64)
-    s_par = np.empty(cap, dtype=np.int64)
-    size = 0
-    n_settled = 0
-    # The start state: progress 0 (xi_s), no parent.
-    h_cost[0], h_node[0], h_prog[0], h_par[0] = 0.0, start, 0, -1
-    size = 1
-    while size > 0:
-        cost, v, p, par = h_cost[0], h_node[0], h_prog[0], h_par[0]
-        # Pop: move the last entry to the root and sift it down.
-        size -= 1
-        if size > 0:
-            lc, ln, lp, lq = h_cost[size], h_node[size], h_prog[size], h_par[size]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= size:
-                    break
-                if c + 1 < size and h_cost[c + 1] < h_cost[c]:
-                    c += 1
-                if h_cost[c] >= lc:
-                    break
-                h_cost[i], h_node[i], h_prog[i], h_par[i] = (
-                    h_cost[c],
-                    h_node[c],
-                    h_prog[c],
-                    h_par[c],
-                )
-                i = c
-            h_cost[i], h_node[i], h_prog[i], h_par[i] = lc, ln, lp, lq
-        if best[v] <= p:
-            continue
-        best[v] = p
-        if n_settled == s_node.size:
-            s_node = np.concatenate((s_node, np.empty(s_node.size, dtype=np.int64)))
-            s_par = np.concatenate((s_par, np.empty(s_par.size, dtype=np.int64)))
-        me = n_settled
-        s_node[me], s_par[me] = v, par
-        n_settled += 1
-        if v == goal:
-            length = 0
-            i = me
-            while i >= 0:
-                length += 1
-                i = s_par[i]
-            path = np.empty(length, dtype=np.int64)
-            i = me
-            for j in range(length - 1, -1, -1):
-                path[j] = s_node[i]
-                i = s_par[i]
-            return path
-        for e in range(indptr[v], indptr[v + 1]):
-            u = heads[e]
-            if best[u] <= p:  # its next progress is >= p: dominated already
-                continue
-            step = 0.0
-            for j in range(d):
-                diff = pos[u, j] - pos[v, j]
-                step += diff * diff
-            # The closest point of the remaining demonstration xi_p .. xi_T (Eq. 3, 2nd term).
-            near = np.inf
-            q = p
-            for k in range(p, t_len):
-                dist2 = 0.0
-                for j in range(d):
-                    diff = pos[u, j] - traj[k, j]
-                    dist2 += diff * diff
-                if dist2 < near:
-                    near = dist2
-                    q = k
-            if best[u] <= q:
-                continue
-            new_cost = cost + gamma * np.sqrt(step) + np.sqrt(near)
-            if pushed_prog[u] <= q and pushed_cost[u] <= new_cost:
-                continue
-            pushed_prog[u], pushed_cost[u] = q, new_cost
-            # Push and sift up.
-            if size == h_cost.size:
-                h_cost = np.concatenate((h_cost, np.empty(size)))
-                h_node = np.concatenate((h_node, np.empty(size, dtype=np.int64)))
-                h_prog = np.concatenate((h_prog, np.empty(size, dtype=np.int64)))
-                h_par = np.concatenate((h_par, np.empty(size, dtype=np.int64)))
-            i = size
-            size += 1
-            while i > 0:
-                up = (i - 1) // 2
-                if h_cost[up] <= new_cost:
-                    break
-                h_cost[i], h_node[i], h_prog[i], h_par[i] = (
-                    h_cost[up],
-                    h_node[up],
-                    h_prog[up],
-                    h_par[up],
-                )
-                i = up
-            h_cost[i], h_node[i], h_prog[i], h_par[i] = new_cost, u, q, me
-    return np.empty(0, dtype=np.int64)

@@ -147,7 +147,9 @@ def test_frames_and_sphere_helpers_are_checked(task_scene):
     box_c, box_h, box_r = scene.box_arrays
     with pytest.raises(InvalidParameterError, match=r"^radii .* shape \(24,\)"):
         sphere_box_distances(centers, arm.sphere_radii[:3], box_c, box_h, box_r)
-    with pytest.raises(InvalidParameterError, match=r"^box_halves .* shape \(K, 3\)"):
+    with pytest.raises(
+        InvalidParameterError, match=r"^box_halves .* shape \(5, 3\); got shape \(5, 2\)"
+    ):
         sphere_box_distances(centers, arm.sphere_radii, box_c, box_h[:, :2], box_r)
     with pytest.raises(InvalidParameterError, match=r"^centers .* numbers"):
         sphere_box_distances("x", arm.sphere_radii, box_c, box_h, box_r)

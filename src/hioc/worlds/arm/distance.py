@@ -17,13 +17,14 @@ import math
 import numba
 import numpy as np
 
+from hioc._validation import check_points
 from hioc.errors import InvalidParameterError
 from hioc.worlds.arm.kinematics import (
     Arm,
-    _as_float_array,
-    _chain,
-    _check_frames,
-    _check_q,
+    check_arm,
+    check_configurations,
+    check_frames,
+    link_frames,
     sphere_centers,
 )
 from hioc.worlds.arm.scene import Scene
@@ -58,7 +59,7 @@ def point_box_distances(
     array of float, shape (..., K)
         Negative inside a box.
     """
-    points = _check_points(points, "points", "(..., 3)", min_ndim=1)
+    points = check_points(points, "points", (..., 3))
     centers, halves, rotations = _check_boxes(centers, halves, rotations, "")
     rel = points[..., None, :] - centers  # (..., K, 3)
     local = np.einsum("...ki,kij->...kj", rel, rotations)  # R^T (p - c)
@@ -90,43 +91,23 @@ def sphere_box_distances(
     array of float, shape (B, S, K)
         ``sd(centre) - radius``; negative means the sphere penetrates the box.
     """
-    centers = _check_points(centers, "centers", "(B, S, 3)", min_ndim=3)
+    centers = check_points(centers, "centers", (..., "B", "S", 3))
     s = centers.shape[-2]
-    radii = _check_points(radii, "radii", f"({s},)", shape=(s,))
+    radii = check_points(radii, "radii", (s,))
     box_centers, box_halves, box_rotations = _check_boxes(
         box_centers, box_halves, box_rotations, "box_"
     )
     return point_box_distances(centers, box_centers, box_halves, box_rotations) - radii[:, None]
 
 
-def _check_points(
-    value: object,
-    name: str,
-    expected: str,
-    *,
-    min_ndim: int = 1,
-    shape: tuple[int, ...] | None = None,
-) -> np.ndarray:
-    """A finite float array of the ``expected`` shape: ``shape`` exactly, or (..., 3)."""
-    arr = _as_float_array(value, name, expected)
-    ok = arr.shape == shape if shape is not None else arr.ndim >= min_ndim and arr.shape[-1] == 3
-    if not ok:
-        raise InvalidParameterError(f"{name} must have shape {expected}; got shape {arr.shape}.")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidParameterError(f"{name} holds NaN or inf; give finite numbers (metres).")
-    return arr
-
-
 def _check_boxes(
     centers: object, halves: object, rotations: object, prefix: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Box centres (K, 3), half extents (K, 3), >= 0, and rotations (K, 3, 3), all finite."""
-    c = _check_points(centers, f"{prefix}centers", "(K, 3)", min_ndim=2)
+    c = check_points(centers, f"{prefix}centers", ("K", 3))
     k = c.shape[0]
-    if c.ndim != 2:
-        raise InvalidParameterError(f"{prefix}centers must have shape (K, 3); got shape {c.shape}.")
-    h = _check_points(halves, f"{prefix}halves", "(K, 3)", shape=(k, 3))
-    r = _check_points(rotations, f"{prefix}rotations", "(K, 3, 3)", shape=(k, 3, 3))
+    h = check_points(halves, f"{prefix}halves", (k, 3))
+    r = check_points(rotations, f"{prefix}rotations", (k, 3, 3))
     if np.any(h < 0):
         raise InvalidParameterError(
             f"{prefix}halves must be non-negative half extents (metres); got {h.min():.4g}."
@@ -147,12 +128,8 @@ def self_distances(arm: Arm, centers: np.ndarray) -> np.ndarray:
     array of float, shape (B, P)
         ``|c_i - c_j| - r_i - r_j`` for every pair.
     """
-    centers = _check_points(centers, "centers", f"(B, {arm.n_spheres}, 3)", min_ndim=3)
-    if centers.ndim != 3 or centers.shape[1] != arm.n_spheres:
-        raise InvalidParameterError(
-            f"centers must have shape (B, {arm.n_spheres}, 3), one row per sphere of arm "
-            f"{arm.name!r} (the output of sphere_centers); got shape {centers.shape}."
-        )
+    check_arm(arm, "self_distances")
+    centers = check_points(centers, "centers", ("B", arm.n_spheres, 3))
     pairs = arm.self_pairs
     i, j = pairs[:, 0], pairs[:, 1]
     gap = np.linalg.norm(centers[:, i] - centers[:, j], axis=-1)
@@ -194,7 +171,7 @@ def scene_distances(scene: Scene, frames: np.ndarray) -> np.ndarray:
     if not isinstance(scene, Scene):
         raise InvalidParameterError(f"scene_distances needs a Scene; got {type(scene).__name__}.")
     arm = scene.arm
-    frames = _check_frames(arm, frames)
+    frames = check_frames(arm, frames)
     b = frames.shape[0]
     full = np.empty((b, arm.n_joints + 2, 4, 4))
     full[:, 0] = arm.base
@@ -237,8 +214,8 @@ def clearance(scene: Scene, q: object) -> np.ndarray:
     if not isinstance(scene, Scene):
         raise InvalidParameterError(f"clearance needs a Scene; got {type(scene).__name__}.")
     arm = scene.arm
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
-    return scene_distances(scene, _chain(arm, qq)[0])[:, -1]
+    qq = check_configurations(q, arm.n_joints, "q", arm.name)
+    return scene_distances(scene, link_frames(arm, qq)[0])[:, -1]
 
 
 def scene_distances_numpy(scene: Scene, frames: np.ndarray) -> np.ndarray:

@@ -37,10 +37,10 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from hioc._validation import check_choice, check_param
+from hioc._validation import as_float_array, check_choice, check_param
 from hioc.errors import InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances, scene_distances_numpy
-from hioc.worlds.arm.kinematics import _as_float_array, _chain, _check_q
+from hioc.worlds.arm.kinematics import check_configurations, link_frames
 from hioc.worlds.arm.scene import Scene
 
 __all__ = [
@@ -236,7 +236,7 @@ class ArmFeatures:
 
     def costs(self, weights: object) -> np.ndarray:
         """Node costs ``f(q) @ w`` (N,) without building the one-hot matrix."""
-        w = _as_float_array(weights, "weights", f"({self.n_features},)")
+        w = as_float_array(weights, "weights", f"({self.n_features},)")
         if w.shape != (self.n_features,):
             raise InvalidParameterError(
                 f"weights must have shape ({self.n_features},); got {w.shape}."
@@ -261,18 +261,18 @@ def _prepare(
         raise InvalidParameterError(f"Arm features need a Scene; got {type(scene).__name__}.")
     check_choice("arm_features", "backend", backend, ("numba", "numpy"))
     arm = scene.arm
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
+    qq = check_configurations(q, arm.n_joints, "q", arm.name)
     if start is None:
         ref = np.zeros(arm.n_joints)
     else:
-        ref = _check_q(start, arm.n_joints, "start", arm.name)
+        ref = check_configurations(start, arm.n_joints, "start", arm.name)
         if ref.shape[0] != 1:
             raise InvalidParameterError(
                 f"start for arm {arm.name!r} must be one configuration, shape ({arm.n_joints},); "
                 f"got shape {np.shape(start)}."
             )
         ref = ref[0]
-    up = _as_float_array(upright, "upright", "(3,)")
+    up = as_float_array(upright, "upright", "(3,)")
     if up.shape != (3,) or not np.isclose(np.linalg.norm(up), 1.0):
         raise InvalidParameterError(f"upright must be a unit 3-vector; got {upright!r}.")
     return qq, ref, up
@@ -313,7 +313,7 @@ def _quantities(
     scene: Scene, q: np.ndarray, ref: np.ndarray, up: np.ndarray, backend: str = "numba"
 ) -> dict[str, np.ndarray]:
     arm = scene.arm
-    frames = _chain(arm, q)[0]
+    frames = link_frames(arm, q)[0]
     b = q.shape[0]
     ee = frames[:, -1]
     p = ee[:, :3, 3]

@@ -30,8 +30,8 @@ from typing import Literal
 
 import numpy as np
 
-from hioc._validation import check_param
-from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
+from hioc._validation import as_float_array, check_param
+from hioc.errors import ConvergenceError, InvalidParameterError
 
 __all__ = [
     "Arm",
@@ -46,51 +46,11 @@ __all__ = [
 Convention = Literal["standard", "modified"]
 
 
-def _as_float_array(
-    value: object,
-    name: str,
-    expected: str,
-    error: type[InvalidParameterError] | type[InvalidDemonstrationError] = InvalidParameterError,
-) -> np.ndarray:
-    """``value`` as a float64 array, or ``error`` naming ``name`` and its ``expected`` shape.
-
-    The one conversion of every array the arm world takes from a user (configurations, positions,
-    frames, trajectories). Integers and floats pass (a float64 array is returned as it is);
-    strings, booleans, complex numbers, None and ragged nested lists are refused, where
-    ``numpy.asarray(value, dtype=float)`` raises a bare ``ValueError`` or ``TypeError`` or quietly
-    reads ``"1.5"`` and ``True`` as numbers. Shapes and finiteness are the caller's to check.
-    """
-    what = f"{name} must be an array of numbers of shape {expected}"
-    try:
-        raw = np.asarray(value)
-    except (TypeError, ValueError):
-        raise error(
-            f"{what}; got {_short(value)}, a nested sequence whose rows have different lengths. "
-            "Give every row the same length."
-        ) from None
-    if raw.dtype.kind in "iuf":
-        return raw.astype(np.float64, copy=False)
-    if raw.dtype.kind == "O" and not any(v is None for v in raw.flat):  # numpy reads None as NaN
-        try:
-            return raw.astype(np.float64)
-        except (TypeError, ValueError):
-            pass
-    raise error(
-        f"{what}; got {_short(value)} (numpy dtype {raw.dtype}), which is not numbers. Give "
-        "int or float values."
-    )
-
-
-def _short(value: object, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _check_frames(arm: Arm, frames: object) -> np.ndarray:
+def check_frames(arm: Arm, frames: object) -> np.ndarray:
     """Frames (B, n + 1, 4, 4) as returned by :func:`forward_kinematics`, finite, as float64."""
     n = arm.n_joints
     expected = f"(B, {n + 1}, 4, 4)"
-    arr = _as_float_array(frames, "frames", expected)
+    arr = as_float_array(frames, "frames", expected)
     if arr.ndim != 4 or arr.shape[1:] != (n + 1, 4, 4):
         raise InvalidParameterError(
             f"frames must have shape {expected} for arm {arm.name!r} (the output of "
@@ -107,7 +67,7 @@ def _check_frames(arm: Arm, frames: object) -> np.ndarray:
 
 
 def _as_matrix(value: object, shape: tuple[int, ...], what: str, owner: str) -> np.ndarray:
-    arr = _as_float_array(value, f"The '{what}' of {owner}", str(shape))
+    arr = as_float_array(value, f"The '{what}' of {owner}", str(shape))
     if arr.shape != shape:
         raise InvalidParameterError(
             f"The '{what}' of {owner} must have shape {shape}; got shape {arr.shape}. "
@@ -198,7 +158,7 @@ class Arm:
                 f"The 'convention' parameter of {owner} must be one of 'standard', 'modified'. "
                 f"Got {self.convention!r} instead."
             )
-        dh = _as_float_array(self.dh, f"The 'dh' table of {owner}", "(n_joints, 4)")
+        dh = as_float_array(self.dh, f"The 'dh' table of {owner}", "(n_joints, 4)")
         if dh.ndim != 2 or dh.shape[1] != 4 or dh.shape[0] < 2:
             raise InvalidParameterError(
                 f"The 'dh' table of {owner} must have shape (n_joints, 4) with n_joints >= 2, one "
@@ -330,7 +290,7 @@ class Arm:
         InvalidParameterError
             Wrong shape, NaN/inf, or a joint outside ``[lower, upper]`` (by more than 1e-9).
         """
-        arr = _check_q(q, self.n_joints, name, self.name)
+        arr = check_configurations(q, self.n_joints, name, self.name)
         tol = 1e-9
         out = (arr < self.lower - tol) | (arr > self.upper + tol)
         if np.any(out):
@@ -348,7 +308,7 @@ class Arm:
         return f"Arm({self.name!r}, {n} joints, {self.convention} DH, {s} spheres)"
 
 
-def _check_arm(arm: object, owner: str) -> None:
+def check_arm(arm: object, owner: str) -> None:
     if not isinstance(arm, Arm):
         raise InvalidParameterError(
             f"{owner} needs an Arm; got {type(arm).__name__}. Pass hioc.worlds.arm.get_arm('wam') "
@@ -367,8 +327,8 @@ def _check_rigid(value: object, what: str, owner: str) -> np.ndarray:
     return arr
 
 
-def _check_q(q: object, n: int, name: str, arm_name: str) -> np.ndarray:
-    arr = _as_float_array(q, f"{name} for arm {arm_name!r}", f"({n},) or (B, {n})")
+def check_configurations(q: object, n: int, name: str, arm_name: str) -> np.ndarray:
+    arr = as_float_array(q, f"{name} for arm {arm_name!r}", f"({n},) or (B, {n})")
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != n:
@@ -450,7 +410,7 @@ def dh_transforms(rows: np.ndarray, theta: np.ndarray, convention: Convention) -
     return out
 
 
-def _chain(arm: Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def link_frames(arm: Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World frames (B, n + 1, 4, 4) and joint-axis frames (B, n, 4, 4) of clean q (B, n)."""
     b, n = q.shape
     local = dh_transforms(arm.dh, q, arm.convention)
@@ -483,9 +443,9 @@ def forward_kinematics(arm: Arm, q: object) -> np.ndarray:
     array of float, shape (B, n + 1, 4, 4)
         Frames of links ``1..n`` followed by the end-effector frame (flange then tool).
     """
-    _check_arm(arm, "forward_kinematics")
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
-    return _chain(arm, qq)[0]
+    check_arm(arm, "forward_kinematics")
+    qq = check_configurations(q, arm.n_joints, "q", arm.name)
+    return link_frames(arm, qq)[0]
 
 
 def sphere_centers(arm: Arm, frames: np.ndarray) -> np.ndarray:
@@ -501,8 +461,8 @@ def sphere_centers(arm: Arm, frames: np.ndarray) -> np.ndarray:
     -------
     array of float, shape (B, S, 3)
     """
-    _check_arm(arm, "sphere_centers")
-    frames = _check_frames(arm, frames)
+    check_arm(arm, "sphere_centers")
+    frames = check_frames(arm, frames)
     b = frames.shape[0]
     full = np.empty((b, arm.n_joints + 2, 4, 4))
     full[:, 0] = arm.base
@@ -528,9 +488,9 @@ def jacobian(arm: Arm, q: object) -> tuple[np.ndarray, np.ndarray]:
     frames : array of float, shape (B, n + 1, 4, 4)
         The frames of :func:`forward_kinematics` at ``q``.
     """
-    _check_arm(arm, "jacobian")
-    qq = _check_q(q, arm.n_joints, "q", arm.name)
-    frames, axes = _chain(arm, qq)
+    check_arm(arm, "jacobian")
+    qq = check_configurations(q, arm.n_joints, "q", arm.name)
+    frames, axes = link_frames(arm, qq)
     z = axes[..., :3, 2]  # (B, n, 3)
     o = axes[..., :3, 3]
     p = frames[:, -1, :3, 3]
@@ -641,7 +601,7 @@ def inverse_kinematics(
         ``axis_error`` holds the orientation error (axis angle or full rotation angle).
     """
     owner = "inverse_kinematics"
-    _check_arm(arm, owner)
+    check_arm(arm, owner)
     check_param(owner, "n_restarts", n_restarts, int, 0, None, closed="left")
     check_param(owner, "max_iter", max_iter, int, 1, None, closed="left")
     check_param(owner, "damping", damping, float, 0.0, None)  # refuses inf (NaN steps) too
@@ -653,7 +613,7 @@ def inverse_kinematics(
             f"The 'rng' parameter of {owner} must be a numpy.random.Generator or None. Got "
             f"{rng!r} instead; pass numpy.random.default_rng(seed)."
         )
-    pos = _as_float_array(positions, "positions", "(3,) or (B, 3)")
+    pos = as_float_array(positions, "positions", "(3,) or (B, 3)")
     pos = pos[None, :] if pos.ndim == 1 else pos
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise InvalidParameterError(
@@ -666,7 +626,7 @@ def inverse_kinematics(
         raise InvalidParameterError("Give at most one of axes and rotations to inverse_kinematics.")
     ax = rots = None
     if axes is not None:
-        ax = _as_float_array(axes, "axes", f"(3,) or ({b}, 3)")
+        ax = as_float_array(axes, "axes", f"(3,) or ({b}, 3)")
         if ax.shape not in ((3,), (b, 3)):
             raise InvalidParameterError(
                 f"axes must have shape (3,) or ({b}, 3); got shape {ax.shape}."
@@ -678,7 +638,7 @@ def inverse_kinematics(
             raise InvalidParameterError("axes must be finite, non-zero 3-vectors, one per target.")
         ax /= norms[:, None]
     if rotations is not None:
-        rots = _as_float_array(rotations, "rotations", f"(3, 3) or ({b}, 3, 3)")
+        rots = as_float_array(rotations, "rotations", f"(3, 3) or ({b}, 3, 3)")
         if rots.shape not in ((3, 3), (b, 3, 3)):
             raise InvalidParameterError(
                 f"rotations must have shape (3, 3) or ({b}, 3, 3); got shape {rots.shape}."
@@ -693,7 +653,7 @@ def inverse_kinematics(
     if q0 is None:
         q = np.broadcast_to(mid, (b, n)).copy()
     else:
-        guess = _check_q(q0, n, "q0", arm.name)
+        guess = check_configurations(q0, n, "q0", arm.name)
         if guess.shape[0] not in (1, b):
             raise InvalidParameterError(
                 f"q0 for arm {arm.name!r} must be one initial guess for every target or one per "
@@ -736,7 +696,7 @@ def inverse_kinematics(
             dq = (jr.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0]
             scale = np.maximum(1.0, np.abs(dq).max(axis=1) / max_step)
             qa = np.clip(qa + dq / scale[:, None], arm.lower, arm.upper)
-        _, pe, ae = errors(_chain(arm, qa)[0], todo)
+        _, pe, ae = errors(link_frames(arm, qa)[0], todo)
         better = (pe + ae) < (best_pe[todo] + best_ae[todo])
         idx = todo[better]
         best_q[idx], best_pe[idx], best_ae[idx] = qa[better], pe[better], ae[better]

@@ -13,8 +13,9 @@ from functools import cached_property
 
 import numpy as np
 
+from hioc._validation import as_float_array
 from hioc.errors import InvalidParameterError
-from hioc.worlds.arm.kinematics import Arm, _as_float_array
+from hioc.worlds.arm.kinematics import Arm
 
 __all__ = ["Box", "Scene", "default_table"]
 
@@ -45,8 +46,8 @@ class Box:
 
     def __post_init__(self) -> None:
         owner = f"Box {self.name!r}"
-        center = _as_float_array(self.center, f"The 'center' of {owner}", "(3,)")
-        size = _as_float_array(self.size, f"The 'size' of {owner}", "(3,)")
+        center = as_float_array(self.center, f"The 'center' of {owner}", "(3,)")
+        size = as_float_array(self.size, f"The 'size' of {owner}", "(3,)")
         if center.shape != (3,) or not np.all(np.isfinite(center)):
             raise InvalidParameterError(
                 f"The 'center' of Box {self.name!r} must be a finite 3-vector; got {self.center!r}."

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from hioc._validation import check_choice, check_param
+from hioc._validation import as_float_array, check_choice, check_param
 from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.features import DOWN, ArmFeatures, angle_deg, arm_features
-from hioc.worlds.arm.kinematics import Arm, _as_float_array, _chain, inverse_kinematics
+from hioc.worlds.arm.kinematics import Arm, inverse_kinematics, link_frames
 from hioc.worlds.arm.robots import get_arm
 from hioc.worlds.arm.scene import Box, Scene
 
@@ -123,7 +123,7 @@ class TaskScene:
                     f"{name} for arm {arm.name!r} must be one configuration, shape "
                     f"({arm.n_joints},); got shape {np.shape(getattr(self, name))}."
                 )
-            clearance = float(scene_distances(self.scene, _chain(arm, q)[0])[0, -1])
+            clearance = float(scene_distances(self.scene, link_frames(arm, q)[0])[0, -1])
             if clearance < self.margin:
                 raise InvalidParameterError(
                     f"The {name} configuration of task {self.task.name!r} is in collision: its "
@@ -330,7 +330,7 @@ def _place(
         tol=2e-3,
         axis_tol=0.03,
     )
-    clearance = scene_distances(scene, _chain(arm, res.q)[0])[:, -1]
+    clearance = scene_distances(scene, link_frames(arm, res.q)[0])[:, -1]
     ok = np.flatnonzero(res.success & (clearance >= margin))
     if ok.size == 0:
         return None
@@ -369,7 +369,7 @@ def interpolate(waypoints: object, n_points: int) -> np.ndarray:
 
 def _check_trajectory(traj: object, n_joints: int | None, name: str = "trajectory") -> np.ndarray:
     want = "n_joints" if n_joints is None else str(n_joints)
-    arr = _as_float_array(traj, name, f"(T, {want})", InvalidDemonstrationError)
+    arr = as_float_array(traj, name, f"(T, {want})", InvalidDemonstrationError)
     if arr.ndim != 2 or arr.shape[0] < 2 or (n_joints is not None and arr.shape[1] != n_joints):
         raise InvalidDemonstrationError(
             f"A {name} must be an array of shape (T, {want}) with T >= 2 points; got shape "
@@ -478,7 +478,7 @@ def evaluate_trajectory(
     check_param("evaluate_trajectory", "goal_tolerance", goal_tolerance, float, 0, None)
     arm, scene, task = task_scene.arm, task_scene.scene, task_scene.task
     q = _check_trajectory(trajectory, arm.n_joints)
-    frames = _chain(arm, q)[0]
+    frames = link_frames(arm, q)[0]
     geo = scene_distances(scene, frames)
     p = frames[:, -1, :3, 3]
     axis = frames[:, -1, :3, :3] @ arm.tool_axis
@@ -486,7 +486,7 @@ def evaluate_trajectory(
     tilt = angle_deg(axis, axis[0])
     in_collision = geo[:, -1] < 0.0
     above = geo[:, 5] > 0.5
-    goal_frames = _chain(arm, task_scene.goal[None, :])[0]
+    goal_frames = link_frames(arm, task_scene.goal[None, :])[0]
     reaches = bool(np.linalg.norm(p[-1] - goal_frames[0, -1, :3, 3]) <= goal_tolerance)
     if task.side is not None:
         dy = p[:, 1] - scene.target_box.center[1]
