@@ -10,10 +10,12 @@ from hioc.errors import (
     HiocError,
     InvalidDemonstrationError,
     InvalidGraphError,
+    InvalidMDPError,
     InvalidParameterError,
     NoPathError,
     NotFittedError,
 )
+from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.gibbs import (
     Decision,
     DecisionSet,
@@ -23,7 +25,7 @@ from hioc.gibbs import (
     gibbs_policy,
 )
 from hioc.graph import Demonstration, Graph
-from hioc.estimators.maxent import MaxEntIOC, maxent_objective
+from hioc.mdp import MDPTrajectory, TabularMDP
 from hioc.planning import (
     CostToGo,
     SoftCostToGo,
@@ -50,11 +52,14 @@ __all__ = [
     "HiocError",
     "InvalidDemonstrationError",
     "InvalidGraphError",
+    "InvalidMDPError",
     "InvalidParameterError",
+    "MDPTrajectory",
     "MaxEntIOC",
     "NoPathError",
     "NotFittedError",
     "SoftCostToGo",
+    "TabularMDP",
     "__version__",
     "cost_to_go",
     "decisions_from_path",

@@ -11,6 +11,7 @@ __all__ = [
     "HiocError",
     "InvalidDemonstrationError",
     "InvalidGraphError",
+    "InvalidMDPError",
     "InvalidParameterError",
     "ModelFileError",
     "NoPathError",
@@ -28,6 +29,10 @@ class InvalidParameterError(HiocError, ValueError):
 
 class InvalidGraphError(HiocError, ValueError):
     """A graph's arrays are inconsistent: shapes, node ids out of range, non-finite features."""
+
+
+class InvalidMDPError(HiocError, ValueError):
+    """A tabular MDP's arrays are inconsistent: rows not summing to one, negative probabilities, shapes."""
 
 
 class InvalidDemonstrationError(HiocError, ValueError):
