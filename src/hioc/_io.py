@@ -99,6 +99,11 @@ def model_path(path: Any) -> Path:
             f"the model path {text!r} names a directory; give a file name inside it, such as "
             f"{str(Path(text) / 'model.npz')!r}."
         )
+    if p.is_dir():
+        raise InvalidParameterError(
+            f"the model path {text!r} is a directory; give a file name inside it, such as "
+            f"{str(p / 'model.npz')!r}."
+        )
     target = p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
     if target.is_dir():
         raise InvalidParameterError(
