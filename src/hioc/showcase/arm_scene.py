@@ -10,6 +10,7 @@ is the naive baseline that the learned cost functions of the later experiments m
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -142,7 +143,7 @@ class ArmSceneResult(RunResult):
             f"straight line from start to goal ({len(self.trajectory)} points), the naive baseline "
             "that a learned cost must improve on. The paper's numbers are its human demonstrations "
             "on its own scenes, shown for scale, not as a like-for-like comparison.\n\n"
-            f"{table}\n\n{verdict}\n\n![arm scene](arm_scene.png)\n"
+            f"{table}\n\n{verdict}\n\n{approach_note(ts, m)}![arm scene](arm_scene.png)\n"
         )
 
     def figures(self, out_dir: Path) -> list[Path]:
@@ -198,29 +199,62 @@ def _box_faces(corners: np.ndarray) -> list[np.ndarray]:
     return [corners[list(f)] for f in idx]
 
 
+def approach_note(ts: TaskScene, m: TrajectoryMetrics) -> str:
+    """For approach tasks: which points the two side numbers count (a paragraph, or "")."""
+    if ts.task.side is None:
+        return ""
+    return (
+        f"The wrong-side percentage ({m.wrong_side_pct:.1f}%) counts every point of the path; "
+        f"'completes task' looks only at the last 25% of the points, as paper 001 defines it "
+        f"({100 * m.final_correct_side:.0f}% of them are on the {ts.task.side} side, at least 75% "
+        "must be), so a path can start on the wrong side and still complete the task.\n\n"
+    )
+
+
+START, MID, GOAL = "#8a3f9a", "#a0a0a0", "#2f8a2f"
+TARGET, ELECTRONIC, BOX, TABLE = "#e0a030", "#3b6fb6", "#9a9a9a", "#c8b79a"
+# What the carry tasks carry (radius, height in metres), drawn at the tool point.
+CARRIED = {"move_can": ("can", 0.033, 0.12), "laptop": ("cup", 0.04, 0.095)}
+
+
+def _cylinder(centre: np.ndarray, axis: np.ndarray, radius: float, height: float) -> np.ndarray:
+    """Surface points (3, 12, 2) of a cylinder around ``axis`` through ``centre``."""
+    axis = axis / np.linalg.norm(axis)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(axis, ref)
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    ang = np.linspace(0, 2 * np.pi, 12)[:, None]
+    h = np.array([-0.5, 0.5])[None, :] * height
+    ring = radius * (np.cos(ang)[..., None] * u + np.sin(ang)[..., None] * v)  # (12, 1, 3)
+    pts = centre + ring + h[..., None] * axis  # (12, 2, 3)
+    return pts.transpose(2, 0, 1)
+
+
 def _draw(result: ArmSceneResult, path: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Patch, Polygon
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     ts = result.task_scene
     arm, scene = ts.arm, ts.scene
-    fig = plt.figure(figsize=(13, 6.2))
+    fig = plt.figure(figsize=(14, 6.6))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     top = fig.add_subplot(1, 2, 2)
 
     def colour(i: int) -> str:
         obj = scene.objects[i]
         if obj.electronic:
-            return "#3b6fb6"
-        return "#e0a030" if i == scene.target else "#9a9a9a"
+            return ELECTRONIC
+        return TARGET if i == scene.target else BOX
 
     table = scene.table
     ax.add_collection3d(
-        Poly3DCollection(_box_faces(table.corners()), facecolor="#c8b79a", alpha=0.25, lw=0.3)
+        Poly3DCollection(_box_faces(table.corners()), facecolor=TABLE, alpha=0.25, lw=0.3)
     )
     for i, obj in enumerate(scene.objects):
         ax.add_collection3d(
@@ -230,7 +264,10 @@ def _draw(result: ArmSceneResult, path: Path) -> Path:
         )
         foot = obj.corners()[[0, 2, 6, 4], :2]
         top.add_patch(Polygon(foot, closed=True, facecolor=colour(i), edgecolor="k", alpha=0.8))
-        top.annotate(obj.name, obj.center[:2], ha="center", va="center", fontsize=7)
+        # The hand ends on the goal spot: label it beside its footprint, not under the marker.
+        spot = ts.task.side is None and i == scene.target
+        where = obj.center[:2] - ([0.0, 0.5 * obj.size[1] + 0.03] if spot else 0.0)
+        top.annotate(obj.name, where, ha="center", va="center", fontsize=7)
 
     n_traj = len(result.trajectory)
     pose_idx = np.unique(
@@ -240,10 +277,11 @@ def _draw(result: ArmSceneResult, path: Path) -> Path:
     unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
     frames = forward_kinematics(arm, result.trajectory[pose_idx])
     centers = sphere_centers(arm, frames)
+    carried = CARRIED.get(ts.task.name)
     for k, idx in enumerate(pose_idx):
-        last = idx == pose_idx[-1]
-        alpha = 0.55 if last else 0.18
-        tint = "#4a7a4a" if last else "#7a4a7a"
+        first, last = idx == pose_idx[0], idx == pose_idx[-1]
+        tint = START if first else (GOAL if last else MID)
+        alpha = 0.5 if (first or last) else 0.15
         for c, r in zip(centers[k], arm.sphere_radii, strict=True):
             xyz = c + r * unit
             ax.plot_surface(
@@ -252,25 +290,50 @@ def _draw(result: ArmSceneResult, path: Path) -> Path:
         chain = np.concatenate([arm.base[None, :3, 3], frames[k, :, :3, 3]])
         ax.plot(*chain.T, color="k", lw=1.2, alpha=0.8)
         top.plot(*chain[:, :2].T, color=tint, lw=3, alpha=0.6)
+        if carried is not None:
+            tcp = frames[k, -1]
+            _, radius, height = carried
+            ax.plot_surface(
+                *_cylinder(tcp[:3, 3], tcp[:3, :3] @ arm.tool_axis, radius, height),
+                color="#c03030", alpha=0.9, linewidth=0,
+            )  # fmt: skip
+            top.add_patch(Circle(tcp[:2, 3], radius, color="#c03030", alpha=0.9, zorder=4))
 
     hand = result.hand_path
-    bad = result.in_collision | result.above_electronics
-    ax.plot(*hand.T, color="#d02020", lw=1.0)
-    ax.scatter(*hand[~bad].T, s=8, color="#208020", depthshade=False, label="hand path")
+    ax.plot(*hand.T, color="#303030", lw=1.2)
+    ax.scatter(*hand.T, s=6, color="#303030", depthshade=False)
+    top.plot(*hand[:, :2].T, color="#303030", lw=1.0, marker=".", ms=3, zorder=2)
     if result.above_electronics.any():
         pts = hand[result.above_electronics]
-        ax.scatter(*pts.T, s=14, color="#1f4fff", depthshade=False, label="above electronics")
-        top.scatter(*pts[:, :2].T, s=14, color="#1f4fff", zorder=3)
+        ax.scatter(*pts.T, s=16, color="#1f4fff", depthshade=False)
+        top.scatter(*pts[:, :2].T, s=16, color="#1f4fff", zorder=3)
     if result.in_collision.any():
         pts = hand[result.in_collision]
-        ax.scatter(
-            *pts.T, s=14, color="#ff2020", marker="x", depthshade=False, label="in collision"
+        ax.scatter(*pts.T, s=24, color="#ff2020", marker="x", depthshade=False)
+        top.scatter(*pts[:, :2].T, s=24, color="#ff2020", marker="x", zorder=3)
+    for view, pts in ((ax, hand), (top, hand[:, :2])):
+        view.plot(*pts[0], "o", color=START, mec="k", ms=9, zorder=5)
+        view.plot(*pts[-1], "s", color=GOAL, mec="k", ms=9, zorder=5)
+
+    marks = [
+        Patch(color=START, alpha=0.7, label="arm at the start"),
+        Patch(color=GOAL, alpha=0.7, label="arm at the goal"),
+    ]
+    if len(pose_idx) > 2:
+        marks.append(Patch(color=MID, alpha=0.5, label="arm on the way"))
+    marks += [
+        Line2D([], [], color="#303030", lw=1.2, marker=".", ms=4, label="hand path"),
+        Line2D([], [], ls="", marker="o", color=START, mec="k", ms=8, label="hand at the start"),
+        Line2D([], [], ls="", marker="s", color=GOAL, mec="k", ms=8, label="hand at the goal"),
+    ]
+    if result.above_electronics.any():
+        marks.append(
+            Line2D([], [], ls="", marker="o", color="#1f4fff", ms=5, label="hand above electronics")
         )
-        top.scatter(*pts[:, :2].T, s=14, color="#ff2020", marker="x", zorder=3)
-    top.plot(*hand[:, :2].T, color="#d02020", lw=1.0, zorder=2)
-    top.scatter(*hand[~bad, :2].T, s=8, color="#208020", zorder=3)
-    top.plot(*hand[0, :2], "o", color="#7a4a7a", ms=8, label="start")
-    top.plot(*hand[-1, :2], "s", color="#4a7a4a", ms=8, label="goal")
+    if result.in_collision.any():
+        marks.append(Line2D([], [], ls="", marker="x", color="#ff2020", ms=6, label="in collision"))
+    if carried is not None:
+        marks.append(Patch(color="#c03030", label=f"{carried[0]} carried in the hand"))
 
     lo = np.minimum(table.corners().min(axis=0), hand.min(axis=0)) - 0.05
     hi = np.maximum(table.corners().max(axis=0), centers.reshape(-1, 3).max(axis=0)) + 0.05
@@ -279,25 +342,46 @@ def _draw(result: ArmSceneResult, path: Path) -> Path:
     ax.set_box_aspect(hi - lo)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    ax.zaxis.set_rotate_label(False)  # else it reads mirrored from this viewpoint
+    ax.set_zlabel("z (m)", rotation=90)
     ax.view_init(elev=22, azim=-125)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(handles=marks, loc="upper left", fontsize=7.5, framealpha=0.9)
     m = result.metrics
+    numbers = f"straight line: {m.in_collision_pct:.0f}% of points in collision"
+    if ts.task.side is not None:
+        numbers += (
+            f", {m.wrong_side_pct:.0f}% on the wrong side (all points; 'completes task' "
+            "counts only the last 25%, as paper 001 defines)"
+        )
+    else:
+        numbers += f", mean tilt of the hand from vertical {m.normal_deviation_deg:.1f} deg"
+        if ts.task.avoid_electronics:
+            numbers += f", {m.above_electronics_pct:.0f}% above electronics"
     ax.set_title(
-        f"{arm.name}: {ts.task.description.lower()}\n"
-        f"straight line: {m.in_collision_pct:.0f}% in collision, "
-        f"{m.above_electronics_pct:.0f}% above electronics, "
-        f"normal deviation {m.normal_deviation_deg:.1f} deg",
-        fontsize=10,
+        f"{arm.name}: {ts.task.description.lower()} (seed {result.config.seed})\n"
+        + textwrap.fill(numbers, 85),
+        fontsize=9.5,
     )
     tc = table.corners()
     top.set(xlim=(min(tc[:, 0].min(), -0.2), tc[:, 0].max()), ylim=(tc[:, 1].min(), tc[:, 1].max()))
     top.set_aspect("equal")
-    top.plot(0, 0, "k^", ms=9, label="robot base")
+    top.plot(0, 0, "k^", ms=9)
     top.set_xlabel("x (m), away from the robot")
     top.set_ylabel("y (m), robot's left")
-    top.set_title("top view (target orange, laptop blue)", fontsize=10)
-    top.legend(loc="lower right", fontsize=8)
+    top.set_title("top view", fontsize=10)
+    kinds = [Patch(facecolor=TARGET, edgecolor="k", label=scene.objects[scene.target].name)]
+    if any(o.electronic for o in scene.objects):
+        kinds.append(Patch(facecolor=ELECTRONIC, edgecolor="k", label="laptop (electronics)"))
+    kinds += [
+        Patch(facecolor=BOX, edgecolor="k", label="obstacle box"),
+        Line2D([], [], ls="", marker="^", color="k", ms=8, label="robot base"),
+        Line2D([], [], color=START, lw=3, alpha=0.6, label="arm at the start (links)"),
+        Line2D([], [], color=GOAL, lw=3, alpha=0.6, label="arm at the goal (links)"),
+    ]
+    if len(pose_idx) > 2:
+        kinds.append(Line2D([], [], color=MID, lw=3, alpha=0.6, label="arm on the way (links)"))
+    kinds += [m for m in marks if m.get_label().startswith(("hand", "in collision", "can", "cup"))]
+    top.legend(handles=kinds, loc="lower right", fontsize=7.5, framealpha=0.9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -53,3 +53,13 @@ def test_run_rejects_unknown_task():
 def test_run_rejects_bad_seed_and_config(config, match):
     with pytest.raises(InvalidParameterError, match=match):
         arm_scene.run(config)
+
+
+@pytest.mark.parametrize("task", ["laptop", "approach_left", "move_can"])
+def test_boxes_numbered_from_one_and_the_approach_note(task):
+    result = arm_scene.run(dataclasses.replace(arm_scene.Config.quick(), task=task))
+    boxes = [o.name for o in result.task_scene.scene.objects if o.name.startswith("box")]
+    assert boxes == [f"box {k}" for k in range(1, len(boxes) + 1)]
+    md = result.to_markdown()
+    # Where side numbers are shown, say that 'completes task' counts only the last 25%.
+    assert ("only at the last 25% of the points, as paper 001" in md) == (task == "approach_left")

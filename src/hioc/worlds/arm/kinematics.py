@@ -40,6 +40,7 @@ __all__ = [
     "forward_kinematics",
     "inverse_kinematics",
     "jacobian",
+    "posture_cost",
     "sphere_centers",
 ]
 
@@ -544,6 +545,53 @@ def _orientation_error(
     return cross, np.arctan2(np.linalg.norm(cross, axis=1), np.sum(cur * axes, axis=1))
 
 
+def posture_cost(arm: Arm, q: object) -> np.ndarray:
+    """How unnatural a configuration looks: near its joint limits, elbow down or behind.
+
+    People pose an arm with the joints away from their limits and the elbow up and out, towards
+    the hand rather than behind the shoulder. With the shoulder ``s`` (origin of link frame 1), the
+    elbow ``e`` (origin of ``arm.elbow_frame``), the hand ``h`` and the upper-arm length
+    ``L = |e - s|``, the cost is the sum of
+
+    * the joint-limit term ``mean_j (2 (q_j - m_j) / (u_j - l_j))^2`` (0 at the middle ``m`` of
+      every range, 1 at the limits),
+    * the elbow-down term ``max(0, z_line - e_z) / L``, where ``z_line`` is the height of the
+      shoulder-hand segment at the elbow's projection onto it (the "elbow up" IK branch costs 0),
+    * the elbow-behind term ``max(0, -(e - s) . d) / L``, with ``d`` the horizontal unit vector
+      from the shoulder towards the hand (0 when the hand is straight above or below the
+      shoulder).
+
+    Parameters
+    ----------
+    arm : Arm
+    q : array_like, shape (n,) or (B, n)
+
+    Returns
+    -------
+    array of float, shape (B,)
+        0 for a natural pose; larger is less natural.
+    """
+    check_arm(arm, "posture_cost")
+    qq = check_configurations(q, arm.n_joints, "q", arm.name)
+    frames = link_frames(arm, qq)[0]
+    half = 0.5 * (arm.upper - arm.lower)
+    limits = np.mean(((qq - 0.5 * (arm.upper + arm.lower)) / half) ** 2, axis=1)
+    s = frames[:, 0, :3, 3]
+    e = frames[:, arm.elbow_frame - 1, :3, 3]
+    h = frames[:, -1, :3, 3]
+    length = np.maximum(np.linalg.norm(e - s, axis=1), 1e-9)
+    reach = h - s
+    t = np.clip(
+        np.sum((e - s) * reach, axis=1) / np.maximum(np.sum(reach * reach, axis=1), 1e-18), 0, 1
+    )
+    down = np.maximum(0.0, s[:, 2] + t * reach[:, 2] - e[:, 2]) / length
+    flat = reach[:, :2]
+    norm = np.linalg.norm(flat, axis=1)
+    d = np.where(norm[:, None] > 1e-9, flat / np.maximum(norm, 1e-9)[:, None], 0.0)
+    behind = np.maximum(0.0, -np.sum((e - s)[:, :2] * d, axis=1)) / length
+    return limits + down + behind
+
+
 def inverse_kinematics(
     arm: Arm,
     positions: object,
@@ -559,6 +607,7 @@ def inverse_kinematics(
     axis_tol: float = 1e-3,
     max_step: float = 0.3,
     raise_on_failure: bool = False,
+    prefer_natural: bool = False,
 ) -> IKResult:
     """Batched damped-least-squares IK for end-effector positions and, optionally, orientations.
 
@@ -594,6 +643,10 @@ def inverse_kinematics(
         Largest joint step per iteration (radians, infinity norm).
     raise_on_failure : bool
         Raise :class:`~hioc.errors.ConvergenceError` if any target is not reached.
+    prefer_natural : bool
+        Keep restarting after a target is reached (all ``n_restarts`` restarts run) and return,
+        of the solutions that reach it, the one with the lowest :func:`posture_cost`: joints away
+        from their limits, elbow up and towards the hand. False returns the first solution found.
 
     Returns
     -------
@@ -681,8 +734,9 @@ def inverse_kinematics(
         )
         return np.concatenate([dp, er], axis=1), np.linalg.norm(dp, axis=1), angle
 
+    best_pc = np.full(b, np.inf)
     for attempt in range(n_restarts + 1):
-        todo = np.flatnonzero(~done)
+        todo = np.arange(b) if prefer_natural else np.flatnonzero(~done)
         if todo.size == 0:
             break
         qa = q[todo] if attempt == 0 else rng.uniform(arm.lower, arm.upper, size=(todo.size, n))
@@ -698,6 +752,11 @@ def inverse_kinematics(
             qa = np.clip(qa + dq / scale[:, None], arm.lower, arm.upper)
         _, pe, ae = errors(link_frames(arm, qa)[0], todo)
         better = (pe + ae) < (best_pe[todo] + best_ae[todo])
+        if prefer_natural:
+            reached = (pe <= tol) & (ae <= axis_tol)
+            pc = np.where(reached, posture_cost(arm, qa), np.inf)
+            better = np.where(done[todo], reached & (pc < best_pc[todo]), better | reached)
+            best_pc[todo[better]] = pc[better]
         idx = todo[better]
         best_q[idx], best_pe[idx], best_ae[idx] = qa[better], pe[better], ae[better]
         done[todo] = (best_pe[todo] <= tol) & (best_ae[todo] <= axis_tol)

@@ -27,7 +27,7 @@ from hioc._validation import as_float_array, check_choice, check_param
 from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.features import DOWN, ArmFeatures, angle_deg, arm_features
-from hioc.worlds.arm.kinematics import Arm, inverse_kinematics, link_frames
+from hioc.worlds.arm.kinematics import Arm, inverse_kinematics, link_frames, posture_cost
 from hioc.worlds.arm.robots import get_arm
 from hioc.worlds.arm.scene import Box, Scene
 
@@ -281,12 +281,15 @@ def _draw_scene(
             )
     n = int(rng.integers(2, 6)) if n_obstacles is None else n_obstacles
     keep_clear = [start, goal]
+    n_fixed = len(objects)  # target / goal spot / laptop; the random boxes are numbered from 1
     attempts = 0
     while len(objects) < (1 + spec.avoid_electronics + n) and attempts < 200:
         attempts += 1
         size = rng.uniform([0.05, 0.05, 0.05], [0.2, 0.2, 0.3])
         centre = np.array([rng.uniform(0.35, 0.95), rng.uniform(-0.55, 0.55), size[2] / 2])
-        box = Box(centre, size, rng.uniform(-np.pi, np.pi), name=f"box {len(objects)}")
+        box = Box(
+            centre, size, rng.uniform(-np.pi, np.pi), name=f"box {len(objects) - n_fixed + 1}"
+        )
         radius = 0.5 * np.hypot(size[0], size[1])
         if any(
             np.hypot(*(centre[:2] - o.center[:2])) < radius + 0.5 * np.hypot(*o.size[:2]) + 0.03
@@ -334,11 +337,11 @@ def _place(
     ok = np.flatnonzero(res.success & (clearance >= margin))
     if ok.size == 0:
         return None
-    if near is None:
-        mid = 0.5 * (arm.lower + arm.upper)
-        cost = np.linalg.norm((res.q[ok] - mid) / (arm.upper - arm.lower), axis=1)
-    else:
-        cost = np.linalg.norm(res.q[ok] - near, axis=1)
+    # The most natural pose (posture_cost: joints away from their limits, elbow up and towards
+    # the hand); for the goal, closeness to the start in joint space breaks near-ties.
+    cost = posture_cost(arm, res.q[ok])
+    if near is not None:
+        cost = cost + 0.1 * np.linalg.norm((res.q[ok] - near) / (arm.upper - arm.lower), axis=1)
     return res.q[ok[int(np.argmin(cost))]]
 
 
