@@ -27,6 +27,13 @@ def _grid_demos(seed: int = 0, size: int = 5, n: int = 6) -> list[hioc.Demonstra
     return [hioc.Demonstration(graph, p) for p in paths]
 
 
+def _mce_demos(seed: int = 1) -> list[hioc.MDPTrajectory]:
+    rng = np.random.default_rng(seed)
+    mdp = hioc.mdp.slippery_grid(5, 5, patch=1, horizon=6, start="uniform", rng=rng)
+    values = hioc.mdp.mce_values(mdp, mdp.rewards(np.array([0.0, -1.0, -2.0, 0.5, 0.0])))
+    return hioc.mdp.sample_trajectories(mdp, values, 40, rng)
+
+
 # Extend this list with every estimator of the package (one entry per configuration worth checking).
 ESTIMATORS = [
     pytest.param(
@@ -41,6 +48,11 @@ ESTIMATORS = [
         lambda: hioc.MaxEntIOC(horizon=12, init=2.0, max_iter=10, progress=False),
         _grid_demos,
         id="maxent-horizon",
+    ),
+    pytest.param(
+        lambda: hioc.MCEIOC(progress=False, max_iter=15, l2=0.05),
+        _mce_demos,
+        id="mce",
     ),
 ]
 

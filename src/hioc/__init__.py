@@ -16,6 +16,7 @@ from hioc.errors import (
     NotFittedError,
 )
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
+from hioc.estimators.mce import MCEIOC
 from hioc.gibbs import (
     Decision,
     DecisionSet,
@@ -41,6 +42,7 @@ from hioc.planning import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "MCEIOC",
     "ConvergenceError",
     "CostToGo",
     "Decision",

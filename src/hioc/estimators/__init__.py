@@ -2,5 +2,6 @@
 
 from hioc.estimators.base import Estimator
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
+from hioc.estimators.mce import MCEIOC, mce_objective
 
-__all__ = ["Estimator", "MaxEntIOC", "maxent_objective"]
+__all__ = ["MCEIOC", "Estimator", "MaxEntIOC", "maxent_objective", "mce_objective"]

@@ -21,6 +21,7 @@ from hioc.mdp.inference import (
     mce_values,
 )
 from hioc.mdp.record import TabularMDP
+from hioc.mdp.sampling import sample_trajectories, slippery_grid
 from hioc.mdp.trajectory import MDPTrajectory
 
 __all__ = [
@@ -33,4 +34,6 @@ __all__ = [
     "mce_log_likelihood",
     "mce_occupancy",
     "mce_values",
+    "sample_trajectories",
+    "slippery_grid",
 ]

@@ -232,3 +232,20 @@ def step_q(indptr, nxt, prob, r_sa, gamma, V, times, sa):
     for i in range(sa.size):
         out[i] = _q(indptr, nxt, prob, r_sa, V[times[i] + 1], gamma, sa[i])
     return out
+
+
+@njit(cache=True)
+def sample_successors(indptr, nxt, prob, sa, u):
+    """Successor of each ``sa[i]`` drawn by inverting its row's distribution at ``u[i]`` in [0, 1)."""
+    out = np.empty(sa.size, dtype=np.int64)
+    for i in range(sa.size):
+        lo, hi = indptr[sa[i]], indptr[sa[i] + 1]
+        acc = 0.0
+        k = lo
+        while k < hi - 1:
+            acc += prob[k]
+            if u[i] < acc:
+                break
+            k += 1
+        out[i] = nxt[k]
+    return out

@@ -41,7 +41,7 @@ class TabularMDP:
     indptr : array of int, shape (S * A + 1,)
         Row pointers: the successors of ``(s, a)`` are ``next_states[indptr[s*A+a]:indptr[s*A+a+1]]``.
     next_states : array of int, shape (nnz,)
-        Successor state of every stored transition.
+        Successor state of every stored transition (a successor repeated within a row adds up).
     probs : array of float, shape (nnz,)
         ``P(s' | s, a)`` of every stored transition; every non-empty row sums to 1.
     initial : array of float, shape (S,), optional
@@ -391,7 +391,7 @@ class TabularMDP:
         S, A = self.n_states, self.n_actions
         P = np.zeros((S * A, S))
         rows = np.repeat(np.arange(S * A), np.diff(self.indptr))
-        P[rows, self.next_states] = self.probs
+        np.add.at(P, (rows, self.next_states), self.probs)  # repeated successors add up
         return P.reshape(S, A, S)
 
     def replace(self, **changes: Any) -> TabularMDP:
