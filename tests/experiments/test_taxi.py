@@ -1,114 +1,17 @@
-"""The taxi turn-prediction experiment: metrics by hand, the Markov model, and the quick run."""
+"""The taxi turn-prediction experiment: its steps, its report's rules, and the quick run."""
 
 from __future__ import annotations
 
 import itertools
 import json
-import math
 
 import numpy as np
 import pytest
 
+from hioc.baselines import markov_edge_probabilities
 from hioc.errors import InvalidParameterError
-from hioc.experiments import taxi
-from hioc.graph import Graph
-
-
-def test_turn_metrics_by_hand():
-    probs = [np.array([0.5, 0.5]), np.array([0.7, 0.2, 0.1]), np.array([0.1, 0.9])]
-    chosen = np.array([0, 1, 1])
-    acc, logp = taxi.turn_metrics(probs, chosen)
-    # A tie between two options earns half a hit; a miss nothing; a hit one.
-    assert acc == pytest.approx((0.5 + 0.0 + 1.0) / 3)
-    assert logp == pytest.approx((math.log(0.5) + math.log(0.2) + math.log(0.9)) / 3)
-
-
-def test_uniform_guess_scores_its_expected_accuracy():
-    rng = np.random.default_rng(0)
-    sizes = rng.integers(2, 5, size=200)
-    probs = [np.full(n, 1.0 / n) for n in sizes]
-    chosen = np.array([rng.integers(n) for n in sizes])
-    acc, logp = taxi.turn_metrics(probs, chosen)
-    assert acc == pytest.approx(np.mean(1.0 / sizes))
-    assert logp == pytest.approx(np.mean(-np.log(sizes)))
-
-
-def test_paired_test_by_hand():
-    # IOHC alone right on decisions 1 and 2, Gibbs alone on decision 3: 2 of 3 discordant pairs,
-    # two-sided binomial p = P(X <= 1 or X >= 2 | n=3, 1/2) = 1.
-    cg, ci = np.array([1.0, 0.0, 0.0, 1.0]), np.array([1.0, 1.0, 1.0, 0.0])
-    lg, li = np.log([0.9, 0.4, 0.3, 0.6]), np.log([0.9, 0.6, 0.7, 0.4])
-    out = taxi.paired_test(cg, ci, lg, li)
-    assert (out["iohc_only"], out["gibbs_only"]) == (2, 1)
-    assert out["mcnemar_p"] == pytest.approx(1.0)
-    assert out["gibbs_error"] == pytest.approx(0.5) and out["iohc_error"] == pytest.approx(0.25)
-    assert out["mean_logp_diff"] == pytest.approx(np.mean(li - lg))
-    # Seven discordant pairs all for IOHC: p = 2 / 2**7.
-    out = taxi.paired_test(np.zeros(7), np.ones(7), np.zeros(7), np.ones(7))
-    assert out["mcnemar_p"] == pytest.approx(2 / 2**7)
-
-
-def test_turn_metrics_floors_a_zero_probability_and_counts_it():
-    probs = [np.array([1.0, 0.0]), np.array([0.25, 0.75])]
-    sc = taxi.turn_scores(probs, np.array([1, 1]))
-    assert sc.n_floored == 1
-    assert sc.log_probability[0] == pytest.approx(math.log(1e-300))
-    assert np.all(np.isfinite(sc.log_probability))
-    assert taxi.turn_metrics(probs, np.array([1, 1])) == pytest.approx(
-        (0.5, (math.log(1e-300) + math.log(0.75)) / 2)
-    )
-    # Unnormalised weights are normalised per decision: all ones is the uniform guess.
-    assert taxi.turn_metrics([np.ones(4)], np.array([2])) == pytest.approx((0.25, math.log(0.25)))
-
-
-@pytest.mark.parametrize("bad", [[0.0, 0.0], [np.nan, 1.0], [np.inf, 1.0], [-0.5, 1.5]])
-def test_turn_metrics_names_the_model_and_decision_of_unusable_probabilities(bad):
-    from hioc.errors import HiocError
-
-    probs = [np.array([0.5, 0.5]), np.array(bad)]
-    with pytest.raises(HiocError, match=r"Gibbs \(Full\) gives decision 1 the probabilities"):
-        taxi.turn_metrics(probs, np.array([0, 0]), model="Gibbs (Full)")
-
-
-def test_paired_t_test_is_over_trips_by_hand():
-    # Log-probability differences 1, 3 (trip 0), 0 (trip 1), 4 (trip 2): per-trip means 2, 0, 4,
-    # mean 2, sd 2, t = 2 / (2 / sqrt 3) = sqrt 3 with 2 degrees of freedom. The t distribution
-    # with 2 d.o.f. has P(|T| > t) = 1 - t / sqrt(2 + t^2), so p = 1 - sqrt(3 / 5).
-    lg = np.zeros(4)
-    li = np.array([1.0, 3.0, 0.0, 4.0])
-    credit = np.ones(4)
-    out = taxi.paired_test(credit, credit, lg, li, trip=np.array([0, 0, 1, 2]))
-    assert out["n_trips"] == 3
-    assert out["mean_trip_logp_diff"] == pytest.approx(2.0)
-    assert out["ttest_p"] == pytest.approx(1 - math.sqrt(3 / 5), rel=1e-9)
-    # One trip: no test.
-    assert taxi.paired_test(credit, credit, lg, li, trip=np.zeros(4, int))["ttest_p"] is None
-
-
-def test_sign_test_counts_a_tie_as_partial_credit_like_the_accuracy():
-    # Decision 0: IOHC right, Gibbs tied between two (credit 1/2) -> for IOHC. Decision 1: both
-    # tied alike -> neither. Decision 2: Gibbs tied, IOHC wrong -> for Gibbs. Decisions 3-5: IOHC.
-    cg = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
-    ci = np.array([1.0, 0.5, 0.0, 1.0, 1.0, 1.0])
-    out = taxi.paired_test(cg, ci, np.zeros(6), np.zeros(6))
-    assert (out["iohc_only"], out["gibbs_only"]) == (4, 1)
-    assert out["mcnemar_p"] == pytest.approx(2 * (1 + 5) / 2**5)  # P(X <= 1 or X >= 4 | 5, 1/2)
-    assert out["gibbs_error"] == pytest.approx(1 - cg.mean())
-
-
-def test_turn_metrics_refuses_mismatched_input():
-    with pytest.raises(InvalidParameterError, match="same, non-empty set of decisions"):
-        taxi.turn_metrics([np.array([1.0])], np.array([0, 0]))
-
-
-def test_markov_model_by_hand():
-    # Node 0 has out-edges to 1 and 2; node 1 to 0. Training moves: 0->1 three times, 0->2 once.
-    g = Graph.from_edges(3, [0, 0, 1], [1, 2, 0], np.ones((3, 1)))
-    e01, e02, e10 = g.edge_ids([0, 0, 1], [1, 2, 0])
-    p = taxi.markov_edge_probabilities(g, np.array([e01, e01, e01, e02]), alpha=0.5)
-    assert p[e01] == pytest.approx(3.5 / 5)
-    assert p[e02] == pytest.approx(1.5 / 5)
-    assert p[e10] == pytest.approx(1.0)  # a single option, never seen: still certain
+from hioc.experiments import taxi, taxi_report
+from hioc.metrics import choice_metrics, choice_scores, paired_comparison
 
 
 def test_road_history_features_match_the_generic_value_features():
@@ -133,7 +36,7 @@ def test_ablation_graphs_drop_exactly_the_turn_features():
     from hioc.worlds.roads import BASIC_FEATURES, grid_city
 
     net = grid_city(6, rng=np.random.default_rng(0))
-    graphs = taxi._without_turn_features(net)
+    graphs = taxi.without_turn_features(net)
     turn_cols = [i for i, n in enumerate(BASIC_FEATURES) if n.startswith("turn_")]
     other = [i for i in range(len(BASIC_FEATURES)) if i not in turn_cols]
     basic = graphs["Basic"].edge_features
@@ -234,7 +137,7 @@ def test_table2_json_is_turn_metrics_of_the_recorded_probabilities(quick):
     assert {r["model"] for r in rows} == set(result.test_probabilities)
     for r in rows:
         probs = taxi.split_candidates(steps, result.test_probabilities[r["model"]])
-        acc, logp = taxi.turn_metrics(probs, steps.chosen)
+        acc, logp = choice_metrics(probs, steps.chosen)
         assert r["accuracy"] == pytest.approx(acc, abs=1e-12)
         assert r["log_probability"] == pytest.approx(logp, abs=1e-12)
         assert r["n_decisions"] == steps.n_steps and r["n_floored"] >= 0
@@ -259,23 +162,27 @@ def test_quick_run_orders_the_models_sensibly(quick):
     counts = result.table1[0]["counts"]
     assert counts[0] == result.network["segments"] and counts[1] == result.network["transitions"]
     assert all(b > a for a, b in itertools.pairwise(counts))
-    # The significance test is paired_test on the recorded per-decision scores, trip by trip.
+    # The significance test is paired_comparison on the recorded per-decision scores, by trip.
     steps = result.test_steps
+    names = {"gibbs_error": "a_error", "iohc_error": "b_error", "iohc_only": "b_only",
+             "gibbs_only": "a_only", "mcnemar_p": "sign_test_p", "mean_logp_diff": "mean_logp_diff",
+             "mean_trip_logp_diff": "mean_group_logp_diff", "n_trips": "n_groups",
+             "ttest_p": "ttest_p"}  # fmt: skip
     for feats in ("Basic", "Full"):
         g, i = (
-            taxi.turn_scores(
+            choice_scores(
                 taxi.split_candidates(steps, result.test_probabilities[f"{m} ({feats})"]),
                 steps.chosen,
             )
             for m in ("Gibbs", "IOHC")
         )
-        expected = taxi.paired_test(
+        expected = paired_comparison(
             g.credit, i.credit, g.log_probability, i.log_probability, steps.trip
         )
-        for key, value in expected.items():
-            assert result.significance[feats][key] == pytest.approx(value, rel=1e-12), key
+        for ours, key in names.items():
+            assert result.significance[feats][ours] == pytest.approx(expected[key], rel=1e-12), key
         assert result.significance[feats]["n_trips"] == result.data["test_trips"]
-        red = (expected["gibbs_error"] - expected["iohc_error"]) / expected["gibbs_error"]
+        red = (expected["a_error"] - expected["b_error"]) / expected["a_error"]
         assert result.error_reduction[feats] == pytest.approx(red)
 
 
@@ -294,7 +201,7 @@ def test_train_and_test_trips_are_disjoint_and_markov_counts_training_only(quick
 
     def markov(indices):
         chosen = trip_steps(net, [result.trips[k].segments for k in sorted(indices)]).chosen_edge
-        p = taxi.markov_edge_probabilities(g, chosen, result.config.markov_alpha)
+        p = markov_edge_probabilities(g, chosen, result.config.markov_alpha)
         return p[steps.cand_edge]
 
     recorded = result.test_probabilities["Markov model"]
@@ -336,7 +243,57 @@ def test_gibbs_is_fitted_on_its_own_and_every_fit_reports_convergence(quick):
     for name in ("Random guess", "Markov model", "Oracle"):
         assert rows[name]["converged"] is None and rows[name]["n_iter"] is None
     md = (out / "results.md").read_text()
-    stopped = [r["model"] for r in data["rows"] if r["converged"] is False]
+    stopped = [
+        r["model"] for r in [*data["rows"], *data["ablation_rows"]] if r["converged"] is False
+    ]
+    assert md.count("WARNING:") == (1 if stopped else 0)
     for name in stopped:
-        assert f"WARNING: {name} stopped at its iteration limit" in md
-    assert md.count("WARNING:") == len(stopped)
+        assert f"{name} (" in md.split("WARNING:")[1].splitlines()[0]
+
+
+def _row(model, converged, max_iter=10):
+    return taxi.ModelScore(model, 0.9, -0.1, 5, converged=converged, n_iter=max_iter,
+                           max_iter=max_iter)  # fmt: skip
+
+
+class _Fake:
+    """The fields of a taxi Result that the report's rules read."""
+
+    def __init__(self, rows, weights=None, significance=None):
+        self.scores, self.ablation_scores = rows, []
+        self.weights, self.significance = weights or {}, significance or {}
+
+
+def test_iteration_limit_note_lists_exactly_the_fits_at_their_limit():
+    stages = {"stage1": {"converged": False}, "stage2": {"converged": True},
+              "stage3": {"converged": False}}  # fmt: skip
+    rows = [_row("Random guess", None), _row("Gibbs (Full)", True, 30), _row("IOHC (Full)", False),
+            _row("MaxEnt IOC (Full)", False, 20)]  # fmt: skip
+    (note,) = taxi_report.iteration_limit_notes(_Fake(rows, {"Full": {"stages": stages}}))
+    assert note.startswith("* WARNING: 2 of the 3 fits stopped at an iteration limit")
+    assert "IOHC (Full) (stage1 and stage3, each at its 10-iteration limit)" in note
+    assert "MaxEnt IOC (Full) (all 20 iterations)" in note and "Gibbs (Full)" not in note
+    # Every fit converged: no warning at all; one fit: the singular.
+    assert taxi_report.iteration_limit_notes(_Fake(rows[:2])) == []
+    (one,) = taxi_report.iteration_limit_notes(_Fake(rows[:1] + rows[3:]))
+    assert "1 of the 1 fits" in one and "its row may be" in one
+
+
+@pytest.mark.parametrize(
+    ("test", "expected"),
+    [
+        ({"mcnemar_p": 0.2, "ttest_p": 0.5}, "no significant difference in top-1 credit, no "
+         "significant difference in log-probability"),
+        ({"mcnemar_p": 0.001, "ttest_p": 0.01}, "IOHC better in top-1 credit, IOHC better in "
+         "log-probability"),
+        ({"mcnemar_p": 0.001, "ttest_p": 0.01, "iohc_only": 1, "gibbs_only": 9,
+          "mean_trip_logp_diff": -0.1}, "Gibbs better in top-1 credit, Gibbs better in "
+         "log-probability"),
+        ({"mcnemar_p": 0.05, "ttest_p": None}, "no significant difference in top-1 credit, no "
+         "significant difference in log-probability"),
+    ],
+)  # fmt: skip
+def test_verdicts_follow_from_the_p_values(test, expected):
+    full = {"iohc_only": 9, "gibbs_only": 1, "mean_trip_logp_diff": 0.1, **test}
+    (line, blank) = taxi_report.verdict_lines(_Fake([], significance={"Basic": full}))
+    assert line == f"* Basic: {expected} (each test at the 0.05 level)." and blank == ""

@@ -1,0 +1,415 @@
+"""The rows of the taxi experiment's Table 2: every model fitted on the training trips, scored.
+
+:class:`TaxiData` holds the simulated trips and their split, :class:`ScoreTable` the scores of
+every model on the test decisions (:mod:`hioc.metrics`), filled in by one function per kind of row:
+:func:`baseline_rows` (Random guess, Markov model), :func:`gibbs_and_iohc_rows`, :func:`maxent_row`,
+:func:`oracle_row`; :func:`iohc_against_gibbs` then tests IOHC against Gibbs (paired tests).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+import hioc
+from hioc._progress import progress as progress_iter
+from hioc.baselines import markov_edge_probabilities
+from hioc.errors import HiocError, InvalidParameterError
+from hioc.graph import Graph
+from hioc.metrics import choice_scores, paired_comparison
+from hioc.value_features import ValueFeatures
+from hioc.worlds.roads import (
+    BASIC_FEATURES,
+    TURN_TYPES,
+    RoadNetwork,
+    TripSteps,
+    oracle_turn_probabilities,
+)
+
+if TYPE_CHECKING:
+    from hioc.experiments.taxi import Config
+
+__all__ = [
+    "ModelScore",
+    "RoadHistoryFeatures",
+    "ScoreTable",
+    "TaxiData",
+    "baseline_rows",
+    "gibbs_and_iohc_rows",
+    "iohc_against_gibbs",
+    "maxent_row",
+    "oracle_row",
+    "road_value_features",
+    "split_candidates",
+    "without_turn_features",
+]
+
+
+@dataclass
+class ModelScore:
+    """Scores of one model on the test decisions."""
+
+    model: str
+    accuracy: float
+    log_probability: float
+    n_decisions: int
+    fit_seconds: float = 0.0
+    note: str = ""
+    #: For fitted models: whether the optimiser met its tolerance (``converged_``), the iterations
+    #: it took (``n_iter_``) and its iteration limit; None for the rows that fit nothing.
+    converged: bool | None = None
+    n_iter: int | None = None
+    max_iter: int | None = None
+    #: Test decisions whose actual next segment had probability below LOG_FLOOR (log floored).
+    n_floored: int = 0
+
+
+def split_candidates(steps: TripSteps, edge_prob: np.ndarray) -> list[np.ndarray]:
+    """Per-candidate values (K,) split into one array per decision of ``steps``."""
+    return np.split(np.asarray(edge_prob, dtype=np.float64), steps.ptr[1:-1])
+
+
+class RoadHistoryFeatures(ValueFeatures):
+    """The two value features of Sec. 5.2 on a :class:`RoadNetwork`'s segment graph, fast.
+
+    Column 0, "has the driver already driven on this road segment on this trip?" (either
+    direction, so a U-turn counts), and column 1, "does this segment lead to an intersection already
+    met on this trip?" (its end junction is the end of a segment of the history). The same values as
+    ``StackedValueFeatures(RevisitedSegment(network.road), RevisitedIntersection(network.end))`` of
+    :mod:`hioc.value_features` (the tests check it), with Python sets instead of one ``np.isin`` per
+    action, which is several times faster on the 50,000+ decisions of a taxi run.
+
+    Parameters
+    ----------
+    road : array of int, shape (N,)
+        Undirected road segment of every directed segment (:attr:`RoadNetwork.road`).
+    end : array of int, shape (N,)
+        Junction where every directed segment ends (:attr:`RoadNetwork.end`).
+    """
+
+    def __init__(self, road: Any, end: Any) -> None:
+        self.road = np.asarray(road, dtype=np.int64)
+        self.end = np.asarray(end, dtype=np.int64)
+        if self.road.shape != self.end.shape or self.road.ndim != 1:
+            raise InvalidParameterError(
+                f"road and end must be 1-D of one length (one per segment); got {self.road.shape} "
+                f"and {self.end.shape}."
+            )
+        self.n_features = 2
+        self.names = ("revisited_segment", "revisited_intersection")
+
+    def __call__(self, decision: Any) -> np.ndarray:
+        hist = decision.history
+        if hist.size and hist.max() >= self.road.size:
+            raise InvalidParameterError(
+                f"RoadHistoryFeatures knows {self.road.size} segments, but the decision's graph has "
+                f"{decision.graph.n_nodes}; build the features from the same network."
+            )
+        driven = set(self.road[hist].tolist())
+        met = set(self.end[hist].tolist())
+        ends = decision.ends
+        out = np.empty((ends.size, 2))
+        out[:, 0] = [r in driven for r in self.road[ends].tolist()]
+        out[:, 1] = [j in met for j in self.end[ends].tolist()]
+        return out
+
+
+def road_value_features(network: RoadNetwork) -> RoadHistoryFeatures:
+    """The two value features of Sec. 5.2 for ``network`` (see :class:`RoadHistoryFeatures`)."""
+    return RoadHistoryFeatures(network.road, network.end)
+
+
+@dataclass
+class TaxiData:
+    """The network, the simulated drivers and trips, and the 80/20 split (step 1 of the run)."""
+
+    net: RoadNetwork
+    drivers: tuple
+    n_destinations: int
+    trips: list
+    train_index: np.ndarray
+    test_index: np.ndarray
+    train_steps: TripSteps
+    test_all: TripSteps  # every step of the test trips
+    test_steps: TripSteps  # their turn decisions (two or more options)
+
+    @property
+    def train(self) -> list:
+        return [self.trips[i] for i in self.train_index]
+
+    @property
+    def test(self) -> list:
+        return [self.trips[i] for i in self.test_index]
+
+
+class ScoreTable:
+    """Scores of every model on the test decisions, filled in row by row."""
+
+    def __init__(self, test_steps: TripSteps) -> None:
+        self.steps = test_steps
+        self.scores: list[ModelScore] = []
+        self.per_decision: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.probabilities: dict[str, np.ndarray] = {}
+        self.failures: list[str] = []
+
+    def record(
+        self,
+        name: str,
+        edge_prob: np.ndarray,
+        seconds: float,
+        note: str = "",
+        fit: dict[str, Any] | None = None,
+    ) -> None:
+        """Score ``edge_prob`` (one value per candidate of every test decision) as row ``name``."""
+        sc = choice_scores(split_candidates(self.steps, edge_prob), self.steps.chosen, model=name)
+        self.per_decision[name] = (sc.credit, sc.log_probability)
+        self.probabilities[name] = edge_prob
+        self.scores.append(
+            ModelScore(
+                name,
+                sc.accuracy,
+                sc.mean_log_probability,
+                self.steps.chosen.size,
+                seconds,
+                note,
+                n_floored=sc.n_floored,
+                **(fit or {}),
+            )
+        )
+
+
+def baseline_rows(world: TaxiData, config: Config, table: ScoreTable) -> None:
+    """Step 2: the Random guess and the Markov model (fitted on every training step)."""
+    table.record("Random guess", np.ones(world.test_steps.cand_edge.size), 0.0)
+    t0 = time.perf_counter()
+    markov = markov_edge_probabilities(
+        world.net.graph, world.train_steps.chosen_edge, config.markov_alpha
+    )
+    table.record("Markov model", markov[world.test_steps.cand_edge], time.perf_counter() - t0)
+
+
+def gibbs_and_iohc_rows(
+    world: TaxiData, config: Config, variants: list, table: ScoreTable, progress: bool
+) -> dict[str, Any]:
+    """Step 3: Gibbs and IOHC, each feature set of each variant, each fitted on its own.
+
+    IOHC by the three stages of Sec. 3; Gibbs (no value features) with the same total iteration
+    budget (``3 * max_iter``) so that it is not under-fitted against IOHC. Returns the IOHC weight
+    summaries by feature label.
+    """
+    vf = road_value_features(world.net)
+    fitted: dict[str, Any] = {}
+    for suffix, graphs in variants:
+        for feats, graph in graphs.items():
+            label = feats + suffix
+            t0 = time.perf_counter()
+            train_dec = _decisions(graph, world.train, keep=world.train_steps.decision)
+            test_dec = _decisions(graph, world.test, keep=world.test_all.decision)
+            dec_s = time.perf_counter() - t0
+            for name, model_vf, budget in (
+                (f"Gibbs ({label})", None, 3 * config.max_iter),
+                (f"IOHC ({label})", vf, config.max_iter),
+            ):
+                t0 = time.perf_counter()
+                model = hioc.GibbsIOC(
+                    value_features=model_vf,
+                    l2=float(config.l2),
+                    optimizer="lbfgs",
+                    max_iter=budget,
+                    progress=progress,
+                ).fit(hioc.DecisionSet(train_dec, model_vf))
+                fit_s = dec_s + time.perf_counter() - t0
+                probs = _gibbs_test_probabilities(model, test_dec, model_vf, world.test_steps)
+                table.record(
+                    name,
+                    probs,
+                    fit_s,
+                    note=_convergence_note(model, budget, model_vf is not None),
+                    fit=_fit_record(model, budget),
+                )
+                if model_vf is not None:
+                    fitted[label] = _weights_summary(model, vf)
+    return fitted
+
+
+def _gibbs_test_probabilities(
+    model: Any, test_dec: list, model_vf: ValueFeatures | None, test_steps: TripSteps
+) -> np.ndarray:
+    """A fitted Gibbs/IOHC model's probability of every candidate of every test decision."""
+    test_data = hioc.DecisionSet(test_dec, model_vf)
+    if test_data.n_actions_total != test_steps.cand_edge.size:
+        # decisions_from_path leaves out actions that cannot reach the goal; the metrics score
+        # every candidate, so the two must line up (they do on the strongly connected networks
+        # read_osm builds).
+        raise HiocError(
+            f"{test_steps.cand_edge.size - test_data.n_actions_total} candidate turns of the test "
+            "decisions cannot reach their destination; keep only the largest strongly connected "
+            "part of the network (read_osm does)."
+        )
+    return np.concatenate(hioc.gibbs_policy(test_data, model.weights_))
+
+
+def _decisions(graph: Graph, trips: list, *, keep: np.ndarray) -> list[list]:
+    """Decisions of every trip (one list per trip), as :class:`hioc.Decision` objects.
+
+    ``keep`` is a mask over all steps of all trips, in order; only the kept steps remain, and trips
+    left with none are dropped.
+    """
+    out = []
+    pos = 0
+    for trip in trips:
+        decs = hioc.decisions_from_path(graph, trip.segments)
+        mask = keep[pos : pos + len(decs)]
+        decs = [d for d, m in zip(decs, mask, strict=True) if m]
+        pos += trip.segments.size - 1
+        if decs:
+            out.append(decs)
+    return out
+
+
+def maxent_row(
+    world: TaxiData, config: Config, full_graph: Graph, table: ScoreTable, progress: bool
+) -> None:
+    """Step 4: MaxEnt IOC (Full) on whole training paths, scored by its soft policy."""
+    test_steps = world.test_steps
+    t0 = time.perf_counter()
+    demos = [hioc.Demonstration(full_graph, t.segments) for t in world.train]
+    # MaxEntIOC minimises the *mean* NLL per trip, Gibbs/IOHC the summed NLL per decision (Eq. 3):
+    # dividing lambda by the number of trips gives both the same weight of regulariser per datum.
+    try:
+        model = hioc.MaxEntIOC(
+            l2=float(config.l2) / len(demos),
+            optimizer="lbfgs",
+            positive=True,
+            max_iter=config.max_iter,
+            progress=progress,
+        ).fit(demos)
+        costs = full_graph.edge_costs(model.weights_)
+        probs = np.empty(test_steps.cand_edge.size)
+        for goal in np.unique(test_steps.goal):
+            pol = hioc.soft_policy(full_graph, costs, int(goal))
+            for i in np.flatnonzero(test_steps.goal == goal):
+                lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
+                probs[lo:hi] = pol[test_steps.cand_edge[lo:hi]]
+    except HiocError as err:  # e.g. the partition function diverges: report, keep the other rows
+        table.failures.append(f"MaxEnt IOC (Full) could not be fitted: {type(err).__name__}: {err}")
+        return
+    fit_s = time.perf_counter() - t0
+    n_iter = int(model.n_iter_)
+    table.record(
+        "MaxEnt IOC (Full)",
+        probs,
+        fit_s,
+        note=f"L-BFGS {'converged' if model.converged_ else 'stopped at its limit'} after "
+        f"{n_iter} of at most {config.max_iter} iterations at mean NLL {float(model.loss_):.4g} "
+        "per trip (infinite horizon, soft policy to the destination)",
+        fit={"converged": bool(model.converged_), "n_iter": n_iter, "max_iter": config.max_iter},
+    )
+
+
+def oracle_row(world: TaxiData, config: Config, table: ScoreTable, progress: bool) -> None:
+    """Step 5: the simulator's own next-turn distribution, per (destination, driver type)."""
+    test_steps = world.test_steps
+    t0 = time.perf_counter()
+    oracle = np.empty(test_steps.cand_edge.size)
+    drivers = np.array([t.driver for t in world.test])[test_steps.trip]
+    pairs = sorted(set(zip(test_steps.goal.tolist(), drivers.tolist(), strict=True)))
+    orng = np.random.default_rng([config.seed, 1])
+    for goal, d in progress_iter(pairs, total=len(pairs), desc="oracle", enabled=progress):
+        p = oracle_turn_probabilities(
+            world.net, world.drivers[d], goal, n_samples=config.oracle_samples, rng=orng
+        )
+        for i in np.flatnonzero((test_steps.goal == goal) & (drivers == d)):
+            lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
+            oracle[lo:hi] = p[test_steps.cand_edge[lo:hi]]
+    table.record(
+        "Oracle",
+        oracle,
+        time.perf_counter() - t0,
+        note=f"Monte Carlo with {config.oracle_samples} noise draws per destination and driver "
+        "type (knows the driver type; not conditioned on the trip so far)",
+    )
+
+
+def iohc_against_gibbs(table: ScoreTable, labels: list[str]) -> tuple[dict, dict]:
+    """Step 6: the paired tests of IOHC against Gibbs, and the relative error reductions."""
+    significance, reduction = {}, {}
+    err_o = float(1 - table.per_decision["Oracle"][0].mean())
+    for feats in labels:
+        cg, lg = table.per_decision[f"Gibbs ({feats})"]
+        ci, li = table.per_decision[f"IOHC ({feats})"]
+        test = paired_comparison(cg, ci, lg, li, table.steps.trip)
+        significance[feats] = {
+            "gibbs_error": test["a_error"],
+            "iohc_error": test["b_error"],
+            "iohc_only": test["b_only"],
+            "gibbs_only": test["a_only"],
+            "mcnemar_p": test["sign_test_p"],
+            "mean_logp_diff": test["mean_logp_diff"],
+            "mean_trip_logp_diff": test["mean_group_logp_diff"],
+            "n_trips": test["n_groups"],
+            "ttest_p": test["ttest_p"],
+        }
+        err_g, err_i = 1 - cg.mean(), 1 - ci.mean()
+        reduction[feats] = float((err_g - err_i) / err_g) if err_g > 0 else 0.0
+        significance[feats]["oracle_error"] = err_o
+        significance[feats]["gap_closed"] = (
+            float((err_g - err_i) / (err_g - err_o)) if err_g > err_o else None
+        )
+    return significance, reduction
+
+
+def _fit_record(model: Any, budget: int) -> dict[str, Any]:
+    """The convergence fields of a fitted Gibbs/IOHC row (see :class:`ModelScore`)."""
+    return {"converged": bool(model.converged_), "n_iter": int(model.n_iter_), "max_iter": budget}
+
+
+def _convergence_note(model: Any, budget: int, staged: bool) -> str:
+    """One line on how a Gibbs/IOHC fit ended: per stage for IOHC, overall for Gibbs."""
+    if not staged:
+        res = model.stage_results_["stage1"]
+        state = "converged" if res.converged else "stopped at its limit"
+        return f"L-BFGS {state} after {model.n_iter_} of at most {budget} iterations (one stage)"
+    parts = [
+        f"{name} {len(res.history) - 1} it. ({'converged' if res.converged else 'at its limit'})"
+        for name, res in model.stage_results_.items()
+    ]
+    return f"three stages of at most {budget} L-BFGS iterations each: " + ", ".join(parts)
+
+
+def _weights_summary(model: Any, vf: ValueFeatures) -> dict[str, Any]:
+    """Learned value weights, Basic cost weights (IOHC and its stage 1) and convergence."""
+    nb = len(BASIC_FEATURES)
+    return {
+        "value_weights": dict(zip(vf.names, model.value_weights_.tolist(), strict=True)),
+        "basic_cost_weights": dict(
+            zip(BASIC_FEATURES, model.cost_weights_[:nb].tolist(), strict=True)
+        ),
+        "stage1_basic_cost_weights": dict(
+            zip(BASIC_FEATURES, model.stage_results_["stage1"].x[:nb].tolist(), strict=True)
+        ),
+        "train_nll": float(model.loss_),
+        "stages": {
+            name: {
+                "iterations": len(res.history) - 1,
+                "converged": bool(res.converged),
+                "message": str(res.message),
+            }
+            for name, res in model.stage_results_.items()
+        },
+    }
+
+
+def without_turn_features(net: RoadNetwork) -> dict[str, Graph]:
+    """Basic and Full graphs of ``net`` with the four turn-type columns set to zero (ablation)."""
+    cols = [BASIC_FEATURES.index(f"turn_{kind}") for kind in TURN_TYPES]
+    ef = net.graph.edge_features.copy()
+    ef[:, cols] = 0.0
+    full = net.full_graph().edge_features.tocsc(copy=True)
+    for c in cols:
+        full.data[full.indptr[c] : full.indptr[c + 1]] = 0.0
+    full.eliminate_zeros()
+    return {"Basic": net.graph.with_features(ef), "Full": net.graph.with_features(full.tocsr())}
