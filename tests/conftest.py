@@ -85,3 +85,22 @@ def linear_partition(graph: hioc.Graph, costs: np.ndarray, goal: int):
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def quick_run():
+    """``quick_run(command, name)``: the result of ``hioc COMMAND NAME --quick``, run once a session.
+
+    tests/test_runs.py runs every registered name's quick config; the tests of one experiment that
+    need its quick result share the same run through this fixture.
+    """
+    from hioc.runs import registry
+
+    cache: dict[tuple[str, str], object] = {}
+
+    def get(command: str, name: str):
+        if (command, name) not in cache:
+            cache[command, name] = registry.run(command, name, quick=True)
+        return cache[command, name]
+
+    return get

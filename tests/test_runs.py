@@ -63,8 +63,8 @@ def test_module_follows_the_protocol(entry):
 
 
 @pytest.mark.parametrize("entry", ENTRIES, ids=_id)
-def test_quick_config_runs_and_writes(entry, tmp_path):
-    result = registry.run(entry.command, entry.name, quick=True)
+def test_quick_config_runs_and_writes(entry, tmp_path, quick_run):
+    result = quick_run(entry.command, entry.name)
     assert isinstance(result, RunResult)
     paths = result.write(tmp_path / "out")
     assert paths[0].name == "results.json" and paths[1].name == "results.md"

@@ -100,8 +100,8 @@ def test_not_an_osm_file_is_a_clear_error(tmp_path, pyrosm):
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory, pyrosm):
-    result = taxi.run(taxi.Config.quick(), progress=False)
+def quick(tmp_path_factory, pyrosm, quick_run):
+    result = quick_run("reproduce", "taxi")  # the run tests/test_runs.py checks, shared
     out = tmp_path_factory.mktemp("taxi")
     paths = result.write(out)
     return result, out, paths
