@@ -82,3 +82,11 @@ def test_list_shows_every_registered_name_with_its_line(capsys):
     expected = [e for e in registry.entries("bench", listed_only=True)]
     assert [line.split()[0] for line in listing] == [e.name for e in expected]
     assert all(e.description in line for e, line in zip(expected, listing, strict=True))
+
+
+def test_out_that_is_a_file_is_a_clear_error(tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("keep me")
+    assert cli.main(["bench", "gibbs", "--quick", "--json", "--out", str(target)]) == 2
+    assert "is a file; give a folder" in capsys.readouterr().err
+    assert target.read_text() == "keep me"

@@ -129,3 +129,37 @@ def test_write_refuses_a_file_as_the_output_folder(tmp_path):
     target.write_text("not a folder")
     with pytest.raises(HiocError, match="is a file; give a folder"):
         _Failing(fail=False).write(target)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Documented:
+    """A config.
+
+    Attributes
+    ----------
+    n_nodes : int
+        Nodes of the graph,
+        over two lines.
+    seed : int
+    tol : float
+        Tolerance.
+
+    Notes
+    -----
+    n_nodes : not a field entry
+    """
+
+    n_nodes: int = 3
+    seed: int = 0
+    tol: float = 0.1
+    other: int = 1
+
+
+def test_config_field_help_reads_the_attributes_section():
+    from hioc.runs.protocol import config_field_help
+
+    assert config_field_help(_Documented) == {
+        "n_nodes": "Nodes of the graph, over two lines.",
+        "seed": "",
+        "tol": "Tolerance.",
+    }

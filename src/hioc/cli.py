@@ -23,7 +23,7 @@ from typing import Any
 from hioc import __version__
 from hioc.errors import HiocError
 from hioc.runs import registry
-from hioc.runs.protocol import make_config, to_jsonable
+from hioc.runs.protocol import config_field_help, make_config, to_jsonable
 
 
 def _field_type(tp: Any) -> Any:
@@ -45,15 +45,25 @@ def _config_parser(command: str, name: str, config_cls: type) -> argparse.Argume
     common.add_argument("--json", action="store_true", help="print the results as JSON only")
     own = parser.add_argument_group(f"options of {name} (fields of its Config)")
     hints = typing.get_type_hints(config_cls)
+    described = config_field_help(config_cls)
+    defaults, quick = config_cls(), config_cls.quick()
     for f in dataclasses.fields(config_cls):
         if f.name == "seed":
             continue
         tp = _field_type(hints.get(f.name, f.type))
         flag = "--" + f.name.replace("_", "-")
+        default, small = getattr(defaults, f.name), getattr(quick, f.name)
+        what = described.get(f.name, "")
+        what += f" (default: {default}" + ("" if small == default else f"; --quick: {small}") + ")"
+        what = what.strip().replace("%", "%%")
         if tp is bool:
-            own.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None)
+            own.add_argument(
+                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=what
+            )
         else:
-            own.add_argument(flag, dest=f.name, type=tp, default=None, metavar=f.name.upper())
+            own.add_argument(
+                flag, dest=f.name, type=tp, default=None, metavar=f.name.upper(), help=what
+            )
     return parser
 
 

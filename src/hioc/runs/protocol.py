@@ -30,7 +30,7 @@ import numpy as np
 
 from hioc.errors import HiocError, InvalidParameterError
 
-__all__ = ["RunResult", "make_config", "markdown_table", "to_jsonable"]
+__all__ = ["RunResult", "config_field_help", "make_config", "markdown_table", "to_jsonable"]
 
 #: The options every command takes, whatever the module (``--out``, ``--seed``, ``--quick``,
 #: ``--json``); ``seed`` is a field of every ``Config``, the others are not.
@@ -129,6 +129,34 @@ def make_config(config_cls: type, *, quick: bool = False, **overrides: Any) -> A
     config = config_cls.quick() if quick else config_cls()
     changes = {k: v for k, v in overrides.items() if v is not None}
     return dataclasses.replace(config, **changes) if changes else config
+
+
+def config_field_help(config_cls: type) -> dict[str, str]:
+    """The description of every field in the ``Attributes`` section of a Config's docstring.
+
+    The numpydoc form ``name : type`` followed by indented lines; the lines are joined. Fields
+    without an entry are absent from the result.
+    """
+    lines = (config_cls.__doc__ or "").splitlines()
+    out: dict[str, str] = {}
+    fields = {f.name for f in dataclasses.fields(config_cls)}
+    in_section, current = False, None
+    for i, raw in enumerate(lines):
+        line = raw.strip()
+        if i + 1 < len(lines) and line and set(lines[i + 1].strip()) == {"-"}:
+            in_section, current = line == "Attributes", None  # a section header
+            continue
+        if not in_section or set(line) == {"-"}:
+            continue
+        name = line.split(" : ")[0].strip()
+        if name in fields and (" : " in line or line == name):
+            current = name
+            out[current] = ""
+        elif line and current is not None:
+            out[current] = (out[current] + " " + line).strip()
+        elif not line and current is not None and out[current]:
+            current = None
+    return out
 
 
 def to_jsonable(value: Any) -> Any:
