@@ -174,12 +174,13 @@ def test_too_short_curve_is_undetermined():
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.lists(st.floats(-100, 100), min_size=5, max_size=60),
+    # Values on a 0.01 grid: a series whose range is ~1e-246 loses its shape in y + 1.
+    st.lists(st.integers(-10_000, 10_000), min_size=5, max_size=60),
     st.floats(0.01, 100.0),
     st.floats(-1000.0, 1000.0),
 )
 def test_trend_is_invariant_to_positive_affine_maps_and_flips_under_negation(ys, a, b):
-    y = np.array(ys)
+    y = np.array(ys) / 100.0
     k = end_trend(y)
     if abs(abs(k.relative_change) - 0.02) < 1e-6:  # on the threshold: rounding may flip it
         return

@@ -59,8 +59,8 @@ def test_direct_run_records_the_true_nll_of_every_iterate(quick_result):
         # The adaptive run backtracks on the NLL: it never rises and improves.
         nll = np.asarray(runs["adaptive"]["direct"]["nll"])
         assert np.all(np.diff(nll) <= 1e-9) and nll[-1] < nll[0]
-        # The fixed-step run takes every one of its n_iter steps.
-        assert len(runs["algorithm1"]["direct"]["nll"]) == quick_result.config.n_iter + 1
+        # The fixed-step run takes every one of its max_iter steps.
+        assert len(runs["algorithm1"]["direct"]["nll"]) == quick_result.config.max_iter + 1
 
 
 def test_tracked_values_are_the_objectives_at_the_recorded_iterates(quick_result):
@@ -82,13 +82,13 @@ def test_tracked_values_are_the_objectives_at_the_recorded_iterates(quick_result
 
 def test_fixed_step_run_is_algorithm_1_literally():
     """Three steps of w <- w * exp(-alpha * grad) by hand give the experiment's iterates."""
-    config = nav2d.Config(size=12, n_iter=3, n_seeds=3, record_every=1)
+    config = nav2d.Config(size=12, max_iter=3, n_seeds=3, record_every=1)
     world = nav2d.build_world(config)
     data = hioc.DecisionSet([hioc.Demonstration(world.graph, p) for p in world.examples])
     out = nav2d._optimise(data, "soft_backup", "algorithm1", config)
     w = np.ones(data.n_weights)
     nll = []
-    for _ in range(config.n_iter + 1):
+    for _ in range(config.max_iter + 1):
         nll.append(hioc.gibbs_nll(data, w)[0])
         _, grad = nav2d.OBJECTIVES["soft_backup"](data, w)
         w_last, w = w, w * np.exp(-config.fixed_step * grad)

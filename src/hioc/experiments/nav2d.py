@@ -95,7 +95,7 @@ class Config:
     n_rbf: int = 14
     rbf_width: float = 0.12
     n_examples: int = 10
-    n_iter: int = 1000
+    max_iter: int = 1000
     fixed_step: float = 2e-4
     step: float = 0.05
     record_every: int = 5
@@ -107,7 +107,7 @@ class Config:
     @classmethod
     def quick(cls) -> Config:
         """A small, fast variant for CI (3 seeds, the fewest the best-of rule decides on)."""
-        return cls(size=16, n_iter=40, n_seeds=3, record_every=2)
+        return cls(size=16, max_iter=40, n_seeds=3, record_every=2)
 
     @property
     def seeds(self) -> list[int]:
@@ -169,7 +169,7 @@ def _optimise(data: hioc.DecisionSet, method: str, proto: str, config: Config) -
         lambda w: OBJECTIVES[method](data, w),
         np.ones(data.n_weights),
         step=config.fixed_step if fixed else config.step,
-        max_iter=config.n_iter,
+        max_iter=config.max_iter,
         tol=0.0,
         line_search=not fixed,
         callback=track,
@@ -433,15 +433,15 @@ class Nav2DResult(RunResult):
                 f"{SHORT[m]}: {r['message']}"
                 for runs in self.runs
                 for m, r in runs[proto].items()
-                if r["iterations"] < self.config.n_iter
+                if r["iterations"] < self.config.max_iter
             }
         )
         stops = (
-            f"Runs that stopped before {self.config.n_iter} iterations, and why: "
+            f"Runs that stopped before {self.config.max_iter} iterations, and why: "
             + "; ".join(early)
             + "."
             if early
-            else f"Every run took all {self.config.n_iter} iterations."
+            else f"Every run took all {self.config.max_iter} iterations."
         )
         return [
             f"## {protocol_title(proto, self.config)}",
@@ -462,7 +462,7 @@ class Nav2DResult(RunResult):
             f"{c.size}x{c.size} 8-connected grid with a central obstacle, {len(w.examples)} "
             f"demonstrations from one start to one goal along several routes (seed {c.seed}: "
             f"{w.n_decisions} decisions), {c.n_rbf} random RBF features + a constant, no "
-            f"regularisation, from w = 1, up to {c.n_iter} iterations on each objective, seeds "
+            f"regularisation, from w = 1, up to {c.max_iter} iterations on each objective, seeds "
             f"{', '.join(map(str, c.seeds))} (each draws its own world). The NLL is the true "
             "Eq. 3 NLL, summed over decisions; the uniform policy's NLL is "
             + " / ".join(f"{u:.4g}" for u in self.summary["uniform_policy_nll"])

@@ -153,8 +153,8 @@ def _cost_maps(result: Nav2DResult, path: Path) -> Path:
     return path
 
 
-def _stop_note(run: dict[str, Any], n_iter: int) -> str:
-    if run["iterations"] >= n_iter:
+def _stop_note(run: dict[str, Any], max_iter: int) -> str:
+    if run["iterations"] >= max_iter:
         return ""
     return f" (stopped at {run['iterations']}: {run['message']})"
 
@@ -171,10 +171,10 @@ def _nll(result: Nav2DResult, proto: str, path: Path) -> Path:
         r = runs[m]
         y = np.asarray(r["nll"])
         x = np.arange(y.size)
-        label = f"minimising the {SHORT[m]}" + _stop_note(r, cfg.n_iter)
+        label = f"minimising the {SHORT[m]}" + _stop_note(r, cfg.max_iter)
         ax.plot(x, y, color=COLOURS[m], lw=1.8, label=label)
         ax.plot(r["argmin"], y[r["argmin"]], "v", color=COLOURS[m], ms=7, mec="k")
-        if r["iterations"] < cfg.n_iter:
+        if r["iterations"] < cfg.max_iter:
             ax.plot(x[-1], y[-1], "s", color=COLOURS[m], ms=7, mec="k")
     ax.axhline(
         result.summary["uniform_policy_nll"][0], color="gray", ls=":", lw=1.2,
@@ -184,12 +184,12 @@ def _nll(result: Nav2DResult, proto: str, path: Path) -> Path:
 
     handles, _ = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], ls="", marker="v", color="w", mec="k", label="lowest NLL"))
-    if any(runs[m]["iterations"] < cfg.n_iter for m in METHODS):
+    if any(runs[m]["iterations"] < cfg.max_iter for m in METHODS):
         handles.append(
             Line2D([], [], ls="", marker="s", color="w", mec="k", label="run stopped early")
         )
     ax.set_xscale("symlog", linthresh=10)
-    ax.set_xlim(-0.5, cfg.n_iter * 1.1)
+    ax.set_xlim(-0.5, cfg.max_iter * 1.1)
     ax.set_xlabel("iteration (linear up to 10, logarithmic beyond)")
     ax.set_ylabel("negative log-likelihood l (Eq. 3), summed over decisions")
     ax.set_title(
