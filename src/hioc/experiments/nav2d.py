@@ -80,6 +80,15 @@ def protocol_title(proto: str, config: Config) -> str:
     )
 
 
+def stop_reason(message: str) -> str:
+    """The optimiser's stop message in words (tol = 0, so "below tol" means "no decrease")."""
+    if message.startswith("relative decrease below tol"):
+        return "its objective stopped decreasing (an accepted step left it unchanged)"
+    if "step underflow" in message:
+        return "no step, however small, lowered its objective"
+    return message
+
+
 @dataclass(frozen=True)
 class Config:
     """Settings of the Sec. 5.1 experiment (defaults reproduce the paper's setup on 5 seeds).
@@ -430,7 +439,7 @@ class Nav2DResult(RunResult):
         seeds = ", ".join(map(str, self.config.seeds))
         early = sorted(
             {
-                f"{SHORT[m]}: {r['message']}"
+                f"{SHORT[m]}: {stop_reason(r['message'])}"
                 for runs in self.runs
                 for m, r in runs[proto].items()
                 if r["iterations"] < self.config.max_iter

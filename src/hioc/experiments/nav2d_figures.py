@@ -156,7 +156,9 @@ def _cost_maps(result: Nav2DResult, path: Path) -> Path:
 def _stop_note(run: dict[str, Any], max_iter: int) -> str:
     if run["iterations"] >= max_iter:
         return ""
-    return f" (stopped at {run['iterations']}: {run['message']})"
+    from hioc.experiments.nav2d import stop_reason
+
+    return f"\n  (stopped at {run['iterations']}: {stop_reason(run['message'])})"
 
 
 def _nll(result: Nav2DResult, proto: str, path: Path) -> Path:
