@@ -13,14 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import hioc
-from hioc.errors import (
-    HiocError,
-    InvalidDemonstrationError,
-    InvalidParameterError,
-    NoPathError,
-    NotFittedError,
-)
-from hioc.gibbs import (
+from hioc import (
     Decision,
     DecisionSet,
     GibbsIOC,
@@ -28,9 +21,16 @@ from hioc.gibbs import (
     expert_augmentation_loss,
     gibbs_nll,
     gibbs_policy,
-    optimal_feature_counts,
     perceptron_loss,
     soft_backup_loss,
+)
+from hioc.decision_set import optimal_feature_counts
+from hioc.errors import (
+    HiocError,
+    InvalidDemonstrationError,
+    InvalidParameterError,
+    NoPathError,
+    NotFittedError,
 )
 from hioc.planning import cost_to_go
 from hioc.value_features import (
@@ -408,7 +408,8 @@ def test_fit_three_stages_and_history():
     assert model.weights_.shape == (VALUE_FEATURES.n_features + graph.n_features,)
     assert np.all(model.cost_weights_ > 0)
     data = DecisionSet(demos, VALUE_FEATURES)
-    assert np.isclose(model.loss_, gibbs_nll(data, model.weights_)[0])
+    assert data.n_trajectories == 5  # loss_ is the mean NLL per trajectory
+    assert np.isclose(model.loss_, gibbs_nll(data, model.weights_)[0] / 5)
 
 
 @pytest.mark.parametrize("init", ["perceptron", "expert_augmentation", "soft_backup"])
@@ -559,7 +560,8 @@ def test_demonstrations_on_graphs_with_dead_ends_drop_the_dead_end_actions():
     data = DecisionSet([hioc.Demonstration(g, np.array([0, 1, 2]))])
     assert gibbs_nll(data, w)[0] == pytest.approx(gibbs_nll(ref, w)[0])
     model = GibbsIOC(max_iter=3).fit([hioc.Demonstration(g, np.array([0, 1, 2]))])
-    np.testing.assert_allclose(model.log_likelihood(data), [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(model.decision_log_likelihood(data), [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(model.log_likelihood(data), [0.0], atol=1e-12)
     # A dead end beside a real choice: the choice keeps its two actions, the dead end goes.
     g2 = hioc.Graph.from_edges(5, [0, 0, 0, 1, 4], [1, 3, 4, 2, 2], np.ones((5, 1)))
     (d0, _) = decisions_from_path(g2, [0, 4, 2])
@@ -664,8 +666,8 @@ def test_fitted_attributes_like_maxent():
     assert GibbsIOC(max_iter=500, tol=1e-3).fit(demos).converged_
 
 
-def test_load_reads_files_of_the_old_kind(tmp_path):
-    """Files written with kind "GibbsIOC" and the parameter name `init` still load."""
+def test_load_refuses_files_of_the_old_layout(tmp_path):
+    """Files of the first layout (kind "GibbsIOC", or a summed loss with `cost_init`) are refused."""
     from hioc._io import load_model, save_model
 
     _, demos, _ = _instance(2)
@@ -673,14 +675,15 @@ def test_load_reads_files_of_the_old_kind(tmp_path):
     path = model.save(tmp_path / "new.npz")
     header, arrays = load_model(path, "hioc.GibbsIOC")
     params = dict(header["params"])
-    params["init"] = params.pop("surrogate_init")
-    extra = {k: v for k, v in header["extra"].items() if k not in ("converged", "n_iter")}
-    old = save_model(tmp_path / "old.npz", "GibbsIOC", params, arrays, extra)
-    again = GibbsIOC.load(old)
-    assert again.surrogate_init is None and again.max_iter == 5
+    params["cost_init"] = params.pop("init")
+    extra = {k: v for k, v in header["extra"].items() if k != "gibbs_format"}
+    for kind in ("hioc.GibbsIOC", "GibbsIOC"):
+        old = save_model(tmp_path / "old.npz", kind, params, arrays, extra)
+        with pytest.raises(HiocError, match="older layout|holds a 'GibbsIOC' model"):
+            GibbsIOC.load(old)
+    again = GibbsIOC.load(path)
     np.testing.assert_array_equal(again.weights_, model.weights_)
     assert again.n_iter_ == model.n_iter_ and again.n_features_in_ == model.n_features_in_
-    assert again.converged_ is False  # not recorded in old files
     with pytest.raises(HiocError, match="holds a 'hioc.GibbsIOC' model, not a 'hioc.MaxEntIOC'"):
         hioc.MaxEntIOC.load(path)
 

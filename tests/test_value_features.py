@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import hioc
+from hioc import Decision, DecisionSet, decisions_from_path
 from hioc.errors import InvalidParameterError
-from hioc.gibbs import Decision, DecisionSet, decisions_from_path
 from hioc.value_features import (
     AngleHistory,
     FunctionValueFeatures,

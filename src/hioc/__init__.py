@@ -4,6 +4,9 @@ Learn cost functions from demonstrated behaviour (MaxEnt IOC, Gibbs IOC, inverse
 control) and use them to predict and generate behaviour. See the README and ``docs/`` for a tour.
 """
 
+from hioc.data import Decision, Demonstration, Trajectory
+from hioc.decision_set import DecisionSet
+from hioc.decisions import DecisionArrays, decisions_from_path
 from hioc.errors import (
     ConvergenceError,
     DivergenceError,
@@ -15,17 +18,15 @@ from hioc.errors import (
     NoPathError,
     NotFittedError,
 )
+from hioc.estimators.gibbs import GibbsIOC, gibbs_nll, gibbs_policy
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.estimators.mce import MCEIOC
-from hioc.gibbs import (
-    Decision,
-    DecisionSet,
-    GibbsIOC,
-    decisions_from_path,
-    gibbs_nll,
-    gibbs_policy,
+from hioc.estimators.surrogates import (
+    expert_augmentation_loss,
+    perceptron_loss,
+    soft_backup_loss,
 )
-from hioc.graph import Demonstration, Graph
+from hioc.graph import Graph
 from hioc.mdp import MDPTrajectory, TabularMDP
 from hioc.planning import (
     CostToGo,
@@ -46,6 +47,7 @@ __all__ = [
     "ConvergenceError",
     "CostToGo",
     "Decision",
+    "DecisionArrays",
     "DecisionSet",
     "Demonstration",
     "DivergenceError",
@@ -62,16 +64,20 @@ __all__ = [
     "NotFittedError",
     "SoftCostToGo",
     "TabularMDP",
+    "Trajectory",
     "__version__",
     "cost_to_go",
     "decisions_from_path",
     "expected_edge_visits",
+    "expert_augmentation_loss",
     "gibbs_nll",
     "gibbs_policy",
     "maxent_objective",
     "most_likely_path",
     "path_log_probability",
+    "perceptron_loss",
     "sample_paths",
+    "soft_backup_loss",
     "soft_cost_to_go",
     "soft_policy",
 ]

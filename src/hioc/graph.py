@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Hashable, Sequence
-from dataclasses import FrozenInstanceError, dataclass, field
+from dataclasses import FrozenInstanceError
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -37,12 +37,12 @@ from hioc._validation import (
     param_error,
     short_repr,
 )
-from hioc.errors import InvalidDemonstrationError, InvalidGraphError, InvalidParameterError
+from hioc.errors import InvalidGraphError, InvalidParameterError
 
 if TYPE_CHECKING:
     import networkx as nx
 
-__all__ = ["Demonstration", "Graph"]
+__all__ = ["Graph"]
 
 _INDEX = np.int32  # node ids and edge heads; 2**31 nodes is far beyond any graph hioc targets
 _MAX_NODES = np.iinfo(_INDEX).max
@@ -629,83 +629,6 @@ class Graph:
             f"Graph(n_nodes={self.n_nodes}, n_edges={self.n_edges}, "
             f"n_features={self.n_features}, feature_kind={self.feature_kind!r})"
         )
-
-
-@dataclass(frozen=True, eq=False)
-class Demonstration:
-    """A demonstrated path: a node sequence of a graph that ends at its goal.
-
-    Parameters
-    ----------
-    graph : Graph
-    nodes : array of int, shape (T + 1,)
-        The visited nodes, ``nodes[0]`` the start and ``nodes[-1]`` the goal. Consecutive nodes must be
-        joined by an edge, and the path must not pass through the goal before its end (the goal is
-        absorbing in the MaxEnt path distribution).
-
-    Attributes
-    ----------
-    edges : array of int, shape (T,)
-        Edge ids along the path.
-    """
-
-    graph: Graph
-    nodes: np.ndarray
-    edges: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.graph, Graph):
-            raise InvalidDemonstrationError(
-                f"a Demonstration needs a hioc.Graph; got {type(self.graph).__name__}."
-            )
-        nodes = np.asarray(self.nodes)
-        if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
-            raise InvalidDemonstrationError(
-                f"a demonstration's nodes must be a 1-D integer array of at least 2 nodes; got "
-                f"shape {nodes.shape} and dtype {nodes.dtype}."
-            )
-        bad = np.flatnonzero((nodes < 0) | (nodes >= self.graph.n_nodes))
-        if bad.size:
-            raise InvalidDemonstrationError(
-                f"node {int(nodes[bad[0]])} at position {int(bad[0])} is not a node of the graph "
-                f"(ids 0..{self.graph.n_nodes - 1})."
-            )
-        edges = self.graph.edge_ids(nodes[:-1], nodes[1:])
-        missing = np.flatnonzero(edges < 0)
-        if missing.size:
-            i = int(missing[0])
-            raise InvalidDemonstrationError(
-                f"demonstration step {i} goes from node {int(nodes[i])} to node {int(nodes[i + 1])}, "
-                "but the graph has no such edge. Project continuous demonstrations onto the graph "
-                "first, or fix the node sequence."
-            )
-        early = np.flatnonzero(nodes[:-1] == nodes[-1])
-        if early.size:
-            raise InvalidDemonstrationError(
-                f"the demonstration reaches its goal node {int(nodes[-1])} at step {int(early[0])}, "
-                "before its end; the goal is absorbing, so cut the path at its first arrival."
-            )
-        object.__setattr__(self, "nodes", nodes.astype(np.int64))
-        object.__setattr__(self, "edges", edges)
-
-    @property
-    def start(self) -> int:
-        """First node."""
-        return int(self.nodes[0])
-
-    @property
-    def goal(self) -> int:
-        """Last node."""
-        return int(self.nodes[-1])
-
-    def feature_counts(self) -> np.ndarray:
-        """Summed cost features along the path, shape (d,)."""
-        visits = np.bincount(self.edges, minlength=self.graph.n_edges).astype(np.float64)
-        return self.graph.feature_counts(visits)
-
-    def cost(self, costs: np.ndarray) -> float:
-        """Total cost of the path under edge costs (E,)."""
-        return float(np.sum(np.asarray(costs)[self.edges]))
 
 
 def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:

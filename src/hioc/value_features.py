@@ -1,9 +1,15 @@
 """Value features ``f_v(o, a)`` for inverse optimal heuristic control (paper 000, Eq. 2).
 
 Value features are behavioural-cloning features of an observation and a candidate action. The
-observation is a :class:`hioc.gibbs.Decision`: the graph, the goal, the current node, the candidate
-actions (edge paths), and the ``history`` of the trip so far (and a free ``info`` dict), so a
-feature can depend on where the agent has been, which an MDP state of one node cannot.
+observation is a :class:`hioc.Decision` (:mod:`hioc.data`): the graph, the goal, the current node,
+the candidate actions (edge paths), and the ``history`` of the trip so far (and a free ``info``
+dict), so a feature can depend on where the agent has been, which an MDP state of one node cannot.
+
+Every value feature works on many decisions at once, :meth:`ValueFeatures.transform` on a
+:class:`hioc.decisions.DecisionArrays` giving one row per candidate action; the default loops over
+the decisions and calls ``__call__`` on each. The road features of Sec. 5.2 are vectorised over all
+decisions (one sort of the stored trips, one search per candidate), and their ``__call__`` is
+``transform`` on one decision, so there is one implementation.
 
 Write one in a few lines, either as a function::
 
@@ -35,10 +41,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hioc.decisions import DecisionArrays
 from hioc.errors import InvalidParameterError
 
 if TYPE_CHECKING:
-    from hioc.gibbs import Decision
+    from hioc.data import Decision
 
 __all__ = [
     "AngleHistory",
@@ -64,6 +71,33 @@ class ValueFeatures(ABC):
     @abstractmethod
     def __call__(self, decision: Decision) -> np.ndarray:
         """Value features of every candidate action, shape (n_actions, n_features)."""
+
+    def transform(self, decisions: DecisionArrays) -> np.ndarray:
+        """Value features of every candidate action of every decision, shape (A, n_features).
+
+        Rows follow the flat action order of ``decisions`` (decision ``i``'s actions are rows
+        ``offsets[i]:offsets[i + 1]``). The default calls ``self(decision)`` on every decision and
+        checks its shape and finiteness; vectorised subclasses override it.
+        """
+        k = int(self.n_features)
+        rows = []
+        traj = decisions.trajectory
+        for i, dec in enumerate(decisions.decisions):
+            f = np.asarray(self(dec), dtype=np.float64)
+            if f.shape != (dec.n_actions, k):
+                raise InvalidParameterError(
+                    f"value features of decision {i} (trajectory {int(traj[i])}, node "
+                    f"{dec.node}) have shape {f.shape}; expected (n_actions, n_features) = "
+                    f"({dec.n_actions}, {k}). Return one row per candidate action."
+                )
+            if not np.all(np.isfinite(f)):
+                raise InvalidParameterError(
+                    f"value features of decision {i} (trajectory {int(traj[i])}, node "
+                    f"{dec.node}) hold non-finite values {f[~np.isfinite(f)][:3].tolist()}; value "
+                    "features must be finite."
+                )
+            rows.append(f)
+        return np.concatenate(rows, axis=0)
 
     def get_config(self) -> dict[str, Any] | None:
         """JSON-serialisable description, or ``None`` when the features cannot be saved."""
@@ -123,6 +157,18 @@ class StackedValueFeatures(ValueFeatures):
             cols.append(f)
         return np.concatenate(cols, axis=1)
 
+    def transform(self, decisions: DecisionArrays) -> np.ndarray:
+        cols = []
+        for p in self.parts:
+            f = np.asarray(p.transform(decisions), dtype=np.float64)
+            if f.shape != (decisions.n_actions_total, p.n_features):
+                raise InvalidParameterError(
+                    f"{p!r}.transform returned shape {f.shape}; expected "
+                    f"({decisions.n_actions_total}, {p.n_features})."
+                )
+            cols.append(f)
+        return np.concatenate(cols, axis=1)
+
     def get_config(self) -> dict[str, Any] | None:
         configs = [p.get_config() for p in self.parts]
         if any(c is None for c in configs):
@@ -160,19 +206,34 @@ class RevisitedSegment(ValueFeatures):
         self.names = ("revisited_segment",)
 
     def __call__(self, decision: Decision) -> np.ndarray:
-        g = decision.graph
-        hist = decision.history
-        edges = np.concatenate(decision.actions)
-        owner = np.repeat(np.arange(decision.n_actions), [a.size for a in decision.actions])
+        return self.transform(DecisionArrays.from_decisions([[decision]]))
+
+    def transform(self, decisions: DecisionArrays) -> np.ndarray:
+        arr = decisions
+        heads = _edge_heads(arr)
         if self.by_node:
-            hit = np.isin(g.heads[edges], hist)
+            driven, query = arr.history, heads
+            stops = arr.history_stop
         elif self.segment_of_node is None:
-            driven = g.edge_ids(hist[:-1], hist[1:])
-            hit = np.isin(edges, driven[driven >= 0])
+            if len(arr.graphs) > 1:
+                return super().transform(arr)
+            # Segments are edges: position p of the stored trips drove edge (h[p], h[p + 1]).
+            h = arr.history
+            driven = np.full(h.size, -1, dtype=np.int64)
+            if h.size > 1:
+                driven[:-1] = arr.graphs[0].edge_ids(h[:-1], h[1:])
+            query = arr.edges
+            stops = arr.history_stop - 1  # the last history node starts no driven edge
         else:
-            seg = _lookup(self.segment_of_node, g.n_nodes, "segment_of_node")
-            hit = np.isin(seg[g.heads[edges]], seg[hist])
-        out = np.bincount(owner, weights=hit, minlength=decision.n_actions) > 0
+            seg = self.segment_of_node
+            for g in arr.graphs:
+                _lookup(seg, g.n_nodes, "segment_of_node")
+            driven, query = seg[arr.history], seg[heads]
+            stops = arr.history_stop
+        owner = _edge_decision(arr)
+        hit = _in_spans(driven, arr.history_start[owner], stops[owner], query)
+        act = np.repeat(np.arange(arr.n_actions_total), arr.action_lengths)
+        out = np.bincount(act, weights=hit, minlength=arr.n_actions_total) > 0
         return out.astype(np.float64)[:, None]
 
     def get_config(self) -> dict[str, Any]:
@@ -200,13 +261,20 @@ class RevisitedIntersection(ValueFeatures):
         self.names = ("revisited_intersection",)
 
     def __call__(self, decision: Decision) -> np.ndarray:
-        g = decision.graph
+        return self.transform(DecisionArrays.from_decisions([[decision]]))
+
+    def transform(self, decisions: DecisionArrays) -> np.ndarray:
+        arr = decisions
         if self.intersection_of is None:
-            met, reached = decision.history, decision.ends
+            met, reached = arr.history, arr.ends
         else:
-            inter = _lookup(self.intersection_of, g.n_nodes, "intersection_of")
-            met, reached = inter[decision.history], inter[decision.ends]
-        return np.isin(reached, met).astype(np.float64)[:, None]
+            inter = self.intersection_of
+            for g in arr.graphs:
+                _lookup(inter, g.n_nodes, "intersection_of")
+            met, reached = inter[arr.history], inter[arr.ends]
+        dec = arr.action_decision
+        hit = _in_spans(met, arr.history_start[dec], arr.history_stop[dec], reached)
+        return hit.astype(np.float64)[:, None]
 
     def get_config(self) -> dict[str, Any]:
         m = self.intersection_of
@@ -266,6 +334,47 @@ class AngleHistory(ValueFeatures):
                 "squared": self.squared,
             },
         }
+
+
+def _edge_heads(arr: DecisionArrays) -> np.ndarray:
+    """Head node of every stored action edge, shape (L,) (each on its decision's graph)."""
+    if len(arr.graphs) == 1:
+        return arr.graphs[0].heads[arr.edges]
+    graph_of_edge = arr.graph_index[_edge_decision(arr)]
+    heads = np.empty(arr.edges.size, dtype=np.int64)
+    for k, g in enumerate(arr.graphs):
+        sel = graph_of_edge == k
+        heads[sel] = g.heads[arr.edges[sel]]
+    return heads
+
+
+def _edge_decision(arr: DecisionArrays) -> np.ndarray:
+    """Decision of every stored action edge, shape (L,)."""
+    return np.repeat(arr.action_decision, arr.action_lengths)
+
+
+def _in_spans(
+    values: np.ndarray, starts: np.ndarray, stops: np.ndarray, query: np.ndarray
+) -> np.ndarray:
+    """Bool (Q,): whether ``query[q]`` occurs in ``values[starts[q]:stops[q]]``, vectorised.
+
+    ``query[q]`` occurs in the span iff its first occurrence at or after ``starts[q]`` lies before
+    ``stops[q]``. Sorting ``values`` by (value, position) once, that first occurrence is one binary
+    search per query: O((P + Q) log P) for P stored values and Q queries, whatever the spans.
+    """
+    values = np.asarray(values, dtype=np.int64)
+    query = np.asarray(query, dtype=np.int64)
+    n = values.size
+    if n == 0 or query.size == 0:
+        return np.zeros(query.size, dtype=bool)
+    low = min(int(values.min()), int(query.min()))
+    order = np.lexsort((np.arange(n), values))  # by value, then by position
+    key = (values[order] - low) * (n + 1) + order
+    at = np.searchsorted(key, (query - low) * (n + 1) + starts)
+    inside = at < n
+    at = np.minimum(at, n - 1)
+    pos = order[at]
+    return inside & (values[pos] == query) & (pos < stops)
 
 
 def _angle(d_a: np.ndarray, d_j: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from hioc.metrics import choice_metrics, choice_scores, paired_comparison
 
 
 def test_road_history_features_match_the_generic_value_features():
-    from hioc.gibbs import decisions_from_path
+    from hioc import decisions_from_path
     from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
     from hioc.worlds.roads import grid_city, simulate_trips
 

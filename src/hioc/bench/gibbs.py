@@ -29,7 +29,7 @@ import numpy as np
 import hioc
 from hioc._validation import check_param
 from hioc.bench.common import BenchResult, peak_rss_mb, timed
-from hioc.gibbs import soft_backup_loss
+from hioc.estimators.surrogates import soft_backup_loss
 from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
 
 __all__ = ["Config", "make_trips", "road_like_graph", "run"]

@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from hioc.data import Demonstration
 from hioc.errors import DivergenceError
 from hioc.estimators.maxent import group_demonstrations, grouped_objective, maxent_objective
-from hioc.graph import Demonstration, Graph
+from hioc.graph import Graph
 from hioc.planning import cost_to_go, expected_edge_visits, soft_cost_to_go
 from hioc.planning import kernels as K
 from hioc.planning.linear import OrderedSystem

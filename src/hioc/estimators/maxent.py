@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from hioc._validation import InstanceOf, Interval, Options
+from hioc.data import Demonstration
 from hioc.errors import (
     ConvergenceError,
     DivergenceError,
@@ -30,7 +31,7 @@ from hioc.errors import (
     InvalidParameterError,
 )
 from hioc.estimators.base import Estimator, EstimatorCallback
-from hioc.graph import Demonstration, Graph
+from hioc.graph import Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
 from hioc.planning import (
     expected_edge_visits,

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from hioc.data import Demonstration
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
-from hioc.graph import Demonstration
 from hioc.planning import cost_to_go, sample_paths
 from hioc.runs.protocol import RunResult, markdown_table
 from hioc.worlds.grid2d import GridWorld, random_grid_world

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 import hioc
-from hioc.gibbs import expert_augmentation_loss, perceptron_loss, soft_backup_loss
+from hioc.estimators.surrogates import expert_augmentation_loss, perceptron_loss, soft_backup_loss
 from hioc.optim import exponentiated_gradient
 from hioc.runs.protocol import RunResult, markdown_table
 from hioc.verdicts import (

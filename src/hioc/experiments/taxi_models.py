@@ -214,9 +214,10 @@ def gibbs_and_iohc_rows(
                 (f"IOHC ({label})", vf, config.max_iter),
             ):
                 t0 = time.perf_counter()
+                # GibbsIOC minimises the mean NLL per trip: l2 / n_trips is config.l2 on Eq. 3's sum.
                 model = hioc.GibbsIOC(
                     value_features=model_vf,
-                    l2=float(config.l2),
+                    l2=float(config.l2) / len(train_dec),
                     optimizer="lbfgs",
                     max_iter=budget,
                     progress=progress,

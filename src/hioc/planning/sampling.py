@@ -168,7 +168,7 @@ def path_log_probability(
     (:class:`hioc.InvalidDemonstrationError` otherwise). A path longer than ``horizon`` has
     probability zero: returns ``-inf``.
     """
-    from hioc.graph import Demonstration  # local: a Demonstration validates the path
+    from hioc.data import Demonstration  # local: a Demonstration validates the path
 
     demo = Demonstration(graph, np.asarray(nodes))
     c, soft = resolve_soft(graph, costs, demo.goal, horizon, values)

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_param
+from hioc.data import Demonstration
 from hioc.errors import InvalidParameterError
-from hioc.graph import Demonstration
 from hioc.planning import cost_to_go
 from hioc.roadmap import (
     DEFAULT_GAMMA,

@@ -1,0 +1,636 @@
+"""Many decisions (paper 000, Sec. 2.2) in flat arrays: :class:`DecisionArrays`.
+
+One row per decision, one per candidate action, one per action edge: the form that value features
+(:mod:`hioc.value_features`) and the Gibbs losses work on. Built from :class:`hioc.Decision`
+records (:mod:`hioc.data`) or, vectorised, straight from node paths
+(:meth:`DecisionArrays.from_paths`, :func:`decisions_from_path`). The record validates its arrays
+in ``__post_init__`` and raises :class:`hioc.InvalidDemonstrationError` (or :class:`hioc.NoPathError`
+when a demonstrated step cannot reach its goal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from hioc.data import Decision, check_node_id
+from hioc.errors import InvalidDemonstrationError, NoPathError
+from hioc.graph import Graph
+
+__all__ = ["DecisionArrays", "decisions_from_path", "reaches"]
+
+
+# ---------------------------------------------------------------------------------- decisions
+def decisions_from_path(
+    graph: Graph, nodes: Any, goal: int | None = None, *, info: dict[str, Any] | None = None
+) -> list[Decision]:
+    """Turn a demonstrated node path into decisions whose actions are the out-edges (Eq. 1).
+
+    Out-edges whose head cannot reach the goal (a one-way dead end) are left out of the action
+    set: there ``J = inf``, so the Gibbs policy gives them probability 0 anyway. ``chosen`` indexes
+    the remaining actions. :meth:`DecisionArrays.from_paths` builds the same decisions for many
+    paths at once, as flat arrays.
+
+    Parameters
+    ----------
+    graph : Graph
+    nodes : array of int, shape (T + 1,)
+        The path; consecutive nodes must be joined by edges. It may revisit nodes.
+    goal : int, optional
+        Goal of the trip (default: the last node). A path that does not end at its goal gives
+        decisions that :func:`hioc.gibbs_nll` accepts but the trajectory surrogates refuse.
+    info : dict, optional
+        Passed to every decision.
+
+    Returns
+    -------
+    list of Decision, length T (one per step; ``history`` is the path up to each step).
+
+    Raises
+    ------
+    NoPathError
+        When the goal cannot be reached from the end of a demonstrated step (that step, and so
+        the demonstration, would have probability zero).
+    """
+    arrays = DecisionArrays.from_paths(graph, [nodes], None if goal is None else [goal])
+    decs = arrays.decisions
+    if info is None:
+        return decs
+    return [Decision(d.graph, d.goal, d.node, d.actions, d.chosen, d.history, info) for d in decs]
+
+
+# ------------------------------------------------------------------------ decisions, flat
+@dataclass(frozen=True, eq=False)
+class DecisionArrays:
+    """Many decisions in flat arrays: one row per decision, per candidate action, per action edge.
+
+    Decision ``i`` stands at ``node[i]`` of graph ``graphs[graph_index[i]]`` on its way to
+    ``goal[i]``; its candidate actions are ``offsets[i]:offsets[i + 1]`` in the per-action
+    arrays, action ``a`` follows the edges ``edges[edge_offsets[a]:edge_offsets[a + 1]]`` and ends
+    at ``ends[a]``; ``chosen[i]`` is the position of the demonstrated action within the decision's
+    actions. The trip so far is ``history[history_start[i]:history_stop[i]]`` (ending with
+    ``node[i]``): decisions of one trip share one stored path, so the storage stays linear in the
+    trip lengths. ``trajectory[i]`` labels the trip (the decisions of one trip are consecutive).
+
+    Build it with :meth:`from_paths` (vectorised; the actions are the out-edges that can reach
+    the goal) or :meth:`from_decisions`. Every field is validated here, as strictly as
+    :class:`Decision` validates one decision.
+
+    Attributes
+    ----------
+    graphs : tuple of Graph
+    graph_index, goal, node, chosen, trajectory : array of int, shape (M,)
+    offsets : array of int, shape (M + 1,)
+    edge_offsets : array of int, shape (A + 1,)
+    edges : array of int, shape (L,)
+    history : array of int, shape (H,)
+    history_start, history_stop : array of int, shape (M,)
+    info : tuple of (dict or None), length M, or None
+    ends : array of int, shape (A,)
+        ``T(o, a)`` of every action (derived).
+    """
+
+    graphs: tuple[Graph, ...]
+    graph_index: np.ndarray
+    goal: np.ndarray
+    node: np.ndarray
+    chosen: np.ndarray
+    trajectory: np.ndarray
+    offsets: np.ndarray
+    edge_offsets: np.ndarray
+    edges: np.ndarray
+    history: np.ndarray
+    history_start: np.ndarray
+    history_stop: np.ndarray
+    info: tuple[dict[str, Any] | None, ...] | None = None
+    ends: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        graphs = tuple(self.graphs) if isinstance(self.graphs, Sequence) else (self.graphs,)
+        if not graphs or not all(isinstance(g, Graph) for g in graphs):
+            raise InvalidDemonstrationError(
+                f"DecisionArrays needs one or more hioc.Graph objects; got {self.graphs!r}."
+            )
+        object.__setattr__(self, "graphs", graphs)
+        ints = {}
+        for name in (
+            "graph_index goal node chosen trajectory offsets edge_offsets edges history "
+            "history_start history_stop"
+        ).split():
+            a = np.asarray(getattr(self, name))
+            if a.ndim != 1 or (a.size and not np.issubdtype(a.dtype, np.integer)):
+                raise InvalidDemonstrationError(
+                    f"DecisionArrays.{name} must be a 1-D integer array; got shape {a.shape} and "
+                    f"dtype {a.dtype}."
+                )
+            a = a.astype(np.int64)
+            a.flags.writeable = False
+            ints[name] = a
+            object.__setattr__(self, name, a)
+        m = ints["node"].size
+        if m == 0:
+            raise InvalidDemonstrationError("DecisionArrays holds no decisions; give at least one.")
+        for name in "graph_index goal chosen trajectory history_start history_stop".split():
+            if ints[name].size != m:
+                raise InvalidDemonstrationError(
+                    f"DecisionArrays.{name} has {ints[name].size} entries for {m} decisions."
+                )
+        _check_offsets("offsets", ints["offsets"], m, None)
+        n_act = int(ints["offsets"][-1])
+        _check_offsets("edge_offsets", ints["edge_offsets"], n_act, ints["edges"].size)
+        gi = ints["graph_index"]
+        if gi.min() < 0 or gi.max() >= len(graphs):
+            raise InvalidDemonstrationError(
+                f"DecisionArrays.graph_index must lie in 0..{len(graphs) - 1}; got "
+                f"{int(gi.min())}..{int(gi.max())}."
+            )
+        d = graphs[0].n_features
+        if any(g.n_features != d for g in graphs):
+            raise InvalidDemonstrationError(
+                f"all graphs must share one cost-feature space; got "
+                f"{sorted({g.n_features for g in graphs})} features."
+            )
+        if self.info is not None:
+            info = tuple(self.info)
+            if len(info) != m:
+                raise InvalidDemonstrationError(
+                    f"DecisionArrays.info has {len(info)} entries for {m} decisions."
+                )
+            object.__setattr__(self, "info", info)
+        ends = np.empty(n_act, dtype=np.int64)
+        for k, g in enumerate(graphs):
+            self._check_graph_part(k, g, ends)
+        ends.flags.writeable = False
+        object.__setattr__(self, "ends", ends)
+        sizes = np.diff(ints["offsets"])
+        chosen = ints["chosen"]
+        bad = np.flatnonzero((chosen < 0) | (chosen >= sizes))
+        if bad.size:
+            i = int(bad[0])
+            raise InvalidDemonstrationError(
+                f"the demonstrated action index {int(chosen[i])} of decision {i} (at node "
+                f"{int(self.node[i])}) is not in its action set of {int(sizes[i])} actions "
+                f"(indices 0..{int(sizes[i]) - 1}); add the taken action to the candidates."
+            )
+        traj = ints["trajectory"]
+        if m > 1:
+            change = np.flatnonzero(traj[1:] != traj[:-1])
+            if np.unique(traj[np.concatenate([[0], change + 1])]).size != change.size + 1:
+                raise InvalidDemonstrationError(
+                    "the decisions of one trajectory must be consecutive in DecisionArrays; sort "
+                    "them by trajectory."
+                )
+
+    def _check_graph_part(self, k: int, g: Graph, ends: np.ndarray) -> None:
+        """Validate the decisions on graph ``k`` and write their actions' ends into ``ends``."""
+        dec = np.flatnonzero(self.graph_index == k)
+        if dec.size == 0:
+            return
+        where = f" (graph {k})" if len(self.graphs) > 1 else ""
+        for name in ("goal", "node"):
+            v = getattr(self, name)[dec]
+            bad = np.flatnonzero((v < 0) | (v >= g.n_nodes))
+            if bad.size:
+                i = int(dec[bad[0]])
+                raise InvalidDemonstrationError(
+                    f"the {name} {int(v[bad[0]])} of decision {i}{where} is not a node of the "
+                    f"graph (ids 0..{g.n_nodes - 1})."
+                )
+        at_goal = dec[self.node[dec] == self.goal[dec]]
+        if at_goal.size:
+            i = int(at_goal[0])
+            raise InvalidDemonstrationError(
+                f"decision {i} stands at its goal node {int(self.goal[i])}, which has nothing to "
+                "decide (the goal is absorbing); drop it or end the trip one step earlier."
+            )
+        sizes = np.diff(self.offsets)
+        empty = dec[sizes[dec] == 0]
+        if empty.size:
+            i = int(empty[0])
+            raise InvalidDemonstrationError(
+                f"the action set of decision {i} at node {int(self.node[i])} is empty; every "
+                "decision needs at least one candidate action, e.g. the node's out-edges."
+            )
+        acts = _ranges(self.offsets[dec], self.offsets[dec + 1])
+        act_dec = np.repeat(dec, sizes[dec])
+        lo, hi = self.edge_offsets[acts], self.edge_offsets[acts + 1]
+        where_edges = _ranges(lo, hi)
+        e = self.edges[where_edges]
+        owner = np.repeat(np.arange(acts.size), hi - lo)
+        bad = np.flatnonzero((e < 0) | (e >= g.n_edges))
+        if bad.size:
+            i = int(act_dec[owner[bad[0]]])
+            raise InvalidDemonstrationError(
+                f"an action of decision {i} at node {int(self.node[i])}{where} holds edge id "
+                f"{int(e[bad[0]])} outside 0..{g.n_edges - 1}."
+            )
+        heads, tails = g.heads[e], g.tails[e]
+        pos_first = np.concatenate([[0], np.cumsum(hi - lo)[:-1]])
+        wrong_start = np.flatnonzero(tails[pos_first] != self.node[act_dec])
+        if wrong_start.size:
+            a = int(wrong_start[0])
+            i = int(act_dec[a])
+            raise InvalidDemonstrationError(
+                f"action {int(acts[a] - self.offsets[i])} of decision {i} starts with edge "
+                f"{int(e[pos_first[a]])} from node {int(tails[pos_first[a]])}, not from the "
+                f"current node {int(self.node[i])}."
+            )
+        inner = np.ones(e.size, dtype=bool)
+        inner[np.cumsum(hi - lo) - 1] = False  # last edge of every action
+        step = np.flatnonzero(inner)
+        broken = step[heads[step] != tails[step + 1]]
+        if broken.size:
+            i = int(act_dec[owner[broken[0]]])
+            raise InvalidDemonstrationError(
+                f"an action of decision {i} at node {int(self.node[i])} is not a path: its "
+                f"edges are not consecutive at edge {int(e[broken[0]])}."
+            )
+        through = step[heads[step] == self.goal[act_dec[owner[step]]]]
+        if through.size:
+            i = int(act_dec[owner[through[0]]])
+            raise InvalidDemonstrationError(
+                f"an action of decision {i} at node {int(self.node[i])} passes through the goal "
+                f"{int(self.goal[i])} before its end; the goal is absorbing, so the trip ends "
+                "there: cut the action at the goal."
+            )
+        ends[acts] = heads[np.cumsum(hi - lo) - 1]
+        hs, he = self.history_start[dec], self.history_stop[dec]
+        bad = np.flatnonzero((hs < 0) | (he <= hs) | (he > self.history.size))
+        if bad.size:
+            i = int(dec[bad[0]])
+            raise InvalidDemonstrationError(
+                f"the history of decision {i} is the empty or out-of-range slice "
+                f"{int(hs[bad[0]])}:{int(he[bad[0]])} of {self.history.size} stored nodes; every "
+                "decision's history must end with its current node."
+            )
+        if np.any(self.history[he - 1] != self.node[dec]):
+            i = int(dec[np.flatnonzero(self.history[he - 1] != self.node[dec])[0]])
+            raise InvalidDemonstrationError(
+                f"the history of decision {i} ends at node "
+                f"{int(self.history[self.history_stop[i] - 1])}, not at its current node "
+                f"{int(self.node[i])}."
+            )
+        h = self.history[_ranges(hs, he)]
+        if h.size and (h.min() < 0 or h.max() >= g.n_nodes):
+            raise InvalidDemonstrationError(
+                f"a history{where} holds a node outside 0..{g.n_nodes - 1}."
+            )
+
+    # -- constructors
+    @classmethod
+    def from_paths(
+        cls,
+        graph: Graph,
+        paths: Sequence[Any],
+        goals: Sequence[int] | None = None,
+        *,
+        trajectory: Any = None,
+    ) -> DecisionArrays:
+        """Every step of every node path as a decision among the out-edges that reach the goal.
+
+        The same decisions as :func:`decisions_from_path` on each path, built for all paths at
+        once: out-edges whose head cannot reach the goal are left out (their ``J`` is infinite).
+
+        Parameters
+        ----------
+        graph : Graph
+        paths : sequence of array of int, each shape (T_j + 1,), T_j >= 1
+            Node paths (consecutive nodes joined by edges; revisits allowed).
+        goals : sequence of int, optional
+            Goal of every path (default: its last node).
+        trajectory : array of int, shape (n_paths,), optional
+            Label of every path (default ``0..n_paths - 1``).
+
+        Raises
+        ------
+        NoPathError
+            When the goal cannot be reached from the end of a demonstrated step.
+        """
+        if not isinstance(graph, Graph):
+            raise InvalidDemonstrationError(f"from_paths needs a hioc.Graph; got {graph!r}.")
+        if isinstance(paths, np.ndarray) and paths.ndim == 1:
+            paths = [paths]
+        if len(paths) == 0:
+            raise InvalidDemonstrationError("no paths given; pass a non-empty list of node paths.")
+        if goals is not None and len(goals) != len(paths):
+            raise InvalidDemonstrationError(
+                f"goals has {len(goals)} entries for {len(paths)} paths; give one goal per path."
+            )
+        labels = np.arange(len(paths)) if trajectory is None else np.asarray(trajectory)
+        if labels.shape != (len(paths),) or not np.issubdtype(labels.dtype, np.integer):
+            raise InvalidDemonstrationError(
+                f"trajectory must be an int array with one label per path ({len(paths)}); got "
+                f"{trajectory!r}."
+            )
+        nodes_list, goal_list = [], []
+        for j, p in enumerate(paths):
+            nodes = np.asarray(p)
+            if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
+                raise InvalidDemonstrationError(
+                    f"a path must be a 1-D integer array of at least two nodes; path {j} has "
+                    f"shape {nodes.shape}."
+                )
+            nodes = nodes.astype(np.int64)
+            if nodes.min() < 0 or nodes.max() >= graph.n_nodes:
+                raise InvalidDemonstrationError(
+                    f"path {j} holds a node outside 0..{graph.n_nodes - 1}."
+                )
+            goal = int(nodes[-1]) if goals is None else check_node_id(graph, goals[j], "goal")
+            nodes_list.append(nodes)
+            goal_list.append(np.full(nodes.size - 1, goal, dtype=np.int64))
+        lengths = np.array([n.size for n in nodes_list], dtype=np.int64)
+        history = np.concatenate(nodes_list)
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        # Step t of path j: node history[starts[j] + t], t = 0..T_j - 1.
+        steps = lengths - 1
+        pos = _ranges(starts, starts + steps)
+        node, nxt = history[pos], history[pos + 1]
+        goal = np.concatenate(goal_list)
+        path_of = np.repeat(np.arange(len(paths)), steps)
+        taken = graph.edge_ids(node, nxt)
+        if np.any(taken < 0):
+            k = int(np.flatnonzero(taken < 0)[0])
+            t = int(pos[k] - starts[path_of[k]])
+            where = f"path step {t}" if len(paths) == 1 else f"step {t} of path {path_of[k]}"
+            raise InvalidDemonstrationError(
+                f"{where} goes from node {int(node[k])} to node {int(nxt[k])}, but the graph has "
+                "no such edge, so the demonstrated action is not in the action set (the out-edges "
+                f"of node {int(node[k])}). Fix the path or project it onto the graph first."
+            )
+        at_goal = np.flatnonzero(node == goal)
+        if at_goal.size:
+            k = int(at_goal[0])
+            raise InvalidDemonstrationError(
+                f"path {int(path_of[k])} passes through its goal {int(goal[k])} at step "
+                f"{int(pos[k] - starts[path_of[k]])} before its end; the goal is absorbing, so "
+                "cut the path at its first arrival."
+            )
+        lo, hi = graph.indptr[node], graph.indptr[node + 1]
+        cand = _ranges(lo, hi)
+        cand_step = np.repeat(np.arange(node.size), hi - lo)
+        ok = np.ones(cand.size, dtype=bool)
+        heads = graph.heads[cand]
+        for g in np.unique(goal):
+            sel = np.flatnonzero(goal[cand_step] == g)
+            ok[sel] = reaches(graph, int(g), heads[sel])
+        chosen_flat = np.concatenate([[0], np.cumsum(hi - lo)[:-1]]) + (taken - lo)
+        dead = np.flatnonzero(~ok[chosen_flat])
+        if dead.size:
+            k = int(dead[0])
+            t = int(pos[k] - starts[path_of[k]])
+            where = f"path step {t}" if len(paths) == 1 else f"step {t} of path {path_of[k]}"
+            raise NoPathError(
+                f"the goal {int(goal[k])} cannot be reached from node {int(nxt[k])}, where the "
+                f"demonstrated action of {where} (edge {int(taken[k])}, from node "
+                f"{int(node[k])}) ends, so the demonstration has probability zero; end the path "
+                "at its goal (goal=None uses the last node), pass the goal it reaches, or "
+                f"connect node {int(nxt[k])} to the goal."
+            )
+        kept = np.bincount(cand_step, weights=ok, minlength=node.size).astype(np.int64)
+        before = np.cumsum(ok) - ok  # kept candidates before each one
+        offsets = np.concatenate([[0], np.cumsum(kept)])
+        chosen = before[chosen_flat] - offsets[:-1]
+        edges = cand[ok]
+        return cls(
+            graphs=(graph,),
+            graph_index=np.zeros(node.size, dtype=np.int64),
+            goal=goal,
+            node=node,
+            chosen=chosen,
+            trajectory=labels.astype(np.int64)[path_of],
+            offsets=offsets,
+            edge_offsets=np.arange(edges.size + 1),
+            edges=edges,
+            history=history,
+            history_start=starts[path_of],
+            history_stop=pos + 1,
+        )
+
+    @classmethod
+    def from_decisions(cls, trajectories: Sequence[Sequence[Decision]]) -> DecisionArrays:
+        """Flatten decisions, given as one sequence per trajectory (labelled ``0..n - 1``)."""
+        graphs: list[Graph] = []
+        index_of: dict[int, int] = {}
+        cols: dict[str, list[Any]] = {
+            k: [] for k in "graph goal node chosen traj n_act edges n_edges history".split()
+        }
+        infos: list[dict[str, Any] | None] = []
+        for t, decs in enumerate(trajectories):
+            for dec in decs:
+                if not isinstance(dec, Decision):
+                    raise InvalidDemonstrationError(
+                        f"an item of trajectory {t} is a {type(dec).__name__}, not a Decision."
+                    )
+                if id(dec.graph) not in index_of:
+                    index_of[id(dec.graph)] = len(graphs)
+                    graphs.append(dec.graph)
+                cols["graph"].append(index_of[id(dec.graph)])
+                cols["goal"].append(dec.goal)
+                cols["node"].append(dec.node)
+                cols["chosen"].append(dec.chosen)
+                cols["traj"].append(t)
+                cols["n_act"].append(dec.n_actions)
+                cols["edges"].extend(dec.actions)
+                cols["n_edges"].extend(a.size for a in dec.actions)
+                cols["history"].append(dec.history)
+                infos.append(dec.info)
+        if not cols["node"]:
+            raise InvalidDemonstrationError("no decisions given; pass at least one Decision.")
+        hist_len = np.array([h.size for h in cols["history"]], dtype=np.int64)
+        hist_stop = np.cumsum(hist_len)
+        return cls(
+            graphs=tuple(graphs),
+            graph_index=np.array(cols["graph"], dtype=np.int64),
+            goal=np.array(cols["goal"], dtype=np.int64),
+            node=np.array(cols["node"], dtype=np.int64),
+            chosen=np.array(cols["chosen"], dtype=np.int64),
+            trajectory=np.array(cols["traj"], dtype=np.int64),
+            offsets=np.concatenate([[0], np.cumsum(cols["n_act"])]).astype(np.int64),
+            edge_offsets=np.concatenate([[0], np.cumsum(cols["n_edges"])]).astype(np.int64),
+            edges=np.concatenate(cols["edges"]).astype(np.int64),
+            history=np.concatenate(cols["history"]).astype(np.int64),
+            history_start=hist_stop - hist_len,
+            history_stop=hist_stop,
+            info=None if all(i is None for i in infos) else tuple(infos),
+        )
+
+    # -- views
+    @property
+    def n_decisions(self) -> int:
+        """Number of decisions ``M``."""
+        return int(self.node.size)
+
+    @property
+    def n_actions(self) -> np.ndarray:
+        """Number of candidate actions of every decision, shape (M,)."""
+        return np.diff(self.offsets)
+
+    @property
+    def n_actions_total(self) -> int:
+        """Number of candidate actions over all decisions, ``A``."""
+        return int(self.offsets[-1])
+
+    @property
+    def n_trajectories(self) -> int:
+        """Number of distinct trajectory labels."""
+        return int(np.unique(self.trajectory).size)
+
+    @cached_property
+    def action_decision(self) -> np.ndarray:
+        """The decision of every action, shape (A,)."""
+        return np.repeat(np.arange(self.n_decisions), self.n_actions)
+
+    @property
+    def chosen_action(self) -> np.ndarray:
+        """Flat index (into the per-action arrays) of every demonstrated action, shape (M,)."""
+        return self.offsets[:-1] + self.chosen
+
+    @property
+    def chosen_edge(self) -> np.ndarray:
+        """First edge of every demonstrated action, shape (M,) (the edge taken, for out-edges)."""
+        return self.edges[self.edge_offsets[self.chosen_action]]
+
+    @property
+    def action_lengths(self) -> np.ndarray:
+        """Number of edges of every action, shape (A,)."""
+        return np.diff(self.edge_offsets)
+
+    def graph_of(self, i: int) -> Graph:
+        """The graph of decision ``i``."""
+        return self.graphs[int(self.graph_index[i])]
+
+    def histories(self) -> list[np.ndarray]:
+        """The history of every decision, a list of M (h_i,) arrays (views)."""
+        return [
+            self.history[a:b] for a, b in zip(self.history_start, self.history_stop, strict=True)
+        ]
+
+    def decision(self, i: int) -> Decision:
+        """Decision ``i`` as a :class:`Decision` record."""
+        lo, hi = int(self.offsets[i]), int(self.offsets[i + 1])
+        eo = self.edge_offsets
+        actions = tuple(self.edges[eo[a] : eo[a + 1]] for a in range(lo, hi))
+        return Decision(
+            self.graph_of(i),
+            int(self.goal[i]),
+            int(self.node[i]),
+            actions,
+            int(self.chosen[i]),
+            self.history[self.history_start[i] : self.history_stop[i]],
+            None if self.info is None else self.info[i],
+        )
+
+    @cached_property
+    def decisions(self) -> list[Decision]:
+        """Every decision as a :class:`Decision` (built once, on first use)."""
+        return [self.decision(i) for i in range(self.n_decisions)]
+
+    def subset(self, mask: Any) -> DecisionArrays:
+        """The decisions where ``mask`` (M,) is True (or the given decision indices, in order).
+
+        Trajectory labels and the stored histories are kept, so a subset's decisions still see
+        the whole trip so far.
+        """
+        mask = np.asarray(mask)
+        if mask.dtype == bool:
+            if mask.shape != (self.n_decisions,):
+                raise InvalidDemonstrationError(
+                    f"mask must have shape ({self.n_decisions},); got {mask.shape}."
+                )
+            idx = np.flatnonzero(mask)
+        else:
+            idx = mask.astype(np.int64).ravel()
+        if idx.size == 0:
+            raise InvalidDemonstrationError("the subset keeps no decisions; keep at least one.")
+        acts = _ranges(self.offsets[idx], self.offsets[idx + 1])
+        elen = self.action_lengths[acts]
+        return DecisionArrays(
+            graphs=self.graphs,
+            graph_index=self.graph_index[idx],
+            goal=self.goal[idx],
+            node=self.node[idx],
+            chosen=self.chosen[idx],
+            trajectory=self.trajectory[idx],
+            offsets=np.concatenate([[0], np.cumsum(self.n_actions[idx])]),
+            edge_offsets=np.concatenate([[0], np.cumsum(elen)]),
+            edges=self.edges[_ranges(self.edge_offsets[acts], self.edge_offsets[acts + 1])],
+            history=self.history,
+            history_start=self.history_start[idx],
+            history_stop=self.history_stop[idx],
+            info=None if self.info is None else tuple(self.info[i] for i in idx),
+        )
+
+    def on_graph(self, graph: Graph) -> DecisionArrays:
+        """The same decisions on ``graph``, a graph with the same nodes and edges (other features).
+
+        Only for a single-graph record (e.g. from :meth:`from_paths`).
+        """
+        old = self.graphs[0]
+        if len(self.graphs) != 1 or not (
+            isinstance(graph, Graph)
+            and graph.n_nodes == old.n_nodes
+            and np.array_equal(graph.indptr, old.indptr)
+            and np.array_equal(graph.heads, old.heads)
+        ):
+            raise InvalidDemonstrationError(
+                "on_graph needs a single-graph DecisionArrays and a graph with the same nodes and "
+                "edges in the same order (e.g. graph.with_features(...)); rebuild the decisions "
+                "with DecisionArrays.from_paths otherwise."
+            )
+        return DecisionArrays(
+            (graph,),
+            self.graph_index,
+            self.goal,
+            self.node,
+            self.chosen,
+            self.trajectory,
+            self.offsets,
+            self.edge_offsets,
+            self.edges,
+            self.history,
+            self.history_start,
+            self.history_stop,
+            self.info,
+        )
+
+
+# -------------------------------------------------------------------------------- helpers
+def reaches(graph: Graph, goal: int, nodes: np.ndarray) -> np.ndarray:
+    """Bool array, shape of ``nodes``: which of ``nodes`` can reach ``goal`` along edges.
+
+    Nodes in the goal's strongly connected component (:attr:`Graph.strong_components`, computed
+    once per graph) reach it with no search; only when some node lies outside it does
+    :meth:`Graph.reaching` search from the goal.
+    """
+    nodes = np.asarray(nodes, dtype=np.int64)
+    comp = graph.strong_components
+    same = comp[nodes] == comp[goal]
+    if np.all(same):
+        return same
+    return graph.reaching(int(goal))[nodes]
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Concatenated ``arange(lo[k], hi[k])`` for every k, vectorised (``hi >= lo``)."""
+    lo = np.asarray(lo, dtype=np.int64)
+    n = np.asarray(hi, dtype=np.int64) - lo
+    total = int(n.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+    return np.arange(total, dtype=np.int64) - np.repeat(starts - lo, n)
+
+
+def _check_offsets(name: str, off: np.ndarray, n: int, total: int | None) -> None:
+    if off.size != n + 1 or off[0] != 0 or np.any(np.diff(off) < 0):
+        raise InvalidDemonstrationError(
+            f"DecisionArrays.{name} must be non-decreasing offsets of length {n + 1} starting at 0."
+        )
+    if total is not None and off[-1] != total:
+        raise InvalidDemonstrationError(
+            f"DecisionArrays.{name} ends at {int(off[-1])} but there are {total} entries."
+        )

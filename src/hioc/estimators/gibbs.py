@@ -1,0 +1,680 @@
+"""Gibbs IOC and inverse optimal heuristic control (IOHC), paper 000 (Ratliff, Ziebart et al. 2009).
+
+The model is a Gibbs (softmax) policy over a small set of candidate actions at every decision:
+
+    p(a | o) = exp(-E~(o, a)) / sum_{a' in A_o} exp(-E~(o, a'))                          (Eq. 1, 2)
+
+    E~(o, a) = w_v . f_v(o, a)  +  w_c . F*(o, a)
+             = w_v . f_v(o, a)  +  C(o, a) + J(T(o, a))
+
+* ``phi(o, a)`` is the action as a short path of edges starting at the current node; ``C(o, a)`` is
+  its cost and ``T(o, a)`` the node where it ends (Sec. 2.2);
+* ``J`` is the **hard** cost-to-go to the goal (Dijkstra on edge costs ``w_c . f_c``), not a soft
+  value;
+* ``F*(o, a)`` is the cost-feature count along ``phi(o, a)`` and then along the shortest path from
+  its end, so that ``w_c . F*(o, a) = C(o, a) + J(T(o, a))``;
+* ``f_v(o, a)`` are value features (behavioural-cloning features of the observation, which may hold
+  the history of the trip, and the action); see :mod:`hioc.value_features`. With ``w_v = 0`` the
+  model is the (generalised) Gibbs IOC model of Eq. 1.
+
+Learning minimises the negative log-likelihood of the demonstrated decisions (Eq. 3)
+
+    l(w) = sum_t [ E~(o_t, a_t) + log sum_a exp(-E~(o_t, a)) ] + lambda / 2 ||w||^2,
+
+whose (sub)gradient is ``sum_t G(o_t, a_t) - E_p[G(o_t, a)]`` with ``G = (f_v; F*)``. The parameter
+vector is ``w = (w_v; w_c)`` in that order (value weights first, as in the paper); for a plain Gibbs
+model ``w_v`` is empty and ``w = w_c``. :func:`gibbs_nll` is Eq. 3 as printed (a sum over
+decisions); :class:`GibbsIOC` minimises it divided by the number of trajectories (the mean NLL per
+demonstration, as every hioc estimator), so its ``l2`` means what MaxEntIOC's does. The decision
+data and the evaluation of ``C`` and ``J`` live in :mod:`hioc.decision_set`; the convex surrogates
+of Sec. 4 in :mod:`hioc.estimators.surrogates`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from hioc._io import load_model, save_model
+from hioc._validation import check_choice, check_param
+from hioc.decision_set import DecisionSet, segment_log_partition
+from hioc.decisions import DecisionArrays, reaches
+from hioc.errors import (
+    ConvergenceError,
+    HiocError,
+    InvalidParameterError,
+    NoPathError,
+    NotFittedError,
+)
+from hioc.estimators.surrogates import SURROGATES
+from hioc.graph import Graph
+from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
+from hioc.planning import check_node, cost_to_go
+from hioc.value_features import ValueFeatures, value_features_from_config
+
+__all__ = ["GibbsIOC", "gibbs_nll", "gibbs_policy"]
+
+
+def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.ndarray]:
+    """The Gibbs / IOHC policy ``p(a | o)`` of Eq. 1 and 2 at every decision.
+
+    Parameters
+    ----------
+    data : DecisionSet
+    w : array, shape (k + d,)
+        ``(w_v; w_c)``.
+    log : bool, default False
+        Return ``log p(a | o) = -E~(o, a) - log sum_a' exp(-E~(o, a'))``, computed in log space
+        from the energies (a segment log-sum-exp), so it stays finite where ``p`` underflows to 0.
+
+    Returns
+    -------
+    list of arrays, one per decision, each of shape (n_actions,): probabilities summing to one, or
+    their logarithms with ``log=True``.
+    """
+    wv, wc = data.split_weights(w)
+    energies = data.energies(data.evaluate(wc), wv)
+    lse, p = segment_log_partition(energies, data.offsets)
+    if log:
+        return data.split(-energies - np.repeat(lse, np.diff(data.offsets)))
+    return data.split(p)
+
+
+def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.ndarray]:
+    """Negative log-likelihood of Eq. 3 (summed over decisions) and its (sub)gradient.
+
+    ``l(w) = sum_t E~(o_t, a_t) + log sum_a exp(-E~(o_t, a)) + l2 / 2 ||w||^2`` with gradient
+    ``sum_t G(o_t, a_t) - E_p[G(o_t, a)] + l2 w``, ``G = (f_v; F*)`` (Sec. 2.3). Where shortest
+    paths tie, the tree's path gives a valid subgradient.
+
+    Parameters
+    ----------
+    data : DecisionSet
+    w : array, shape (k + d,)
+    l2 : float
+        Regularisation ``lambda >= 0``.
+
+    Returns
+    -------
+    loss : float
+    grad : array, shape (k + d,)
+    """
+    wv, wc = data.split_weights(w)
+    w = np.concatenate([wv, wc])
+    ev = data.evaluate(wc)
+    energies = data.energies(ev, wv)
+    lse, p = segment_log_partition(energies, data.offsets)
+    loss = float(np.sum(energies[data.chosen] + lse)) + 0.5 * l2 * float(w @ w)
+    beta = -p
+    beta[data.chosen] += 1.0  # 1[a = a_t] - p(a | o_t)
+    grad_v = data.value_matrix.T @ beta
+    grad_c = data.cost_gradient(ev, beta, beta)
+    return loss, np.concatenate([grad_v, grad_c]) + l2 * w
+
+
+class _Stop(Exception):
+    """Raised inside an optimiser when the user's callback asks the fit to stop."""
+
+
+class GibbsIOC:
+    """Gibbs IOC / inverse optimal heuristic control estimator (paper 000, Eq. 2 and 3, Sec. 3).
+
+    Without value features this is the (generalised) Gibbs IOC model of Eq. 1; with value features
+    it is IOHC (Eq. 2). ``fit`` follows the three-stage strategy of Sec. 3:
+
+    1. ``w_v = 0``; optimise ``w_c`` on the almost-convex Gibbs NLL (optionally started from the
+       minimiser of a convex surrogate of Sec. 4, ``surrogate_init``);
+    2. ``w_c`` fixed; optimise the convex problem in ``w_v`` (with ``q_feature=True`` the fixed
+       Q-values ``C + J`` of stage 1 enter as one more value feature with a positive weight, started
+       at 1, so stage 2 can only improve on stage 1);
+    3. ``w_v`` and ``w_c`` jointly.
+
+    Stages 2 and 3 run only when there are value features. Every stage minimises the **mean** NLL
+    per trajectory (Eq. 3 divided by the number of demonstrations) plus ``l2 / 2 ||w||^2``.
+
+    The hyperparameters follow :class:`hioc.MaxEntIOC` (same names, same validation messages);
+    the defaults that differ are ``optimizer="eg"`` (paper 000's Algorithm 1), ``max_iter=200`` and
+    ``tol=1e-7`` (first-order steps, see ``docs/gibbs.md``).
+
+    Parameters
+    ----------
+    value_features : ValueFeatures, optional
+        ``f_v(o, a)``; ``None`` gives plain Gibbs IOC.
+    l2 : float, default 0.0
+        Regularisation ``lambda`` per demonstration.
+    optimizer : {"eg", "lbfgs"}, default "eg"
+        Exponentiated gradient (Algorithm 1) or L-BFGS-B. EG keeps cost weights strictly positive by
+        multiplicative steps; value weights, which may be negative, take additive steps (the
+        ``positive`` mask of :func:`hioc.optim.exponentiated_gradient`). L-BFGS bounds the cost
+        weights below by 0 and leaves value weights free.
+    step : float, default 0.1
+        Initial EG step size (adapted by backtracking).
+    max_iter : int, default 200
+        Iterations per stage, at least 1.
+    tol : float, default 1e-7
+        Relative loss decrease to stop a stage, in (0, inf).
+    surrogate_init : {None, "perceptron", "expert_augmentation", "soft_backup"}, default None
+        Convex surrogate (Sec. 4) optimised first, from ``init``, to start stage 1.
+    q_feature : bool, default False
+        Use stage 1's fixed Q-values as a value feature in stage 2 (Sec. 3).
+    init : None, float or array of shape (d,), default None
+        Starting cost weights: one value for every cost weight, or one per cost feature; ``None``
+        is 1.0 (Algorithm 1 starts log-weights at 0). Positive for ``optimizer="eg"``.
+    progress : bool, default True
+        Progress bars on a terminal (silent in CI and in pipes).
+
+    Attributes
+    ----------
+    weights_ : array, shape (k + d,)
+        ``(w_v; w_c)``.
+    value_weights_ : array, shape (k,)
+    cost_weights_ : array, shape (d,)
+    history_ : list of dict
+        Every optimiser record of every stage, in order (keys ``iteration``, ``loss``,
+        ``grad_norm``, ``step``, ``seconds``, ``stage``). Each stage starts with its ``iteration``
+        0 record (the loss at the stage's start).
+    stage_results_ : dict of str to OptimizeResult
+        Keys ``"init:<surrogate>"`` (with ``surrogate_init``), ``"stage1"``, ``"stage2"``,
+        ``"stage3"`` (the stages that ran to their end).
+    loss_ : float
+        Final mean NLL per trajectory + ``l2 / 2 ||w||^2`` on the training data.
+    converged_ : bool
+        Whether every stage met its stopping tolerance (rather than ``max_iter`` or a callback).
+    n_iter_ : int
+        Accepted iterations over all stages (the records with ``iteration > 0``).
+    n_features_in_ : int
+        ``k + d``, the length of ``weights_``.
+    n_value_features_, n_cost_features_ : int
+    """
+
+    _kind = "hioc.GibbsIOC"
+    _format = 2  # GibbsIOC's own layout inside the file (1: sum loss and cost_init, refused)
+
+    def __init__(
+        self,
+        *,
+        value_features: ValueFeatures | None = None,
+        l2: float = 0.0,
+        optimizer: str = "eg",
+        step: float = 0.1,
+        max_iter: int = 200,
+        tol: float = 1e-7,
+        surrogate_init: str | None = None,
+        q_feature: bool = False,
+        init: Any = None,
+        progress: bool = True,
+    ) -> None:
+        self.value_features = value_features
+        self.l2 = l2
+        self.optimizer = optimizer
+        self.step = step
+        self.max_iter = max_iter
+        self.tol = tol
+        self.surrogate_init = surrogate_init
+        self.q_feature = q_feature
+        self.init = init
+        self.progress = progress
+
+    # -- parameters
+    def get_params(self) -> dict[str, Any]:
+        """Hyperparameters as given to ``__init__`` (read from its signature)."""
+        import inspect
+
+        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
+        return {n: getattr(self, n) for n in names}
+
+    def set_params(self, **params: Any) -> GibbsIOC:
+        """Set hyperparameters by name; returns self."""
+        valid = self.get_params()
+        for name, value in params.items():
+            if name not in valid:
+                raise InvalidParameterError(
+                    f"{name!r} is not a parameter of {type(self).__name__}; valid: "
+                    f"{', '.join(sorted(valid))}."
+                )
+            setattr(self, name, value)
+        return self
+
+    def _validate_params(self) -> None:
+        name = type(self).__name__
+        # The same checks (and messages) as MaxEntIOC's for the shared hyperparameters.
+        check_param(name, "l2", self.l2, float, 0.0, None, closed="left")
+        check_choice(name, "optimizer", self.optimizer, ("eg", "lbfgs"))
+        check_param(name, "max_iter", self.max_iter, int, 1, None, closed="left")
+        check_param(name, "tol", self.tol, float, 0.0, None)
+        check_param(name, "step", self.step, float, 0.0, None)
+        check_choice(name, "surrogate_init", self.surrogate_init, (None, *SURROGATES))
+        check_param(name, "q_feature", self.q_feature, bool)
+        check_param(name, "progress", self.progress, bool)
+        if not (self.init is None or isinstance(self.init, (float, int, np.ndarray, list))) or (
+            isinstance(self.init, bool)
+        ):
+            raise InvalidParameterError(
+                f"The 'init' parameter of {name} must be None, a float or an array of shape (d,). "
+                f"Got {self.init!r} instead."
+            )
+        if self.value_features is not None and not isinstance(self.value_features, ValueFeatures):
+            raise InvalidParameterError(
+                f"The 'value_features' parameter of {name} must be a ValueFeatures or None. Got "
+                f"{self.value_features!r} instead."
+            )
+
+    def _initial_costs(self, d: int) -> np.ndarray:
+        name = type(self).__name__
+        init = 1.0 if self.init is None else self.init
+        if np.ndim(init) == 0:
+            w = np.full(d, float(init))
+        else:
+            w = np.array(init, dtype=np.float64)
+            if w.shape != (d,):
+                raise InvalidParameterError(
+                    f"The 'init' parameter of {name} must have shape ({d},), one start weight "
+                    f"per cost feature. Got shape {w.shape} instead."
+                )
+        low_ok = np.all(w > 0) if self.optimizer == "eg" else np.all(w >= 0)
+        if not (np.all(np.isfinite(w)) and low_ok):
+            need = "positive" if self.optimizer == "eg" else "non-negative"
+            raise InvalidParameterError(
+                f"The 'init' parameter of {name} must hold finite, {need} cost weights "
+                f"(optimizer={self.optimizer!r}). Got {self.init!r} instead."
+            )
+        return w
+
+    # -- fitting
+    def fit(self, trajectories: Any, *, callback: Callable[..., Any] | None = None) -> GibbsIOC:
+        """Fit the weights to demonstrations by the three-stage strategy of Sec. 3.
+
+        Parameters
+        ----------
+        trajectories : sequence or DecisionSet or DecisionArrays
+            Demonstrations (:class:`hioc.Demonstration`), sequences of :class:`hioc.Decision` (one
+            trip each), single decisions, a :class:`hioc.decisions.DecisionArrays`, or an already
+            built :class:`DecisionSet`.
+        callback : callable ``(estimator, record) -> bool | None``, optional
+            Called on every recorded iterate of every stage (``record`` is the new ``history_``
+            entry; ``estimator.weights_`` holds the iterate, with ``w_v = 0`` in stage 1). Return
+            True to stop the fit there (``converged_`` is then False).
+
+        Returns
+        -------
+        self
+        """
+        self._validate_params()
+        data = self._data(trajectories)
+        for graph in data.arrays.graphs:
+            feats = graph.edge_features if graph.feature_kind == "edge" else graph.node_features
+            lo = feats.min() if not sp.issparse(feats) else min(feats.data.min(initial=0.0), 0.0)
+            if lo < 0:
+                raise InvalidParameterError(
+                    f"cost features must be non-negative so that positive cost weights give "
+                    f"non-negative edge costs (Dijkstra); a graph has a feature value {lo:.4g}. "
+                    "Shift or rescale the features, e.g. f - f.min(axis=0)."
+                )
+        k, d = data.n_value_features, data.n_cost_features
+        wc = self._initial_costs(d)
+        n = float(data.n_trajectories)
+        l2 = float(self.l2)
+        self.n_value_features_, self.n_cost_features_, self.n_features_in_ = k, d, k + d
+        self.history_ = []
+        self.stage_results_ = {}
+        self.converged_ = False
+        current = {"w": np.concatenate([np.zeros(k), wc])}
+
+        def run(name: str, fun: Any, w0: np.ndarray, positive: np.ndarray, to_full: Any):
+            def on_record(w: np.ndarray, record: dict[str, Any]) -> None:
+                rec = {**record, "stage": name}
+                self.history_.append(rec)
+                current["w"] = to_full(w)
+                if callback is not None:
+                    self._set_weights(current["w"], k)
+                    if callback(self, rec) is True:
+                        raise _Stop
+
+            res = self._optimize(fun, w0, positive, name, on_record)
+            self.stage_results_[name] = res
+            current["w"] = to_full(res.x)
+            return res.x
+
+        def costs_only(w_: np.ndarray) -> np.ndarray:
+            return np.concatenate([np.zeros(k), w_])
+
+        try:
+            if self.surrogate_init is not None:
+                surrogate = SURROGATES[self.surrogate_init]
+
+                def fun_init(wc_: np.ndarray) -> tuple[float, np.ndarray]:
+                    loss, grad = surrogate(data, np.concatenate([np.zeros(k), wc_]))
+                    return loss / n + 0.5 * l2 * float(wc_ @ wc_), grad[k:] / n + l2 * wc_
+
+                wc = run(f"init:{self.surrogate_init}", fun_init, wc, np.ones(d, bool), costs_only)
+                wc = np.maximum(wc, 1e-12) if self.optimizer == "eg" else wc
+
+            # Stage 1: w_v = 0, the almost-convex Gibbs model (Thm 3.2).
+            def fun1(wc_: np.ndarray) -> tuple[float, np.ndarray]:
+                loss, grad = gibbs_nll(data, np.concatenate([np.zeros(k), wc_]))
+                return loss / n + 0.5 * l2 * float(wc_ @ wc_), grad[k:] / n + l2 * wc_
+
+            wc = run("stage1", fun1, wc, np.ones(d, bool), costs_only)
+            if k > 0:
+                self._stages_2_and_3(data, wc, run, n, l2)
+        except _Stop:
+            pass
+        else:
+            self.converged_ = all(bool(r.converged) for r in self.stage_results_.values())
+        self._set_weights(current["w"], k)
+        self.loss_ = self._objective(data, self.weights_)
+        self.n_iter_ = sum(1 for h in self.history_ if int(h["iteration"]) > 0)
+        return self
+
+    def _stages_2_and_3(self, data: DecisionSet, wc: np.ndarray, run: Any, n: float, l2: float):
+        """Stage 2 (value weights, cost weights fixed; convex) and stage 3 (joint)."""
+        k = data.n_value_features
+        ev = data.evaluate(wc)
+        q = ev.action_cost + ev.end_value
+        if self.q_feature:
+            fv = np.column_stack([data.value_matrix, q])
+            base = np.zeros(data.n_actions_total)
+            w2 = np.concatenate([np.zeros(k), [1.0]])
+            pos2 = np.concatenate([np.zeros(k, bool), [True]])
+        else:
+            fv, base = data.value_matrix, q
+            w2, pos2 = np.zeros(k), np.zeros(k, bool)
+        fixed_l2 = 0.5 * l2 * float(wc @ wc)
+
+        def fun2(w_: np.ndarray) -> tuple[float, np.ndarray]:
+            energies = fv @ w_ + base
+            lse, p = segment_log_partition(energies, data.offsets)
+            beta = -p
+            beta[data.chosen] += 1.0
+            g = fv.T @ beta / n
+            g[:k] += l2 * w_[:k]
+            reg = 0.5 * l2 * float(w_[:k] @ w_[:k]) + fixed_l2
+            return float(np.sum(energies[data.chosen] + lse)) / n + reg, g
+
+        def stage2_full(w_: np.ndarray) -> np.ndarray:
+            scale = max(float(w_[k]), 1e-12) if self.q_feature else 1.0
+            return np.concatenate([w_[:k], wc * scale])
+
+        w2 = run("stage2", fun2, w2, pos2, stage2_full)
+        w3 = stage2_full(w2)  # w_q * (C + J under w_c) is C + J under w_q * w_c: same paths
+
+        def fun3(w_: np.ndarray) -> tuple[float, np.ndarray]:
+            loss, grad = gibbs_nll(data, w_)
+            return loss / n + 0.5 * l2 * float(w_ @ w_), grad / n + l2 * w_
+
+        pos3 = np.concatenate([np.zeros(k, bool), np.ones(data.n_cost_features, bool)])
+        run("stage3", fun3, w3, pos3, lambda w_: w_)
+
+    def _set_weights(self, w: np.ndarray, k: int) -> None:
+        self.weights_ = np.array(w, dtype=np.float64)
+        self.value_weights_ = self.weights_[:k]
+        self.cost_weights_ = self.weights_[k:]
+
+    def _objective(self, data: DecisionSet, w: np.ndarray) -> float:
+        """Mean NLL per trajectory + l2 / 2 ||w||^2 (what every stage minimises)."""
+        loss = gibbs_nll(data, w)[0] / data.n_trajectories
+        return float(loss + 0.5 * float(self.l2) * float(w @ w))
+
+    def _optimize(
+        self, fun: Any, w0: np.ndarray, positive: np.ndarray, name: str, callback: Any
+    ) -> OptimizeResult:
+        desc = f"GibbsIOC {name}"
+        if self.optimizer == "eg":
+            return exponentiated_gradient(
+                fun,
+                w0,
+                step=float(self.step),
+                max_iter=int(self.max_iter),
+                tol=float(self.tol),
+                positive=positive,
+                progress=self.progress,
+                desc=desc,
+                callback=callback,
+            )
+        bounds = [(0.0, None) if p else (None, None) for p in positive]
+        return lbfgs(
+            fun,
+            w0,
+            bounds=bounds,
+            max_iter=int(self.max_iter),
+            tol=float(self.tol),
+            progress=self.progress,
+            desc=desc,
+            callback=callback,
+        )
+
+    def _data(self, trajectories: Any) -> DecisionSet:
+        if isinstance(trajectories, DecisionSet):
+            if trajectories.value_features is not self.value_features:
+                raise InvalidParameterError(
+                    "the DecisionSet was built with other value features than this estimator's; "
+                    "build it with DecisionSet(trajectories, estimator.value_features)."
+                )
+            return trajectories
+        return DecisionSet(trajectories, self.value_features)
+
+    # -- prediction
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "weights_"):
+            raise NotFittedError(
+                f"this {type(self).__name__} is not fitted yet; call fit(...) first."
+            )
+
+    def predict_proba(self, trajectories: Any) -> list[np.ndarray]:
+        """``p(a | o)`` (Eq. 2) at every decision: a list of (n_actions,) arrays summing to one."""
+        self._check_fitted()
+        return gibbs_policy(self._data(trajectories), self.weights_)
+
+    def predict(self, trajectories: Any) -> np.ndarray:
+        """Index of the most likely action at every decision, shape (n_decisions,)."""
+        return np.array(
+            [int(np.argmax(p)) for p in self.predict_proba(trajectories)], dtype=np.int64
+        )
+
+    def decision_log_likelihood(self, trajectories: Any) -> np.ndarray:
+        """``log p(a_t | o_t)`` of every demonstrated decision, shape (n_decisions,).
+
+        Computed in log space (``gibbs_policy(..., log=True)``): finite wherever the energies are,
+        even where ``p`` itself underflows to 0. Its mean is paper 000's Table 2 metric.
+        """
+        self._check_fitted()
+        data = self._data(trajectories)
+        log_p = np.concatenate(gibbs_policy(data, self.weights_, log=True))
+        return log_p[data.chosen]
+
+    def log_likelihood(self, trajectories: Any) -> np.ndarray:
+        """Log-probability of every trajectory (the sum over its decisions), shape (n_traj,)."""
+        self._check_fitted()
+        data = self._data(trajectories)
+        return data.per_trajectory(self.decision_log_likelihood(data))
+
+    def score(self, trajectories: Any) -> float:
+        """Mean log-likelihood per trajectory (higher is better; as every hioc estimator)."""
+        return float(np.mean(self.log_likelihood(trajectories)))
+
+    # -- generation
+    def sample(
+        self,
+        graph: Graph,
+        start: int,
+        goal: int,
+        n: int,
+        rng: np.random.Generator,
+        *,
+        max_steps: int | None = None,
+    ) -> list[np.ndarray]:
+        """Draw ``n`` paths from ``start`` to ``goal`` from the fitted policy, step by step.
+
+        At every step the candidates are the out-edges whose head can reach the goal, and the next
+        edge is drawn from ``p(a | o)`` (Eq. 2) with the walk so far as the history, so value
+        features that read the history (IOHC) steer the walk as they do in the likelihood.
+
+        Parameters
+        ----------
+        graph : Graph
+        start, goal : int
+        n : int
+            Number of paths.
+        rng : numpy.random.Generator
+        max_steps : int, optional
+            Longest walk (default ``100 * graph.n_nodes``); a longer one raises
+            :class:`hioc.ConvergenceError`.
+
+        Returns
+        -------
+        list of array of int, each from ``start`` to ``goal``.
+        """
+        self._check_fitted()
+        start = check_node(graph, start, "start")
+        goal = check_node(graph, goal, "goal")
+        check_param("GibbsIOC.sample", "n", n, int, 1, None, closed="left")
+        check_param("GibbsIOC.sample", "max_steps", max_steps, int, 1, None, closed="left",
+                    allow_none=True)  # fmt: skip
+        if not isinstance(rng, np.random.Generator):
+            raise InvalidParameterError(
+                f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got {rng!r}."
+            )
+        if graph.n_features != self.n_cost_features_:
+            raise InvalidParameterError(
+                f"the graph has {graph.n_features} cost features but this model was fitted with "
+                f"{self.n_cost_features_}; sample on a graph of the same feature space."
+            )
+        costs = graph.edge_costs(self.cost_weights_)
+        j = cost_to_go(graph, costs, goal).values
+        if not np.isfinite(j[start]):
+            raise NoPathError(f"the goal {goal} cannot be reached from the start {start}.")
+        limit = 100 * graph.n_nodes if max_steps is None else int(max_steps)
+        paths = [[start] for _ in range(n)]
+        active = np.arange(n) if start != goal else np.zeros(0, dtype=np.int64)
+        for _ in range(limit):
+            if active.size == 0:
+                break
+            nodes = np.array([paths[i][-1] for i in active], dtype=np.int64)
+            probs, cand, offsets = self._step_policy(graph, goal, costs, j, paths, active, nodes)
+            # One uniform per walk, inverse CDF within its segment of candidates.
+            cum = np.cumsum(probs)
+            base = np.concatenate([[0.0], cum[offsets[1:-1] - 1]])
+            u = base + rng.random(active.size) * (cum[offsets[1:] - 1] - base)
+            pick = np.minimum(np.searchsorted(cum, u, side="right"), offsets[1:] - 1)
+            pick = np.maximum(pick, offsets[:-1])
+            nxt = graph.heads[cand[pick]]
+            for i, v in zip(active, nxt, strict=True):
+                paths[i].append(int(v))
+            active = active[nxt != goal]
+        else:
+            if active.size:
+                raise ConvergenceError(
+                    f"{active.size} of {n} sampled walks did not reach the goal {goal} within "
+                    f"{limit} steps; raise max_steps or check the fitted weights."
+                )
+        return [np.asarray(p, dtype=np.int64) for p in paths]
+
+    def _step_policy(self, graph, goal, costs, j, paths, active, nodes):
+        """Candidate out-edges of every active walk and their Gibbs probabilities (flat)."""
+        lo, hi = graph.indptr[nodes], graph.indptr[nodes + 1]
+        counts = hi - lo
+        cand = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts - lo, counts)
+        ok = reaches(graph, goal, graph.heads[cand])
+        owner = np.repeat(np.arange(nodes.size), counts)
+        cand, owner = cand[ok], owner[ok]
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=nodes.size))])
+        energies = costs[cand] + j[graph.heads[cand]]
+        if self.n_value_features_ > 0:
+            hist = [np.asarray(paths[i], dtype=np.int64) for i in active]
+            stops = np.cumsum([h.size for h in hist])
+            arrays = DecisionArrays(
+                graphs=(graph,),
+                graph_index=np.zeros(nodes.size, dtype=np.int64),
+                goal=np.full(nodes.size, goal),
+                node=nodes,
+                chosen=np.zeros(nodes.size, dtype=np.int64),
+                trajectory=np.arange(nodes.size),
+                offsets=offsets,
+                edge_offsets=np.arange(cand.size + 1),
+                edges=cand,
+                history=np.concatenate(hist),
+                history_start=stops - np.array([h.size for h in hist]),
+                history_stop=stops,
+            )
+            energies = energies + self.value_features.transform(arrays) @ self.value_weights_
+        _, probs = segment_log_partition(energies, offsets)
+        return probs, cand, offsets
+
+    # -- persistence
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted model to a versioned ``.npz`` with a JSON header (``hioc._io``).
+
+        Value features are stored by their ``get_config()`` (the built-in ones have one); others
+        must be passed again to :meth:`load`.
+        """
+        self._check_fitted()
+        params = {k: v for k, v in self.get_params().items() if k != "value_features"}
+        if isinstance(params["init"], np.ndarray):
+            params["init"] = params["init"].tolist()
+        vf = self.value_features
+        extra = {
+            "gibbs_format": self._format,
+            "value_features": None if vf is None else vf.get_config(),
+            "has_value_features": vf is not None,
+            "n_value_features": self.n_value_features_,
+            "n_cost_features": self.n_cost_features_,
+            "loss": self.loss_,
+            "converged": self.converged_,
+            "n_iter": self.n_iter_,
+            "history": self.history_,
+        }
+        return save_model(path, self._kind, params, {"weights": self.weights_}, extra)
+
+    @classmethod
+    def load(cls, path: str | Path, *, value_features: ValueFeatures | None = None) -> GibbsIOC:
+        """Read a model written by :meth:`save`.
+
+        Parameters
+        ----------
+        value_features : ValueFeatures, optional
+            Needed when the saved model's value features had no config (user-defined ones).
+
+        Raises
+        ------
+        HiocError
+            For files of the first layout (a summed loss, ``cost_init``): refit and save again.
+        """
+        header, arrays = load_model(path, cls._kind)
+        meta = header["extra"]
+        if meta.get("gibbs_format") != cls._format:
+            raise HiocError(
+                f"{str(path)!r} holds a GibbsIOC model of an older layout (a loss summed over "
+                "decisions and `cost_init`), whose weights mean something else now; refit the "
+                "model and save it again."
+            )
+        weights = np.asarray(arrays["weights"], dtype=np.float64)
+        if value_features is None and meta["has_value_features"]:
+            if meta["value_features"] is None:
+                raise InvalidParameterError(
+                    f"the model in {str(path)!r} used user-defined value features that cannot be "
+                    "saved; pass them again: GibbsIOC.load(path, value_features=...)."
+                )
+            value_features = value_features_from_config(meta["value_features"])
+        model = cls(value_features=value_features, **header["params"])
+        model._validate_params()
+        k = int(meta["n_value_features"])
+        model._set_weights(weights, k)
+        model.n_value_features_ = k
+        model.n_cost_features_ = int(meta["n_cost_features"])
+        model.history_ = meta["history"]
+        model.stage_results_ = {}
+        model.loss_ = float(meta["loss"])
+        model.converged_ = bool(meta["converged"])
+        model.n_iter_ = int(meta["n_iter"])
+        model.n_features_in_ = int(weights.size)
+        return model
+
+    def __repr__(self) -> str:
+        args = ", ".join(
+            f"{k}={v!r}" for k, v in self.get_params().items() if v is not None and k != "progress"
+        )
+        return f"{type(self).__name__}({args})"
