@@ -32,24 +32,18 @@ of Sec. 4 in :mod:`hioc.estimators.surrogates`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from hioc._io import load_model, save_model
-from hioc._validation import check_choice, check_param
+from hioc._io import check_saved_value, load_model
+from hioc._validation import InstanceOf, Interval, Options, check_param
 from hioc.decision_set import DecisionSet, segment_log_partition
 from hioc.decisions import DecisionArrays, reaches
-from hioc.errors import (
-    ConvergenceError,
-    HiocError,
-    InvalidParameterError,
-    NoPathError,
-    NotFittedError,
-)
+from hioc.errors import ConvergenceError, InvalidParameterError, ModelFileError, NoPathError
+from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.estimators.surrogates import SURROGATES
 from hioc.graph import Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
@@ -116,11 +110,7 @@ def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.nda
     return loss, np.concatenate([grad_v, grad_c]) + l2 * w
 
 
-class _Stop(Exception):
-    """Raised inside an optimiser when the user's callback asks the fit to stop."""
-
-
-class GibbsIOC:
+class GibbsIOC(Estimator):
     """Gibbs IOC / inverse optimal heuristic control estimator (paper 000, Eq. 2 and 3, Sec. 3).
 
     Without value features this is the (generalised) Gibbs IOC model of Eq. 1; with value features
@@ -134,7 +124,8 @@ class GibbsIOC:
     3. ``w_v`` and ``w_c`` jointly.
 
     Stages 2 and 3 run only when there are value features. Every stage minimises the **mean** NLL
-    per trajectory (Eq. 3 divided by the number of demonstrations) plus ``l2 / 2 ||w||^2``.
+    per trajectory (Eq. 3 divided by the number of demonstrations) plus ``l2 / 2 ||w||^2``, as
+    every estimator on :class:`hioc.estimators.base.Estimator`.
 
     The hyperparameters follow :class:`hioc.MaxEntIOC` (same names, same validation messages);
     the defaults that differ are ``optimizer="eg"`` (paper 000's Algorithm 1), ``max_iter=200`` and
@@ -163,7 +154,8 @@ class GibbsIOC:
         Use stage 1's fixed Q-values as a value feature in stage 2 (Sec. 3).
     init : None, float or array of shape (d,), default None
         Starting cost weights: one value for every cost weight, or one per cost feature; ``None``
-        is 1.0 (Algorithm 1 starts log-weights at 0). Positive for ``optimizer="eg"``.
+        is 1.0 (Algorithm 1 starts log-weights at 0). Positive for ``optimizer="eg"``. Value
+        weights always start at 0.
     progress : bool, default True
         Progress bars on a terminal (silent in CI and in pipes).
 
@@ -179,7 +171,7 @@ class GibbsIOC:
         0 record (the loss at the stage's start).
     stage_results_ : dict of str to OptimizeResult
         Keys ``"init:<surrogate>"`` (with ``surrogate_init``), ``"stage1"``, ``"stage2"``,
-        ``"stage3"`` (the stages that ran to their end).
+        ``"stage3"`` (those that ran); empty after :meth:`load`.
     loss_ : float
         Final mean NLL per trajectory + ``l2 / 2 ||w||^2`` on the training data.
     converged_ : bool
@@ -191,8 +183,20 @@ class GibbsIOC:
     n_value_features_, n_cost_features_ : int
     """
 
-    _kind = "hioc.GibbsIOC"
-    _format = 2  # GibbsIOC's own layout inside the file (1: sum loss and cost_init, refused)
+    _kind: ClassVar[str] = "hioc.GibbsIOC"
+    _format: ClassVar[int] = 2  # the layout of GibbsIOC's state (1: summed loss, refused)
+    _parameter_constraints: ClassVar[dict[str, list[Any]]] = {
+        "value_features": [InstanceOf(ValueFeatures), None],
+        "l2": [Interval(float, 0.0, None, closed="left")],
+        "optimizer": [Options("eg", "lbfgs")],
+        "step": [Interval(float, 0.0, None)],
+        "max_iter": [Interval(int, 1, None, closed="left")],
+        "tol": [Interval(float, 0.0, None)],
+        "surrogate_init": [Options(*SURROGATES), None],
+        "q_feature": [InstanceOf(bool)],
+        "init": [None, Interval(float, None, None), "array-like"],
+        "progress": [InstanceOf(bool)],
+    }
 
     def __init__(
         self,
@@ -219,50 +223,6 @@ class GibbsIOC:
         self.init = init
         self.progress = progress
 
-    # -- parameters
-    def get_params(self) -> dict[str, Any]:
-        """Hyperparameters as given to ``__init__`` (read from its signature)."""
-        import inspect
-
-        names = [p for p in inspect.signature(type(self).__init__).parameters if p != "self"]
-        return {n: getattr(self, n) for n in names}
-
-    def set_params(self, **params: Any) -> GibbsIOC:
-        """Set hyperparameters by name; returns self."""
-        valid = self.get_params()
-        for name, value in params.items():
-            if name not in valid:
-                raise InvalidParameterError(
-                    f"{name!r} is not a parameter of {type(self).__name__}; valid: "
-                    f"{', '.join(sorted(valid))}."
-                )
-            setattr(self, name, value)
-        return self
-
-    def _validate_params(self) -> None:
-        name = type(self).__name__
-        # The same checks (and messages) as MaxEntIOC's for the shared hyperparameters.
-        check_param(name, "l2", self.l2, float, 0.0, None, closed="left")
-        check_choice(name, "optimizer", self.optimizer, ("eg", "lbfgs"))
-        check_param(name, "max_iter", self.max_iter, int, 1, None, closed="left")
-        check_param(name, "tol", self.tol, float, 0.0, None)
-        check_param(name, "step", self.step, float, 0.0, None)
-        check_choice(name, "surrogate_init", self.surrogate_init, (None, *SURROGATES))
-        check_param(name, "q_feature", self.q_feature, bool)
-        check_param(name, "progress", self.progress, bool)
-        if not (self.init is None or isinstance(self.init, (float, int, np.ndarray, list))) or (
-            isinstance(self.init, bool)
-        ):
-            raise InvalidParameterError(
-                f"The 'init' parameter of {name} must be None, a float or an array of shape (d,). "
-                f"Got {self.init!r} instead."
-            )
-        if self.value_features is not None and not isinstance(self.value_features, ValueFeatures):
-            raise InvalidParameterError(
-                f"The 'value_features' parameter of {name} must be a ValueFeatures or None. Got "
-                f"{self.value_features!r} instead."
-            )
-
     def _initial_costs(self, d: int) -> np.ndarray:
         name = type(self).__name__
         init = 1.0 if self.init is None else self.init
@@ -275,17 +235,16 @@ class GibbsIOC:
                     f"The 'init' parameter of {name} must have shape ({d},), one start weight "
                     f"per cost feature. Got shape {w.shape} instead."
                 )
-        low_ok = np.all(w > 0) if self.optimizer == "eg" else np.all(w >= 0)
-        if not (np.all(np.isfinite(w)) and low_ok):
+        if not (np.all(w > 0) if self.optimizer == "eg" else np.all(w >= 0)):
             need = "positive" if self.optimizer == "eg" else "non-negative"
             raise InvalidParameterError(
-                f"The 'init' parameter of {name} must hold finite, {need} cost weights "
-                f"(optimizer={self.optimizer!r}). Got {self.init!r} instead."
+                f"The 'init' parameter of {name} must hold {need} cost weights with "
+                f"optimizer={self.optimizer!r}. Got {self.init!r} instead."
             )
         return w
 
     # -- fitting
-    def fit(self, trajectories: Any, *, callback: Callable[..., Any] | None = None) -> GibbsIOC:
+    def fit(self, trajectories: Any, *, callback: EstimatorCallback | None = None) -> GibbsIOC:
         """Fit the weights to demonstrations by the three-stage strategy of Sec. 3.
 
         Parameters
@@ -295,9 +254,9 @@ class GibbsIOC:
             trip each), single decisions, a :class:`hioc.decisions.DecisionArrays`, or an already
             built :class:`DecisionSet`.
         callback : callable ``(estimator, record) -> bool | None``, optional
-            Called on every recorded iterate of every stage (``record`` is the new ``history_``
-            entry; ``estimator.weights_`` holds the iterate, with ``w_v = 0`` in stage 1). Return
-            True to stop the fit there (``converged_`` is then False).
+            Called on every recorded iterate of every stage (``record`` is the ``history_`` entry;
+            ``estimator.weights_`` is the iterate as a full ``(w_v; w_c)``, with ``w_v = 0`` before
+            stage 2). Return True to stop the fit there (``converged_`` is then False).
 
         Returns
         -------
@@ -318,60 +277,53 @@ class GibbsIOC:
         wc = self._initial_costs(d)
         n = float(data.n_trajectories)
         l2 = float(self.l2)
-        self.n_value_features_, self.n_cost_features_, self.n_features_in_ = k, d, k + d
-        self.history_ = []
-        self.stage_results_ = {}
-        self.converged_ = False
-        current = {"w": np.concatenate([np.zeros(k), wc])}
+        self.n_value_features_, self.n_cost_features_ = k, d
+        results: dict[str, OptimizeResult] = {}
 
         def run(name: str, fun: Any, w0: np.ndarray, positive: np.ndarray, to_full: Any):
-            def on_record(w: np.ndarray, record: dict[str, Any]) -> None:
-                rec = {**record, "stage": name}
-                self.history_.append(rec)
-                current["w"] = to_full(w)
-                if callback is not None:
-                    self._set_weights(current["w"], k)
-                    if callback(self, rec) is True:
-                        raise _Stop
-
-            res = self._optimize(fun, w0, positive, name, on_record)
-            self.stage_results_[name] = res
-            current["w"] = to_full(res.x)
-            return res.x
+            """Optimise one stage; the callback sees the full (w_v; w_c) of every iterate."""
+            on_record = self._optimizer_callback(callback, name)
+            res = self._optimize(fun, w0, positive, name, lambda w, r: on_record(to_full(w), r))
+            results[name] = res
+            return res
 
         def costs_only(w_: np.ndarray) -> np.ndarray:
             return np.concatenate([np.zeros(k), w_])
 
-        try:
-            if self.surrogate_init is not None:
-                surrogate = SURROGATES[self.surrogate_init]
+        final = costs_only(wc)
+        stopped = False
+        if self.surrogate_init is not None:
+            surrogate = SURROGATES[self.surrogate_init]
 
-                def fun_init(wc_: np.ndarray) -> tuple[float, np.ndarray]:
-                    loss, grad = surrogate(data, np.concatenate([np.zeros(k), wc_]))
-                    return loss / n + 0.5 * l2 * float(wc_ @ wc_), grad[k:] / n + l2 * wc_
+            def fun_init(wc_: np.ndarray) -> tuple[float, np.ndarray]:
+                loss, grad = surrogate(data, np.concatenate([np.zeros(k), wc_]))
+                return loss / n + 0.5 * l2 * float(wc_ @ wc_), grad[k:] / n + l2 * wc_
 
-                wc = run(f"init:{self.surrogate_init}", fun_init, wc, np.ones(d, bool), costs_only)
-                wc = np.maximum(wc, 1e-12) if self.optimizer == "eg" else wc
+            res = run(f"init:{self.surrogate_init}", fun_init, wc, np.ones(d, bool), costs_only)
+            wc = np.maximum(res.x, 1e-12) if self.optimizer == "eg" else res.x
+            final, stopped = costs_only(res.x), res.stopped
 
+        if not stopped:
             # Stage 1: w_v = 0, the almost-convex Gibbs model (Thm 3.2).
             def fun1(wc_: np.ndarray) -> tuple[float, np.ndarray]:
                 loss, grad = gibbs_nll(data, np.concatenate([np.zeros(k), wc_]))
                 return loss / n + 0.5 * l2 * float(wc_ @ wc_), grad[k:] / n + l2 * wc_
 
-            wc = run("stage1", fun1, wc, np.ones(d, bool), costs_only)
-            if k > 0:
-                self._stages_2_and_3(data, wc, run, n, l2)
-        except _Stop:
-            pass
-        else:
-            self.converged_ = all(bool(r.converged) for r in self.stage_results_.values())
-        self._set_weights(current["w"], k)
+            res = run("stage1", fun1, wc, np.ones(d, bool), costs_only)
+            final, stopped = costs_only(res.x), res.stopped
+        if k > 0 and not stopped:
+            final = self._stages_2_and_3(data, res.x, run, n, l2)
+        self._finish_fit(results)
+        self.stage_results_ = results
+        self._set_iterate(final, "fit")
         self.loss_ = self._objective(data, self.weights_)
-        self.n_iter_ = sum(1 for h in self.history_ if int(h["iteration"]) > 0)
+        self.n_features_in_ = k + d
         return self
 
-    def _stages_2_and_3(self, data: DecisionSet, wc: np.ndarray, run: Any, n: float, l2: float):
-        """Stage 2 (value weights, cost weights fixed; convex) and stage 3 (joint)."""
+    def _stages_2_and_3(
+        self, data: DecisionSet, wc: np.ndarray, run: Any, n: float, l2: float
+    ) -> np.ndarray:
+        """Stage 2 (value weights, cost weights fixed; convex) and stage 3 (joint); the final w."""
         k = data.n_value_features
         ev = data.evaluate(wc)
         q = ev.action_cost + ev.end_value
@@ -396,20 +348,24 @@ class GibbsIOC:
             return float(np.sum(energies[data.chosen] + lse)) / n + reg, g
 
         def stage2_full(w_: np.ndarray) -> np.ndarray:
+            # w_q * (C + J under w_c) is C + J under w_q * w_c: the same shortest paths.
             scale = max(float(w_[k]), 1e-12) if self.q_feature else 1.0
             return np.concatenate([w_[:k], wc * scale])
 
-        w2 = run("stage2", fun2, w2, pos2, stage2_full)
-        w3 = stage2_full(w2)  # w_q * (C + J under w_c) is C + J under w_q * w_c: same paths
+        res = run("stage2", fun2, w2, pos2, stage2_full)
+        if res.stopped:
+            return stage2_full(res.x)
 
         def fun3(w_: np.ndarray) -> tuple[float, np.ndarray]:
             loss, grad = gibbs_nll(data, w_)
             return loss / n + 0.5 * l2 * float(w_ @ w_), grad / n + l2 * w_
 
         pos3 = np.concatenate([np.zeros(k, bool), np.ones(data.n_cost_features, bool)])
-        run("stage3", fun3, w3, pos3, lambda w_: w_)
+        return run("stage3", fun3, stage2_full(res.x), pos3, lambda w_: w_).x
 
-    def _set_weights(self, w: np.ndarray, k: int) -> None:
+    def _set_iterate(self, w: np.ndarray, stage: str) -> None:
+        """``weights_`` and its two parts: ``w`` is a full ``(w_v; w_c)``."""
+        k = int(self.n_value_features_)
         self.weights_ = np.array(w, dtype=np.float64)
         self.value_weights_ = self.weights_[:k]
         self.cost_weights_ = self.weights_[k:]
@@ -458,12 +414,6 @@ class GibbsIOC:
         return DecisionSet(trajectories, self.value_features)
 
     # -- prediction
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            raise NotFittedError(
-                f"this {type(self).__name__} is not fitted yet; call fit(...) first."
-            )
-
     def predict_proba(self, trajectories: Any) -> list[np.ndarray]:
         """``p(a | o)`` (Eq. 2) at every decision: a list of (n_actions,) arrays summing to one."""
         self._check_fitted()
@@ -491,10 +441,6 @@ class GibbsIOC:
         self._check_fitted()
         data = self._data(trajectories)
         return data.per_trajectory(self.decision_log_likelihood(data))
-
-    def score(self, trajectories: Any) -> float:
-        """Mean log-likelihood per trajectory (higher is better; as every hioc estimator)."""
-        return float(np.mean(self.log_likelihood(trajectories)))
 
     # -- generation
     def sample(
@@ -605,76 +551,58 @@ class GibbsIOC:
         return probs, cand, offsets
 
     # -- persistence
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted model to a versioned ``.npz`` with a JSON header (``hioc._io``).
-
-        Value features are stored by their ``get_config()`` (the built-in ones have one); others
-        must be passed again to :meth:`load`.
-        """
-        self._check_fitted()
-        params = {k: v for k, v in self.get_params().items() if k != "value_features"}
-        if isinstance(params["init"], np.ndarray):
-            params["init"] = params["init"].tolist()
+    def _get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         vf = self.value_features
-        extra = {
+        return {}, {
             "gibbs_format": self._format,
             "value_features": None if vf is None else vf.get_config(),
-            "has_value_features": vf is not None,
-            "n_value_features": self.n_value_features_,
-            "n_cost_features": self.n_cost_features_,
-            "loss": self.loss_,
-            "converged": self.converged_,
-            "n_iter": self.n_iter_,
-            "history": self.history_,
+            "n_value_features": int(self.n_value_features_),
+            "n_cost_features": int(self.n_cost_features_),
         }
-        return save_model(path, self._kind, params, {"weights": self.weights_}, extra)
+
+    def _set_state(self, arrays: dict[str, np.ndarray], extra: dict[str, Any]) -> None:
+        k = check_saved_value(extra, "n_value_features", "int")
+        d = check_saved_value(extra, "n_cost_features", "int")
+        if k < 0 or d < 1 or k + d != self.weights_.size:
+            raise ModelFileError(
+                f"n_value_features {k} + n_cost_features {d} do not add up to the "
+                f"{self.weights_.size} weights."
+            )
+        have = 0 if self.value_features is None else int(self.value_features.n_features)
+        if have != k:
+            raise ModelFileError(
+                f"the model has {k} value weights but the value features given have {have} "
+                "columns; pass the value features it was fitted with."
+            )
+        self.n_value_features_, self.n_cost_features_ = k, d
+        self._set_iterate(self.weights_, "load")
+        self.stage_results_ = {}
 
     @classmethod
-    def load(cls, path: str | Path, *, value_features: ValueFeatures | None = None) -> GibbsIOC:
-        """Read a model written by :meth:`save`.
+    def _upgrade_params(cls, params: dict[str, Any], header: dict[str, Any]) -> dict[str, Any]:
+        if header["extra"].get("gibbs_format") != cls._format:
+            raise ModelFileError(
+                "it holds a GibbsIOC model of an older layout (a loss summed over decisions and "
+                "`cost_init`), whose weights mean something else now; refit and save it again."
+            )
+        return params
 
-        Parameters
-        ----------
-        value_features : ValueFeatures, optional
-            Needed when the saved model's value features had no config (user-defined ones).
+    @classmethod
+    def load(cls, path: str | Path, **params: Any) -> GibbsIOC:
+        """Read a model written by :meth:`save` (see :meth:`Estimator.load`).
+
+        Built-in value features are rebuilt from their saved ``get_config()``; pass your own again
+        with ``GibbsIOC.load(path, value_features=...)``.
 
         Raises
         ------
-        HiocError
-            For files of the first layout (a summed loss, ``cost_init``): refit and save again.
+        ModelFileError
+            Not an intact GibbsIOC file, or one of the first layout (a summed loss,
+            ``cost_init``): refit and save again.
         """
-        header, arrays = load_model(path, cls._kind)
-        meta = header["extra"]
-        if meta.get("gibbs_format") != cls._format:
-            raise HiocError(
-                f"{str(path)!r} holds a GibbsIOC model of an older layout (a loss summed over "
-                "decisions and `cost_init`), whose weights mean something else now; refit the "
-                "model and save it again."
-            )
-        weights = np.asarray(arrays["weights"], dtype=np.float64)
-        if value_features is None and meta["has_value_features"]:
-            if meta["value_features"] is None:
-                raise InvalidParameterError(
-                    f"the model in {str(path)!r} used user-defined value features that cannot be "
-                    "saved; pass them again: GibbsIOC.load(path, value_features=...)."
-                )
-            value_features = value_features_from_config(meta["value_features"])
-        model = cls(value_features=value_features, **header["params"])
-        model._validate_params()
-        k = int(meta["n_value_features"])
-        model._set_weights(weights, k)
-        model.n_value_features_ = k
-        model.n_cost_features_ = int(meta["n_cost_features"])
-        model.history_ = meta["history"]
-        model.stage_results_ = {}
-        model.loss_ = float(meta["loss"])
-        model.converged_ = bool(meta["converged"])
-        model.n_iter_ = int(meta["n_iter"])
-        model.n_features_in_ = int(weights.size)
-        return model
-
-    def __repr__(self) -> str:
-        args = ", ".join(
-            f"{k}={v!r}" for k, v in self.get_params().items() if v is not None and k != "progress"
-        )
-        return f"{type(self).__name__}({args})"
+        if "value_features" not in params:
+            header, _ = load_model(path, cls._kind)
+            config = header["extra"].get("value_features")
+            if config is not None:
+                params["value_features"] = value_features_from_config(config)
+        return super().load(path, **params)
