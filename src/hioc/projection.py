@@ -15,8 +15,9 @@ import numba
 import numpy as np
 
 from hioc._validation import as_float_array, check_param, check_points
+from hioc.data import Demonstration
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
-from hioc.graph import Demonstration, Graph
+from hioc.graph import Graph
 from hioc.planning import check_node
 
 if TYPE_CHECKING:
