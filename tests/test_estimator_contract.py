@@ -34,6 +34,19 @@ def _mce_demos(seed: int = 1) -> list[hioc.MDPTrajectory]:
     return hioc.mdp.sample_trajectories(mdp, values, 40, rng)
 
 
+def _road_features():
+    from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
+
+    return StackedValueFeatures(RevisitedSegment(), RevisitedIntersection())
+
+
+def _custom_features():
+    """User-defined value features (no config): load needs them passed again."""
+    from hioc.value_features import FunctionValueFeatures
+
+    return FunctionValueFeatures(lambda d: (d.ends == d.goal).astype(float)[:, None], 1)
+
+
 # Extend this list with every estimator of the package (one entry per configuration worth checking).
 ESTIMATORS = [
     pytest.param(
@@ -54,6 +67,29 @@ ESTIMATORS = [
         _mce_demos,
         id="mce",
     ),
+    pytest.param(lambda: hioc.GibbsIOC(progress=False, max_iter=10), _grid_demos, id="gibbs-eg"),
+    pytest.param(
+        lambda: hioc.GibbsIOC(optimizer="lbfgs", l2=0.1, init=2.0, max_iter=8, progress=False),
+        _grid_demos,
+        id="gibbs-lbfgs-l2",
+    ),
+    pytest.param(
+        lambda: hioc.GibbsIOC(
+            value_features=_road_features(), q_feature=True, max_iter=6, progress=False
+        ),
+        _grid_demos,
+        id="iohc-three-stages",
+    ),
+    pytest.param(
+        lambda: hioc.GibbsIOC(
+            value_features=_custom_features(),
+            surrogate_init="soft_backup",
+            max_iter=5,
+            progress=False,
+        ),
+        _grid_demos,
+        id="iohc-custom-features",
+    ),  # fmt: skip
 ]
 
 
