@@ -99,6 +99,18 @@ def verdict_lines(result: Any) -> list[str]:
     return [*out, ""] if out else []
 
 
+def _score_cells(s: Any, paper_model: str) -> list[str]:
+    """Model, accuracy and log-probability of a row, beside the paper's row ``paper_model``."""
+    paper = PAPER_TABLE2.get(paper_model)
+    return [
+        s.model,
+        f"{100 * s.accuracy:.1f}%",
+        f"{s.log_probability:.3f}",
+        "" if paper is None else f"{100 * paper[0]:.1f}%",
+        "" if paper is None else f"{paper[1]:.3f}",
+    ]
+
+
 def taxi_markdown(result: Any) -> str:
     """The markdown report of a :class:`hioc.experiments.taxi.Result`."""
     net, data = result.network, result.data
@@ -118,19 +130,7 @@ def taxi_markdown(result: Any) -> str:
         "## Table 2: turn prediction",
         "",
     ]
-    rows = []
-    for s in result.scores:
-        paper = PAPER_TABLE2.get(s.model)
-        rows.append(
-            [
-                s.model,
-                f"{100 * s.accuracy:.1f}%",
-                f"{s.log_probability:.3f}",
-                "" if paper is None else f"{100 * paper[0]:.1f}%",
-                "" if paper is None else f"{paper[1]:.3f}",
-                f"{s.fit_seconds:.1f}",
-            ]
-        )
+    rows = [[*_score_cells(s, s.model), f"{s.fit_seconds:.1f}"] for s in result.scores]
     lines.append(
         markdown_table(
             [
@@ -186,18 +186,10 @@ def taxi_markdown(result: Any) -> str:
         vw = ", ".join(f"{k} {v:+.3g}" for k, v in w["value_weights"].items())
         lines.append(f"* IOHC ({feats}) value weights: {vw}.")
     if result.ablation_scores:
-        rows = []
-        for s in [*result.ablation_scores, result.row("Oracle")]:
-            paper = PAPER_TABLE2.get(s.model.replace(NO_TURNS, ""))
-            rows.append(
-                [
-                    s.model,
-                    f"{100 * s.accuracy:.1f}%",
-                    f"{s.log_probability:.3f}",
-                    "" if paper is None else f"{100 * paper[0]:.1f}%",
-                    "" if paper is None else f"{paper[1]:.3f}",
-                ]
-            )
+        rows = [
+            _score_cells(s, s.model.replace(NO_TURNS, ""))
+            for s in [*result.ablation_scores, result.row("Oracle")]
+        ]
         lines += [
             "",
             "## Ablation: Gibbs and IOHC without the turn-type features",
