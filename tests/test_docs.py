@@ -8,7 +8,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", ROOT / "docs" / "engine.md", ROOT / "docs" / "roadmap.md"]
+PAGES = [
+    ROOT / "README.md",
+    ROOT / "docs" / "engine.md",
+    ROOT / "docs" / "roadmap.md",
+    ROOT / "docs" / "mdp.md",
+]
 
 
 def _blocks():

@@ -124,3 +124,35 @@ def test_errors():
     mdp = TabularMDP.from_dense(P, terminal=np.array([False, True]), state_features=np.ones((2, 1)))
     with pytest.raises(DivergenceError, match="diverge at the starting weights"):
         MCEIOC(init=1.0, progress=False).fit([MDPTrajectory(mdp, [0, 1], [1])])
+
+
+def test_torch_example_of_the_docs_runs():
+    """docs/mdp.md's torch block (not run by test_docs: torch is optional) fits through mce_gradient."""
+    pytest.importorskip("torch")
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "mdp.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", page, re.S)
+    torch_block = re.findall(r"```py\n(.*?)```", page, re.S)[0]
+    scope: dict = {"__name__": "__doc__"}
+    for block in blocks[:2]:  # the record and the estimator examples define grid and demos
+        exec(compile(block, "<doc>", "exec"), scope)
+    exec(compile(torch_block.replace("print(-ll.mean())", "final = -ll.mean()"), "<doc>", "exec"),
+         scope)  # fmt: skip
+    first = -hioc.mdp.mce_log_likelihood(scope["grid"], np.zeros(144), scope["demos"]).mean()
+    assert scope["final"] < first
+
+
+def test_bench_quick_agrees_with_its_baseline():
+    from hioc.bench.mdp import Config, run
+
+    result = run(Config.quick(), progress=False)
+    rows = [r for r in result.rows if r["part"] == "baseline"]
+    assert rows and all(r["max_abs_difference"] < 1e-10 for r in rows)
+    fit = next(r for r in result.rows if r["part"] == "fit")
+    assert fit["converged"]
+    assert {r["pass"] for r in result.rows if r["part"] == "scaling"} == {
+        "backward (soft values)",
+        "forward (occupancy)",
+    }

@@ -139,7 +139,7 @@ def mce_values(
     tol: float = 1e-10,
     max_sweeps: int = 100_000,
     init: SoftValues | np.ndarray | None = None,
-    parallel: bool = True,
+    parallel: bool | str = True,
 ) -> SoftValues:
     """Maximum causal entropy soft values for ``reward`` (S,) or (S, A).
 
@@ -147,6 +147,9 @@ def mce_values(
     Jacobi sweeps from ``init`` (previous values, a warm start) or zero until the error bound is
     below ``tol``: ``gamma / (1 - gamma)`` times the last change for gamma < 1, the observed
     contraction rate for gamma = 1.
+
+    ``parallel``: True runs the threaded kernels where they pay (large problem, idle cores), False
+    the serial ones, "always" the threaded ones.
 
     Raises
     ------
@@ -157,22 +160,24 @@ def mce_values(
         The tolerance was not reached in ``max_sweeps`` sweeps.
     """
     r = check_reward(mdp, reward)
-    S, A, gamma = mdp.n_states, mdp.n_actions, mdp.discount
-    args = (mdp.indptr, mdp.next_states, mdp.probs, r, mdp.terminal, gamma, A)
+    S, gamma = mdp.n_states, mdp.discount
+    backup = _Backup(mdp, r, parallel)
     if mdp.horizon is not None:
         V = np.zeros((mdp.horizon + 1, S))
-        K.backward_finite.pick(mdp.n_transitions, parallel)(*args, V)
+        for t in range(mdp.horizon - 1, -1, -1):
+            backup(V[t + 1], V[t])
         return SoftValues(mdp, r, V, mdp.horizon, 0.0)
     v = np.zeros(S)
     if init is not None:
         v0 = init.values if isinstance(init, SoftValues) else np.asarray(init, dtype=np.float64)
         if v0.shape == (S,) and np.all(np.isfinite(v0)):
             v = v0.copy()
-    sweep = K.backup_sweep.pick(mdp.n_transitions, parallel)
-    w, change = np.empty(S), np.empty(S)
+    w = np.empty(S)
     deltas: list[float] = []
     for k in range(1, max_sweeps + 1):
-        delta = float(sweep(*args, v, w, change))
+        backup(v, w)
+        with np.errstate(invalid="ignore"):
+            delta = float(np.max(np.abs(w - v)))
         v, w = w, v
         deltas.append(delta)
         if not np.isfinite(delta):
@@ -191,6 +196,25 @@ def mce_values(
         f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
         f"{deltas[-1]:.3g}, discount {gamma}); raise max_sweeps or tol, or use a finite horizon."
     )
+
+
+class _Backup:
+    """One soft Bellman backup ``out = softmax_a (r + gamma P v_next)``: the gather and the maxima in
+    a compiled kernel, the exp and log in numpy's vectorised loops."""
+
+    def __init__(self, mdp: TabularMDP, r: np.ndarray, parallel: bool | str) -> None:
+        S, A = mdp.n_states, mdp.n_actions
+        self.kernel = K.q_max.pick(mdp.n_transitions, parallel)
+        self.finish = K.soft_finish.pick(mdp.n_transitions, parallel)
+        self.args = (mdp.indptr, mdp.next_states, mdp.probs, r, mdp.terminal, mdp.discount, A)
+        self.q = np.empty(S * A)
+        self.m = np.empty(S)
+        self.terminal, self.A = mdp.terminal, A
+
+    def __call__(self, v_next: np.ndarray, out: np.ndarray) -> None:
+        self.kernel(*self.args, v_next, self.q, self.m)
+        np.exp(self.q, out=self.q)
+        self.finish(self.q, self.m, self.terminal, self.A, out)
 
 
 def _rate(deltas: list[float], window: int) -> float:
@@ -225,16 +249,39 @@ class Occupancy:
 
 
 def _forward_finite(mdp, values, s_ptr, s_idx, s_w, sa_ptr, sa_idx, sa_w, decay, store, parallel):
+    """Time-varying forward pass under ``pi_t = exp(Q_t - V_t)`` with injected masses.
+
+    ``d_t`` starts at zero; at each step ``t`` the state masses ``s_w[s_ptr[t]:s_ptr[t+1]]`` are added
+    at ``s_idx``, the flow ``x_t = d_t * pi_t`` is added to ``counts`` (S*A,), the masses ``sa_w`` are
+    removed from it at ``sa_idx`` (``sa_ptr`` by time) and ``d_{t+1} = decay * P^T (x_t - m_t)``.
+    Returns ``(D, counts)``: ``D[t] = d_t`` (H + 1, S) with ``store``, else ``D[0] = d_H``.
+    """
     S, A = mdp.n_states, mdp.n_actions
     tptr, tsa, tprob = mdp.transposed()
-    H = values.values.shape[0] - 1
+    V = values.values
+    H = V.shape[0] - 1
+    nnz = mdp.n_transitions
+    logits, push = K.flow_logits.pick(nnz, parallel), K.flow_push.pick(nnz, parallel)
+    args = (mdp.indptr, mdp.next_states, mdp.probs, values.reward, mdp.terminal, mdp.discount, A)
     D = np.zeros((H + 1 if store else 1, S))
     counts = np.zeros(S * A)
-    K.forward_finite.pick(mdp.n_transitions, parallel)(
-        mdp.indptr, mdp.next_states, mdp.probs, tptr, tsa, tprob, values.reward, mdp.terminal,
-        mdp.discount, A, values.values, decay, s_ptr, s_idx, s_w, sa_ptr, sa_idx, sa_w, D, store,
-        counts,
-    )  # fmt: skip
+    pi, y = np.empty(S * A), np.empty(S * A)
+    d, d_next = np.zeros(S), np.empty(S)
+    for t in range(H + 1):
+        lo, hi = s_ptr[t], s_ptr[t + 1]
+        if hi > lo:
+            np.add.at(d, s_idx[lo:hi], s_w[lo:hi])
+        if store:
+            D[t] = d
+        if t == H:
+            break
+        logits(*args, V[t], V[t + 1], d, pi)
+        np.exp(pi, out=pi)
+        lo, hi = sa_ptr[t], sa_ptr[t + 1]
+        push(tptr, tsa, tprob, A, pi, d, counts, y, sa_idx[lo:hi], sa_w[lo:hi], decay, d_next)
+        d, d_next = d_next, d
+    if not store:
+        D[0] = d
     return D, counts
 
 
@@ -284,7 +331,7 @@ def mce_occupancy(
     by_time: bool = False,
     tol: float = 1e-12,
     max_sweeps: int = 1_000_000,
-    parallel: bool = True,
+    parallel: bool | str = True,
 ) -> Occupancy:
     """State and state-action occupancies of the MCE policy from ``mdp.initial``.
 
@@ -390,7 +437,7 @@ def mce_gradient(
     *,
     values: SoftValues | None = None,
     tol: float = 1e-12,
-    parallel: bool = True,
+    parallel: bool | str = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-likelihood of each demonstration and its gradient with respect to the reward.
 

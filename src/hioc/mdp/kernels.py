@@ -16,6 +16,7 @@ inputs or one thread (waking threads costs more than the work there, and far mor
 
 from __future__ import annotations
 
+import os
 import types
 
 import numba
@@ -24,6 +25,14 @@ from numba import njit, prange
 
 PARALLEL_MIN_NNZ = 300_000
 """Problems with fewer non-zero transitions than this run the serial kernels."""
+
+
+def _idle_cores() -> bool:
+    """Whether the 1-minute load average leaves at least one core free."""
+    try:
+        return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1.0
+    except OSError:  # not available on this platform
+        return True
 
 
 class _Dual:
@@ -37,9 +46,18 @@ class _Dual:
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
 
-    def pick(self, nnz: int, parallel: bool = True):
-        """The threaded build when it pays (large problem, several threads), else the serial one."""
-        if parallel and nnz >= PARALLEL_MIN_NNZ and numba.get_num_threads() > 1:
+    def pick(self, nnz: int, parallel: bool | str = True):
+        """The threaded build when it pays, else the serial one.
+
+        It pays for large problems with several threads and idle cores: on a machine whose load
+        average already fills its cores, threads wait for each other at every time step and the
+        serial kernel is faster (measured: 2x slower threaded at load 8 on 2 cores).
+        ``parallel="always"`` takes the threaded build whenever numba has several threads.
+        """
+        threads = numba.get_num_threads() > 1
+        if parallel == "always" and threads:
+            return self.parallel
+        if parallel and nnz >= PARALLEL_MIN_NNZ and threads and _idle_cores():
             return self.parallel
         return self.serial
 
@@ -57,57 +75,49 @@ def _q(indptr, nxt, prob, r_sa, v_next, gamma, sa):
     return r_sa[sa] + gamma * acc
 
 
-@njit(cache=True, inline="always")
-def _soft_max(indptr, nxt, prob, r_sa, v_next, gamma, A, s):
-    """V(s) = log sum_a exp Q(s, a), one pass (online log-sum-exp)."""
-    m = -np.inf
-    acc = 0.0
-    for a in range(A):
-        q = _q(indptr, nxt, prob, r_sa, v_next, gamma, s * A + a)
-        if q == -np.inf:
-            continue
-        if q > m:
-            acc = acc * np.exp(m - q) + 1.0
-            m = q
-        else:
-            acc += np.exp(q - m)
-    return m + np.log(acc)
+def _q_max(indptr, nxt, prob, r_sa, terminal, gamma, A, v_next, qbuf, m):
+    """``Q - max_a Q`` (S*A,) into ``qbuf`` and the maximum per state into ``m`` (S,), one gather
+    per transition. Terminal states get 0 and m = 0 (:func:`soft_finish` writes their value 0).
 
-
-def _backward_finite(indptr, nxt, prob, r_sa, terminal, gamma, A, V):
-    """Finite-horizon soft Bellman recursion in place: ``V[t] = softmax_a (r + gamma P V[t + 1])``.
-
-    ``V`` (H + 1, S) holds the terminal values in ``V[H]``; rows ``H - 1`` down to 0 are written.
+    The exp between this kernel and :func:`soft_finish` runs in numpy's vectorised loop (numba's
+    scalar exp is libm's, several times slower).
     """
-    H = V.shape[0] - 1
-    S = V.shape[1]
-    for t in range(H - 1, -1, -1):
-        v_next = V[t + 1]
-        row = V[t]
-        for s in prange(S):
-            if terminal[s]:
-                row[s] = 0.0
-            else:
-                row[s] = _soft_max(indptr, nxt, prob, r_sa, v_next, gamma, A, s)
+    S = terminal.size
+    for s in prange(S):
+        base = s * A
+        if terminal[s]:
+            for a in range(A):
+                qbuf[base + a] = 0.0
+            m[s] = 0.0
+            continue
+        best = -np.inf
+        for a in range(A):
+            q = _q(indptr, nxt, prob, r_sa, v_next, gamma, base + a)
+            qbuf[base + a] = q
+            if q > best:
+                best = q
+        m[s] = best
+        for a in range(A):
+            qbuf[base + a] -= best
 
 
-backward_finite = _Dual(_backward_finite)
+q_max = _Dual(_q_max)
 
 
-def _backup_sweep(indptr, nxt, prob, r_sa, terminal, gamma, A, v_in, v_out, change):
-    """One Jacobi soft Bellman sweep ``v_out = T v_in``; returns the largest ``|v_out - v_in|``."""
-    S = v_in.size
+def _soft_finish(e, m, terminal, A, out):
+    """``out[s] = m[s] + log sum_a e[s*A + a]`` (``e`` = exp of the shifted Q); 0 for terminals."""
+    S = m.size
     for s in prange(S):
         if terminal[s]:
-            v_out[s] = 0.0
-        else:
-            v_out[s] = _soft_max(indptr, nxt, prob, r_sa, v_in, gamma, A, s)
-        d = v_out[s] - v_in[s]
-        change[s] = d if d >= 0.0 else -d
-    return change.max()
+            out[s] = 0.0
+            continue
+        acc = 0.0
+        for a in range(A):
+            acc += e[s * A + a]
+        out[s] = m[s] + np.log(acc)
 
 
-backup_sweep = _Dual(_backup_sweep)
+soft_finish = _Dual(_soft_finish)
 
 
 def _q_values(indptr, nxt, prob, r_sa, terminal, gamma, A, v_next, q_out):
@@ -134,54 +144,41 @@ def _gather(tptr, tsa, tprob, y, s):
     return acc
 
 
-def _forward_finite(
-    indptr, nxt, prob, tptr, tsa, tprob, r_sa, terminal, gamma, A, V, decay,
-    s_ptr, s_idx, s_w, sa_ptr, sa_idx, sa_w, D, store, counts,
-):  # fmt: skip
-    """Time-varying forward pass under the policy ``pi_t = exp(Q_t - V_t)``.
-
-    ``d_t`` starts at zero; at every step ``t`` the state masses ``s_w[s_ptr[t]:s_ptr[t+1]]`` are added
-    at ``s_idx``, the state-action flow ``x_t = d_t * pi_t`` is added to ``counts`` (S*A,), the masses
-    ``sa_w`` are subtracted from it at ``sa_idx``, and ``d_{t+1} = decay * P^T (x_t - m_t)``.
-    ``s_ptr`` has H + 2 entries (masses may also arrive at t = H). With ``store``, ``D[t] = d_t``
-    for t = 0..H; otherwise ``D`` (1, S) receives ``d_H``.
-    """
-    H = V.shape[0] - 1
+def _flow_logits(indptr, nxt, prob, r_sa, terminal, gamma, A, v_t, v_next, d, out):
+    """``Q_t(s, a) - V_t(s)`` (log pi_t) into ``out`` (S*A,) where ``d[s] != 0``, else -inf."""
     S = terminal.size
-    d = np.zeros(S)
-    y = np.zeros(S * A)
-    for t in range(H + 1):
-        for k in range(s_ptr[t], s_ptr[t + 1]):
-            d[s_idx[k]] += s_w[k]
-        if store:
-            D[t, :] = d
-        if t == H:
-            break
-        v_t = V[t]
-        v_next = V[t + 1]
-        for s in prange(S):
-            ds = d[s]
+    for s in prange(S):
+        base = s * A
+        if terminal[s] or d[s] == 0.0:
             for a in range(A):
-                sa = s * A + a
-                if terminal[s] or ds == 0.0:
-                    y[sa] = 0.0
-                    continue
-                q = _q(indptr, nxt, prob, r_sa, v_next, gamma, sa)
-                if q == -np.inf:
-                    y[sa] = 0.0
-                    continue
-                x = ds * np.exp(q - v_t[s])
-                counts[sa] += x
-                y[sa] = x
-        for k in range(sa_ptr[t], sa_ptr[t + 1]):
-            y[sa_idx[k]] -= sa_w[k]
-        for s in prange(S):
-            d[s] = decay * _gather(tptr, tsa, tprob, y, s)
-    if not store:
-        D[0, :] = d
+                out[base + a] = -np.inf
+            continue
+        v = v_t[s]
+        for a in range(A):
+            out[base + a] = _q(indptr, nxt, prob, r_sa, v_next, gamma, base + a) - v
 
 
-forward_finite = _Dual(_forward_finite)
+flow_logits = _Dual(_flow_logits)
+
+
+def _flow_push(tptr, tsa, tprob, A, pi, d, counts, y, sa_idx, sa_w, decay, d_out):
+    """One forward step: ``x = d * pi`` is added to ``counts``, ``y = x - m`` (the masses ``sa_w``
+    at ``sa_idx`` removed) and ``d_out = decay * P^T y``."""
+    S = d.size
+    for s in prange(S):
+        ds = d[s]
+        for a in range(A):
+            sa = s * A + a
+            x = ds * pi[sa]
+            counts[sa] += x
+            y[sa] = x
+    for k in range(sa_idx.size):
+        y[sa_idx[k]] -= sa_w[k]
+    for s in prange(S):
+        d_out[s] = decay * _gather(tptr, tsa, tprob, y, s)
+
+
+flow_push = _Dual(_flow_push)
 
 
 def _flow_sweep(tptr, tsa, tprob, pi, A, mu, m_sa, decay, d_in, d_out, y, change):

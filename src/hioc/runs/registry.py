@@ -95,6 +95,13 @@ REGISTRY: tuple[RunEntry, ...] = (
     ),
     RunEntry(
         "bench",
+        "mdp",
+        "hioc.bench.mdp",
+        "Speed of maximum causal entropy inference on stochastic gridworlds, against imitation's "
+        "MCE IRL.",
+    ),
+    RunEntry(
+        "bench",
         "planning",
         "hioc.bench.planning",
         "Speed of the inference engine on a paper-sized joint-space graph, against plain numpy.",
