@@ -38,7 +38,33 @@ TRUE_WEIGHTS = np.array([0.0, -1.0, -2.0, 0.5, 0.0])
 
 @dataclass(frozen=True)
 class Config:
-    """Sizes of the three parts (grid sides; S = side^2); ``baseline``: "imitation" or "numpy"."""
+    """Sizes of the three parts (grid sides; S = side^2).
+
+    Attributes
+    ----------
+    imitation_sides
+        Grid sides compared against the baseline (comma-separated).
+    horizon
+        Horizon H of the baseline comparison.
+    scaling_sides
+        Grid sides of the scaling sweep (comma-separated; 1000 is S = 10^6).
+    scaling_horizon
+        Horizon of the scaling sweep.
+    fit_side
+        Grid side of the MCEIOC fit (316 is S = 99,856).
+    fit_horizon
+        Horizon of the fit.
+    fit_demos
+        Number of sampled demonstrations the fit learns from.
+    slip
+        Probability that an action slips to one of the other four moves.
+    baseline
+        "imitation" (its mce_partition_fh / mce_occupancy_measures) or "numpy" (the same code).
+    repeats
+        Timed repetitions (best of) for the baseline part and small scaling sizes.
+    seed
+        Seed of the terrains and the sampled demonstrations.
+    """
 
     imitation_sides: str = "20,30,40"
     horizon: int = 100
