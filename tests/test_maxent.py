@@ -105,12 +105,24 @@ def test_eg_and_lbfgs_reach_the_same_optimum():
 def test_fit_survives_steps_into_the_divergent_region():
     # Demonstrations that wander (long sampled paths) pull the costs down towards the boundary of
     # the finite-Z region; the optimiser must back off there, never return NaN or raise.
+    # (An L-BFGS step from init=10 lands on w = 0, where Z diverges; the fit used to stop there
+    # at loss 47.9 and call it converged.) Both optimisers must reach the same optimum.
     graph, rng = _grid_world(11, size=6)
     demos = _demos_from(graph, np.array([2.2, 0.1, 0.1]), [(0, 35)], 40, rng)
-    model = hioc.MaxEntIOC(progress=False, init=np.array([10.0, 10.0, 10.0]), max_iter=200)
-    model.fit(demos)
-    assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))
-    assert model.loss_ < model.history_[0]["loss"]
+    fits = {
+        opt: hioc.MaxEntIOC(
+            optimizer=opt, progress=False, init=np.array([10.0, 10.0, 10.0]), max_iter=300,
+            tol=1e-9,
+        ).fit(demos)
+        for opt in ("lbfgs", "eg")
+    }  # fmt: skip
+    for model in fits.values():
+        assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))
+        assert model.loss_ < model.history_[0]["loss"]
+    assert fits["lbfgs"].converged_
+    assert sum(r["diverged"] for r in fits["lbfgs"].history_) > 0  # it did step past the edge
+    assert fits["lbfgs"].loss_ == pytest.approx(fits["eg"].loss_, abs=1e-4)
+    np.testing.assert_allclose(fits["lbfgs"].weights_, fits["eg"].weights_, atol=0.05)
 
 
 def test_finite_horizon_fit_and_prediction(tmp_path):

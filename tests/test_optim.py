@@ -123,3 +123,81 @@ def test_fixed_step_eg_stops_where_the_loss_becomes_infinite():
     )
     assert not res.converged and "infinite" in res.message
     assert np.isfinite(res.loss)
+
+
+# ------------------------------------------------------- steps into a divergent region, stopping
+SHIFT = np.array([1.2, 0.5, 3.0])
+
+
+def barrier(w):
+    """sum sqrt(1 + (w - SHIFT)^2) - 0.1 log(w[0] - 1): rises to +inf at w[0] = 1, infinite (a
+    DivergenceError) beyond, like the MaxEnt NLL at the spectral-radius-one boundary. Its gradient
+    saturates far from the minimum, so quasi-Newton and large EG steps overshoot into the wall."""
+    if w[0] <= 1.0:
+        raise hioc.DivergenceError("outside the domain")
+    r = w - SHIFT
+    s = np.sqrt(1.0 + r * r)
+    g = r / s
+    g[0] -= 0.1 / (w[0] - 1.0)
+    return float(s.sum() - 0.1 * np.log(w[0] - 1.0)), g
+
+
+def _reference_minimiser():
+    """scipy's BFGS from inside the domain, next to the minimum (no step reaches the wall)."""
+    from scipy.optimize import minimize
+
+    res = minimize(barrier, np.array([1.5, 0.5, 3.0]), jac=True, method="BFGS", tol=1e-12)
+    return res.x
+
+
+@pytest.mark.parametrize("start", [5.0, 10.0, 30.0])
+def test_lbfgs_backs_off_steps_into_the_divergent_region_and_reaches_the_minimum(start):
+    ref = _reference_minimiser()
+    res = lbfgs(barrier, np.full(3, start), tol=1e-12)
+    np.testing.assert_allclose(res.x, ref, atol=1e-6)
+    assert res.converged and res.x[0] > 1.0
+    assert sum(r["diverged"] for r in res.history) > 0  # the steps did go past the wall
+    assert all(np.isfinite(r["loss"]) for r in res.history)
+
+
+@pytest.mark.parametrize("start", [5.0, 10.0, 30.0])
+def test_eg_backs_off_steps_into_the_divergent_region_and_reaches_the_minimum(start):
+    ref = _reference_minimiser()
+    res = exponentiated_gradient(barrier, np.full(3, start), step=5.0, tol=1e-15, max_iter=5000)
+    np.testing.assert_allclose(res.x, ref, atol=1e-5)
+    assert res.converged and res.x[0] > 1.0
+    assert sum(r["diverged"] for r in res.history) > 0
+    assert all(np.isfinite(r["loss"]) for r in res.history)
+
+
+def test_a_hard_wall_at_the_minimum_never_yields_a_point_outside_the_domain():
+    """When the minimum is on a hard wall (no barrier) neither optimiser may cross it."""
+
+    def edge(w):
+        if w[0] < 1.0:
+            return np.inf, np.full(3, np.nan)
+        r = w - SHIFT
+        return float(r @ r + w.sum()), 2 * r + 1  # unconstrained minimum w[0] = 0.7 < 1
+
+    for res in (
+        lbfgs(edge, np.full(3, 10.0), bounds=[(0.0, None)] * 3, tol=1e-10),
+        exponentiated_gradient(edge, np.full(3, 10.0), step=1.0, tol=1e-12, max_iter=3000),
+    ):
+        assert res.x[0] >= 1.0 and np.isfinite(res.loss)
+        assert res.loss < edge(np.full(3, 10.0))[0] / 10
+        assert sum(r["diverged"] for r in res.history) > 0
+
+
+@pytest.mark.parametrize("which", ["eg", "lbfgs"])
+@pytest.mark.parametrize("stop_at", [0, 2])
+def test_a_callback_returning_true_stops_there(which, stop_at):
+    def cb(w, record):
+        return record["iteration"] == stop_at
+
+    if which == "eg":
+        res = exponentiated_gradient(quadratic, np.full(3, 5.0), step=0.05, callback=cb)
+    else:
+        res = lbfgs(quadratic, np.full(3, 5.0), callback=cb)
+    assert res.stopped and not res.converged and "callback" in res.message
+    assert [r["iteration"] for r in res.history] == list(range(stop_at + 1))
+    assert res.loss == pytest.approx(res.history[-1]["loss"])

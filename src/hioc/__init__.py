@@ -15,6 +15,7 @@ from hioc.errors import (
     InvalidGraphError,
     InvalidMDPError,
     InvalidParameterError,
+    ModelFileError,
     NoPathError,
     NotFittedError,
 )
@@ -60,6 +61,7 @@ __all__ = [
     "InvalidParameterError",
     "MDPTrajectory",
     "MaxEntIOC",
+    "ModelFileError",
     "NoPathError",
     "NotFittedError",
     "SoftCostToGo",

@@ -208,8 +208,16 @@ def lbfgs(
     progress: bool = False,
     desc: str = "L-BFGS",
     callback: Callback | None = None,
+    max_restarts: int = 20,
 ) -> OptimizeResult:
     """Minimise ``fun`` with scipy's L-BFGS-B.
+
+    A quasi-Newton step can land outside the objective's domain (where ``fun`` is infinite). The
+    line search is then shown a finite loss above every loss seen so far (with a zero gradient),
+    so it cuts the step back, as it cannot interpolate ``inf``. If a run still ends right after
+    such a step, it is restarted from the best point found with its curvature memory cleared, up
+    to ``max_restarts`` times and while the restarts lower the loss; the message says how many
+    restarts there were. ``diverged`` in the records counts the evaluations outside the domain.
 
     Parameters
     ----------
@@ -226,21 +234,32 @@ def lbfgs(
     callback : callable ``(w, record) -> bool | None``, optional
         Called with every iterate (a copy) and its history record, the start included; returning
         True stops the optimisation there.
+    max_restarts : int
+        Restarts after a run that ended on a step outside the domain.
     """
     w0 = np.array(w0, dtype=np.float64)
+    check_param("lbfgs", "max_iter", max_iter, int, 1, None, closed="left")
+    check_param("lbfgs", "tol", tol, float, 0.0, None, closed="left")
+    check_param("lbfgs", "max_restarts", max_restarts, int, 0, None, closed="left")
     t0 = time.perf_counter()
     history: list[dict[str, Any]] = []
     best = {"x": w0, "loss": np.inf, "grad": np.full_like(w0, np.nan)}
     diverged = [0]  # evaluations outside the domain since the last record
     stopped = [False]
 
+    worst = [-np.inf]  # the highest finite loss seen
+
     def wrapped(w: np.ndarray) -> tuple[float, np.ndarray]:
         loss, grad = _safe(fun, w)
         if loss < best["loss"]:
             best.update(x=w.copy(), loss=loss, grad=grad)
         if not np.isfinite(loss):
+            # Outside the domain. scipy's line search cannot interpolate an infinite value (it
+            # shrinks the step to nothing and stops), so it is shown a finite loss above every
+            # loss seen: the sufficient-decrease test fails and the step is cut back properly.
             diverged[0] += 1
-            return np.inf, np.zeros_like(w)
+            return worst[0] + 1.0 + abs(worst[0]), np.zeros_like(w)
+        worst[0] = max(worst[0], loss)
         return loss, grad
 
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
@@ -267,23 +286,37 @@ def lbfgs(
             stopped[0] = True
             raise StopIteration  # scipy >= 1.11 ends the minimisation at this iterate
 
-    res = minimize(
-        wrapped,
-        w0,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=bounds,
-        callback=on_iterate,
-        options={"maxiter": max_iter, "ftol": tol, "gtol": tol},
-    )
+    start, restarts = w0, 0
+    while True:
+        before, n_records = best["loss"], len(history)
+        res = minimize(
+            wrapped,
+            start,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            callback=on_iterate,
+            options={"maxiter": max_iter - (len(history) - 1), "ftol": tol, "gtol": tol},
+        )
+        # Did the run's last iteration step outside the domain? (scipy may record the iterate
+        # after the failed trial, so look at the last record of this run too.)
+        last = history[-1]["diverged"] if len(history) > n_records else 0
+        if stopped[0] or diverged[0] + last == 0 or restarts >= max_restarts:
+            break  # ended normally (or by the callback), not on a step outside the domain
+        if len(history) - 1 >= max_iter:
+            break
+        if restarts and before - best["loss"] <= tol * max(1.0, abs(best["loss"])):
+            break  # the last restart gained nothing: the minimum is at the domain's edge
+        start, restarts = best["x"], restarts + 1
     bar.close()
     if stopped[0]:
         return OptimizeResult(
             best["x"], float(best["loss"]), False, _STOPPED, history, stopped=True
         )
-    return OptimizeResult(
-        best["x"], float(best["loss"]), bool(res.success), str(res.message), history
-    )
+    message = str(res.message)
+    if restarts:
+        message += f" (after {restarts} restart(s) from steps outside the objective's domain)"
+    return OptimizeResult(best["x"], float(best["loss"]), bool(res.success), message, history)
 
 
 def _record(
