@@ -47,6 +47,24 @@ def _custom_features():
     return FunctionValueFeatures(lambda d: (d.ends == d.goal).astype(float)[:, None], 1)
 
 
+def _scene_graphs(seed: int = 2) -> list:
+    """Two small laptop scenes on disk, the straight line projected as their demonstration."""
+    import tempfile
+
+    from hioc.worlds.arm.demonstrators import ArmDemonstration
+    from hioc.worlds.arm.learning import scene_graph
+    from hioc.worlds.arm.learning_scenes import make_learning_scene
+
+    folder = tempfile.mkdtemp(prefix="hioc-contract-")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(2):
+        ts = make_learning_scene("laptop", seed=seed + i)
+        demo = ArmDemonstration(ts, ts.straight_line(20))
+        out.append(scene_graph(ts, [demo], f"{folder}/s{i}", n_nodes=400, k=6, rng=rng))
+    return out
+
+
 # Extend this list with every estimator of the package (one entry per configuration worth checking).
 ESTIMATORS = [
     pytest.param(
@@ -90,6 +108,13 @@ ESTIMATORS = [
         _grid_demos,
         id="iohc-custom-features",
     ),  # fmt: skip
+    pytest.param(
+        lambda: hioc.estimators.manipulation.MultiSceneMaxEntIOC(
+            progress=False, max_iter=10, l2=0.01
+        ),
+        _scene_graphs,
+        id="multi-scene-maxent",
+    ),
 ]
 
 

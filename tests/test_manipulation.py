@@ -1,0 +1,178 @@
+"""Manipulation learning over many arm scenes (issue 14): scenes, demonstrators, Eq. 4, planning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hioc
+from hioc.errors import HiocError, InvalidDemonstrationError, InvalidParameterError
+from hioc.estimators.manipulation import (
+    MultiSceneMaxEntIOC,
+    SceneGraph,
+    multi_scene_objective,
+    scene_objective,
+)
+from hioc.worlds.arm import DEFAULT_GROUPS, ArmFeatures, Box, TaskScene, evaluate_trajectory
+from hioc.worlds.arm.demonstrators import (
+    USERS,
+    ArmDemonstration,
+    collision_only_trajectory,
+    demonstrate,
+    expert_cost,
+)
+from hioc.worlds.arm.learning import check_demonstration, cost_along, plan_paths, scene_graph
+from hioc.worlds.arm.learning_scenes import make_learning_scene
+
+
+@pytest.fixture(scope="module")
+def laptop_scenes(tmp_path_factory):
+    """Three laptop scenes with one quick demonstration each, on 1,500-node graphs."""
+    tmp = tmp_path_factory.mktemp("scenes")
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(3):
+        ts = make_learning_scene("laptop", seed=i)
+        demo = demonstrate(ts, USERS[i], rng, max_iter=15)
+        sg = scene_graph(ts, [demo], tmp / f"s{i}", n_nodes=1500, k=8, rng=rng)
+        out.append((ts, demo, sg))
+    return out
+
+
+def test_barrier_makes_the_straight_line_collide():
+    for seed in range(3):
+        ts = make_learning_scene("move_can", seed=seed)
+        assert ts.scene.objects[-1].name == "barrier"
+        assert evaluate_trajectory(ts, ts.straight_line(50)).in_collision_pct > 0
+
+
+def test_expert_cost_matches_its_terms_and_prefers_the_demonstration():
+    ts = make_learning_scene("laptop", seed=1)
+    user = USERS[0]
+    demo = demonstrate(ts, user, np.random.default_rng(1), max_iter=40)
+    line = ts.straight_line(demo.q.shape[0])
+    u = expert_cost(ts, np.stack([demo.q, line]), user)
+    assert u[0] < u[1]  # the optimiser improved on its straight-line neighbourhood
+    np.testing.assert_array_equal(demo.q[0], ts.start)
+    np.testing.assert_array_equal(demo.q[-1], ts.goal)
+    assert np.all(demo.q >= ts.arm.lower) and np.all(demo.q <= ts.arm.upper)
+
+
+def test_collision_only_planner_clears_the_barrier():
+    ts = make_learning_scene("move_can", seed=0)
+    q = collision_only_trajectory(ts, max_iter=60)
+    assert (
+        evaluate_trajectory(ts, q).in_collision_pct
+        < evaluate_trajectory(ts, ts.straight_line(q.shape[0])).in_collision_pct
+    )
+
+
+def _maxent_reference(scenes, w):
+    demos = []
+    for s in scenes:
+        graph, _ = s.load()
+        feats = ArmFeatures(np.load(s.folder / "bins.npy"), DEFAULT_GROUPS).to_csr()
+        g = graph.with_features(node_features=feats)
+        demos += [hioc.Demonstration(g, p) for p in s.paths]
+    return hioc.estimators.maxent.maxent_objective(w, demos)
+
+
+def test_multi_scene_objective_equals_maxent_over_all_scenes(laptop_scenes):
+    scenes = [s for _, _, s in laptop_scenes]
+    w = np.random.default_rng(3).uniform(0.5, 1.5, scenes[0].n_features)
+    nll, grad = multi_scene_objective(w, scenes, l2=0.1)
+    ref_nll, ref_grad = _maxent_reference(scenes, w)
+    assert nll == pytest.approx(ref_nll + 0.05 * w @ w, rel=1e-10)
+    np.testing.assert_allclose(grad, ref_grad + 0.1 * w, atol=1e-10)
+
+
+def test_multi_scene_gradient_matches_finite_differences(laptop_scenes):
+    scenes = [s for _, _, s in laptop_scenes]
+    rng = np.random.default_rng(4)
+    w = rng.uniform(0.5, 1.5, scenes[0].n_features)
+    _, grad = multi_scene_objective(w, scenes)
+    for j in rng.choice(w.size, 5, replace=False):
+        e = np.zeros_like(w)
+        e[j] = 1e-5
+        fd = (
+            multi_scene_objective(w + e, scenes)[0] - multi_scene_objective(w - e, scenes)[0]
+        ) / 2e-5
+        assert grad[j] == pytest.approx(fd, abs=1e-6)
+
+
+def test_scene_log_likelihood_is_a_log_probability(laptop_scenes):
+    _, _, scene = laptop_scenes[0]
+    w = np.full(scene.n_features, 1.0)
+    _, _, loglik = scene_objective(w, scene)
+    assert np.all(loglik < 0)
+
+
+def test_fit_beats_the_constant_model_on_training_scenes(laptop_scenes):
+    scenes = [s for _, _, s in laptop_scenes]
+    full = MultiSceneMaxEntIOC(progress=False, max_iter=25, l2=0.01).fit(scenes)
+    const = MultiSceneMaxEntIOC(progress=False, max_iter=25, active=[scenes[0].n_features - 1])
+    const.fit(scenes)
+    assert np.count_nonzero(const.weights_) == 1
+    assert full.score(scenes) > const.score(scenes)
+    assert full.score(scenes) == pytest.approx(full.log_likelihood(scenes).mean())
+
+
+def test_plan_paths_gives_trajectories_from_start_to_goal(laptop_scenes):
+    ts, _, scene = laptop_scenes[0]
+    w = np.random.default_rng(5).uniform(0.5, 1.5, scene.n_features)
+    plan = plan_paths(w, scene, ts, n_samples=4, rng=np.random.default_rng(6), upsample=10)
+    assert plan.least_cost[0] == scene.start_node and plan.least_cost[-1] == scene.goal_node
+    assert plan.least_cost_trajectory.shape == (10 * (len(plan.least_cost) - 1) + 1, 7)
+    np.testing.assert_allclose(plan.least_cost_trajectory[0], ts.start)
+    np.testing.assert_allclose(plan.least_cost_trajectory[-1], ts.goal)
+    assert len(plan.samples) == 4 and plan.accepted == [0, 1, 2, 3]
+    # The least-cost path is no more expensive than any sample.
+    _graph, cols = scene.load()
+    node_cost = w[cols].sum(axis=1)
+    assert (
+        node_cost[plan.least_cost[1:]].sum()
+        <= min(node_cost[p[1:]].sum() for p in plan.samples) + 1e-9
+    )
+    rejected = plan_paths(w, scene, ts, n_samples=4, rng=np.random.default_rng(6), reject=True)
+    assert all(rejected.metrics[i].success for i in rejected.accepted)
+    cost = cost_along(w, ts, plan.least_cost_trajectory)
+    assert cost.shape == (plan.least_cost_trajectory.shape[0],)
+
+
+def test_scene_graph_round_trips_through_open(laptop_scenes):
+    _, _, scene = laptop_scenes[1]
+    again = SceneGraph.open(scene.folder)
+    assert again.n_nodes == scene.n_nodes and again.n_edges == scene.n_edges
+    assert [p.tolist() for p in again.paths] == [p.tolist() for p in scene.paths]
+
+
+# ----------------------------------------------------------------------------------- bad input
+def test_demonstration_from_another_scene_is_refused(laptop_scenes, tmp_path):
+    _ts0, demo0, _ = laptop_scenes[0]
+    ts1, _, _ = laptop_scenes[1]
+    with pytest.raises(InvalidDemonstrationError, match="another scene"):
+        scene_graph(ts1, [demo0], tmp_path / "x", n_nodes=500, k=5, rng=np.random.default_rng(0))
+
+
+def test_trajectory_outside_joint_limits_is_refused(laptop_scenes):
+    ts, demo, _ = laptop_scenes[0]
+    q = demo.q.copy()
+    q[5, 2] = ts.arm.upper[2] + 0.3
+    with pytest.raises(InvalidDemonstrationError, match="joint 2 is"):
+        check_demonstration(ArmDemonstration(ts, q), ts)
+
+
+def test_scene_with_start_in_collision_is_refused():
+    ts = make_learning_scene("laptop", seed=0)
+    hand = hioc.worlds.arm.forward_kinematics(ts.arm, ts.start)[0, -1, :3, 3]
+    box = Box(hand, np.array([0.1, 0.1, 0.1]), name="on the hand")
+    scene = ts.scene.with_objects((*ts.scene.objects, box))
+    with pytest.raises(InvalidParameterError, match="start configuration .* is in collision"):
+        TaskScene(ts.task, scene, ts.start, ts.goal)
+
+
+def test_empty_training_set_is_refused(laptop_scenes):
+    with pytest.raises(InvalidDemonstrationError, match="at least one demonstrated path"):
+        MultiSceneMaxEntIOC(progress=False).fit([])
+    with pytest.raises(HiocError):
+        multi_scene_objective(np.ones(100), [])
