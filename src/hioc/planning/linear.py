@@ -12,11 +12,11 @@ sweeps on any system ``x = rhs + C x`` of that shape and decides when to stop.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from hioc.errors import ConvergenceError, DivergenceError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.hard import CostToGo
@@ -24,9 +24,9 @@ from hioc.planning.hard import CostToGo
 __all__ = [
     "OVERFLOW",
     "OrderedSystem",
+    "Sweeps",
     "contraction_rate",
     "iterate",
-    "raise_divergence",
     "solve_linear",
     "sor",
 ]
@@ -101,37 +101,93 @@ class OrderedSystem:
 OVERFLOW = 1e250  # y = exp(J - V) beyond this hands over to the log-space iteration
 
 
-def solve_linear(ordered: OrderedSystem, tol: float, max_sweeps: int, y0: np.ndarray | None = None):
-    """Solve the scaled system for ``y`` from ``y0`` (default: ones, the Dijkstra start).
+@dataclass
+class Sweeps:
+    """How a run of sweeps ended.
 
-    Returns (y or None on overflow, deltas, error bound).
+    Attributes
+    ----------
+    deltas : list of float
+        The largest change of every sweep.
+    status : str
+        "converged" (estimated error below tol), "overflow" (the iterate left float range),
+        "stopped" (the stall handler asked to stop: the sweeps are too slow or not contracting) or
+        "budget" (max_sweeps reached).
+    error : float
+        Estimated distance to the fixed point (``inf`` unless converged).
+    omega : float
+        The relaxation factor in use at the end.
+    rate : float
+        Contraction rate of the changes over the last 10 sweeps (1.0 if unknown).
+    """
+
+    deltas: list[float]
+    status: str
+    error: float
+    omega: float
+    rate: float
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+Stall = Callable[[int, float, bool], bool]
+"""``stall(sweep, rate, hopeless) -> stop``: called when the sweeps do not contract (``rate >= 1``)
+or cannot reach tol within the budget at the measured rate (``hopeless``); may raise. Returns True
+to stop the sweeps."""
+
+
+def solve_linear(
+    ordered: OrderedSystem,
+    tol: float,
+    max_sweeps: int,
+    y0: np.ndarray | None = None,
+    stall: Stall | None = None,
+    omega: float | None = None,
+) -> tuple[np.ndarray, Sweeps]:
+    """SOR sweeps on the scaled system for ``y`` from ``y0`` (default: ones, the Dijkstra start).
+
+    Returns the iterate (R,) and how the sweeps ended; ``ordered.omega`` keeps the relaxation.
+    ``omega`` skips the warm-up with a known relaxation (when resuming).
     """
     y = np.ones(ordered.order.size) if y0 is None else y0
     rhs = np.zeros_like(y)
     rhs[0] = 1.0  # the goal's row has no entries: y(goal) = 1
-    deltas, error, ordered.omega = sor(
+    run = sor(
         ordered.indptr, ordered.heads, ordered.coef, rhs, y, tol, max_sweeps,
-        backwards=False, relative=True, overflow=OVERFLOW,
+        backwards=False, relative=True, overflow=OVERFLOW, stall=stall, omega=omega,
     )  # fmt: skip
-    return (None if error is None else y), deltas, error
+    ordered.omega = run.omega
+    return y, run
 
 
 def sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, overflow=np.inf,
-         omega: float | None = None):  # fmt: skip
+        omega: float | None = None, stall: Stall | None = None, scale: float | Callable[[], float] = 1.0) -> Sweeps:  # fmt: skip
     """SOR sweeps on ``x = rhs + C x`` in place until the estimated error is below ``tol``.
 
-    See :func:`iterate`; returns ``(deltas, error, omega)`` with ``error = None`` when ``x`` passed
+    ``C`` is the CSR ``(indptr, cols, coef)``. See :func:`iterate`; "overflow" when ``x`` passes
     ``overflow``.
     """
 
     def sweep(w: float) -> float:
         return float(K.sor_sweep(indptr, cols, coef, rhs, x, w, backwards, relative))
 
-    return iterate(sweep, tol, max_sweeps, omega=omega, relax=True,
-                    out_of_range=lambda: x.max(initial=0.0) > overflow)  # fmt: skip
+    return iterate(sweep, tol, max_sweeps, omega=omega, relax=True, stall=stall, scale=scale,
+                   out_of_range=lambda: x.max(initial=0.0) > overflow)  # fmt: skip
 
 
-def iterate(sweep, tol, max_sweeps, *, omega=None, relax=True, out_of_range=None):
+def iterate(
+    sweep: Callable[[float], float],
+    tol: float,
+    max_sweeps: int,
+    *,
+    omega: float | None = None,
+    relax: bool = True,
+    out_of_range: Callable[[], bool] | None = None,
+    stall: Stall | None = None,
+    scale: float | Callable[[], float] = 1.0,
+) -> Sweeps:
     """Run ``sweep(omega) -> largest change`` until the estimated error is below ``tol``.
 
     With ``relax``, the first sweeps are plain Gauss-Seidel (omega = 1, convergent whenever the
@@ -139,25 +195,31 @@ def iterate(sweep, tol, max_sweeps, *, omega=None, relax=True, out_of_range=None
     classical optimum 2 / (1 + sqrt(1 - r)), and if the changes then grow three sweeps running it
     drops back to 1 for good. A known good ``omega`` (the backward solve's, for the forward pass on
     the same graph) skips the warm-up. The error bound is ``delta * r / (1 - r)``, r the last
-    contraction. Returns ``(deltas, error, omega)``; ``error`` is None when ``out_of_range()`` says the
-    iterate left float range. Raises DivergenceError / ConvergenceError (see :func:`_check_progress`).
+    contraction.
+
+    The changes alone never decide that the system diverges: early sweeps can climb for a long time
+    on a convergent system. From sweep 20 on, when the 10-sweep contraction rate is at least one or
+    too slow to reach ``tol`` within the budget (judged once the changes are below ``0.01 scale``; ``scale`` may be a callable),
+    ``stall`` is asked (at sweeps 20, 40, 80, ...,
+    and whenever the budget is hopeless) whether to stop; without ``stall`` the sweeps stop there.
     """
     deltas: list[float] = []
     recent: list[float] = []  # the changes since omega last changed: the rates are read off these
     relaxed = omega is not None or not relax
     omega = 1.0 if omega is None else float(omega)
+    next_ask = 20
+
+    def ended(status: str, error: float = np.inf) -> Sweeps:
+        return Sweeps(deltas, status, float(error), omega, contraction_rate(recent, 10))
+
     for sweep_no in range(1, max_sweeps + 1):
         delta = sweep(omega)
         deltas.append(delta)
         recent.append(delta)
         if not np.isfinite(delta) or (out_of_range is not None and out_of_range()):
-            if out_of_range is None:
-                raise_divergence(sweep_no, deltas)
-            # Out of float range: whether Z is infinite or only astronomically large, the caller's
-            # log-space iteration finds out.
-            return deltas, None, omega
+            return ended("overflow")
         if delta == 0.0:
-            return deltas, 0.0, omega
+            return ended("converged", 0.0)
         if omega > 1.0 and len(recent) >= 3 and recent[-1] > recent[-2] > recent[-3]:
             omega, recent = 1.0, []  # over-relaxation is unstable here: plain sweeps from now on
             continue
@@ -169,9 +231,21 @@ def iterate(sweep, tol, max_sweeps, *, omega=None, relax=True, out_of_range=None
         if rate < 1.0:
             error = delta * rate / (1.0 - rate)
             if error <= tol and delta <= tol:
-                return deltas, float(error), omega
-        _check_progress(len(recent), recent, tol, max_sweeps - (sweep_no - len(recent)))
-    _raise_stalled(tol, max_sweeps, deltas)
+                return ended("converged", error)
+        if len(recent) >= 20:
+            rate10 = contraction_rate(recent, 10)
+            # Extrapolate only in the asymptotic regime (changes below 1% of the scale): while a
+            # wave of large changes crosses the graph, the rate says nothing about the tail.
+            hopeless = (
+                0.0 < rate10 < 1.0
+                and delta <= 0.01 * (scale() if callable(scale) else scale)
+                and (np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep_no)
+            )
+            if (rate10 >= 1.0 and sweep_no >= next_ask) or hopeless:
+                next_ask = 2 * sweep_no
+                if stall is None or stall(sweep_no, rate10, hopeless):
+                    return ended("stopped")
+    return ended("budget")
 
 
 def contraction_rate(deltas: list[float], window: int) -> float:
@@ -179,42 +253,3 @@ def contraction_rate(deltas: list[float], window: int) -> float:
     if len(deltas) <= window or deltas[-1 - window] <= 0:
         return 1.0
     return (deltas[-1] / deltas[-1 - window]) ** (1.0 / window)
-
-
-def _check_progress(sweep: int, deltas: list[float], tol: float, max_sweeps: int) -> None:
-    """Raise DivergenceError when the sweeps show that Z is infinite, or too close to it to reach tol."""
-    if sweep < 20:
-        return
-    # Contraction over the last 10 sweeps. At or above 1 the values fall without bound; just below 1
-    # the sweep budget cannot reach tol: both mean Z is infinite or nearly so.
-    rate10 = contraction_rate(deltas, 10)
-    if rate10 >= 1.0:
-        raise_divergence(sweep, deltas)
-    if (
-        rate10 > 0.0
-        and np.log(tol * (1 - rate10) / deltas[-1]) / np.log(rate10) > max_sweeps - sweep
-    ):
-        raise_divergence(sweep, deltas, rate10)
-
-
-def _raise_stalled(tol: float, max_sweeps: int, deltas: list[float]) -> None:
-    raise ConvergenceError(
-        f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
-        f"{deltas[-1]:.3g}); the partition function is close to diverging. Raise the costs, pass a "
-        "horizon, or raise max_sweeps."
-    )
-
-
-def raise_divergence(sweep: int, deltas: list[float], rate: float | None = None) -> None:
-    how = (
-        "still fall"
-        if rate is None
-        else f"converge too slowly to reach tol within max_sweeps (contraction rate {rate:.6f})"
-    )
-    raise DivergenceError(
-        f"the MaxEnt partition function diverges for these costs: after {sweep} soft Bellman sweeps "
-        f"the soft values {how}, changing by {deltas[-1]:.3g} per sweep, so the weighted adjacency "
-        "exp(-cost) has spectral radius >= 1 or very close to it (paths that loop keep adding "
-        "probability). Raise the costs (larger weights or a larger constant feature) or pass "
-        "horizon=T to bound the path length."
-    )

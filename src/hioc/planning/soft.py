@@ -15,12 +15,20 @@ from typing import Any
 import numba
 import numpy as np
 
-from hioc.errors import ConvergenceError, DivergenceError, InvalidParameterError
+from hioc.errors import ConvergenceError, InvalidParameterError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.checks import check_costs, check_horizon, check_iteration, check_node
+from hioc.planning.divergence import (
+    DIRECT_MAX_NODES,
+    growth_lower_bound,
+    raise_divergence,
+    raise_too_close,
+    row_sum_bound,
+    solve_direct,
+)
 from hioc.planning.hard import CostToGo, cost_to_go
-from hioc.planning.linear import OrderedSystem, iterate, solve_linear
+from hioc.planning.linear import OrderedSystem, Sweeps, iterate, solve_linear
 
 __all__ = ["SoftCostToGo", "resolve_soft", "soft_cost_to_go"]
 
@@ -144,7 +152,9 @@ def soft_cost_to_go(
     goal = check_node(graph, goal, "goal")
     horizon = check_horizon(horizon)
     check_iteration(tol, max_sweeps)
-    if horizon is None and _usable_warm_start(warm_start, graph, goal):
+    if horizon is not None:
+        return _soft_finite(graph, c, goal, horizon)
+    if _usable_warm_start(warm_start, graph, goal):
         prior = warm_start.system
         ordered = prior.reweighted(c, warm_start.values[prior.order])
         # Start from below, as the cold start does: the old shortest-path tree's paths, priced at
@@ -154,26 +164,182 @@ def soft_cost_to_go(
         with np.errstate(under="ignore"):
             y0 = np.exp(ordered.phi - prior.tree.accumulate(c)[ordered.order])
         if y0.min() > 1e-200:
-            try:
-                y, deltas, error = solve_linear(ordered, tol, max_sweeps, y0)
-            except (DivergenceError, ConvergenceError):
-                y = None  # let the cold start decide: its divergence test is the proven one
-            # y = exp(phi - V) must stay well inside float range both ways; else start cold.
-            if y is not None and y.min() > 1e-200:
-                return _linear_result(graph, c, goal, ordered, y, deltas, error, None)
+            y, run = solve_linear(ordered, tol, max_sweeps, y0)
+            # Anything but a clean convergence with y = exp(phi - V) well inside float range both
+            # ways: the cold start decides (it alone judges divergence).
+            if run.converged and y.min() > 1e-200:
+                return _linear_result(graph, c, goal, ordered, y, run, None)
     hard = cost_to_go(graph, c, goal)
-    if horizon is not None:
-        return _soft_finite(graph, c, goal, horizon, hard)
+    return _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel)
+
+
+def _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel) -> SoftCostToGo:
+    """The infinite-horizon solve from the Dijkstra start, with the divergence decision.
+
+    The row-sum certificate is checked first; the stall handler looks for evidence of divergence
+    whenever the sweeps stop contracting; a stalled or hopelessly slow solve ends in a direct sparse
+    solve (see :mod:`hioc.planning.divergence`).
+    """
     ordered = OrderedSystem.build(graph, c, hard)
-    y, deltas, error = solve_linear(ordered, tol, max_sweeps)
-    if y is not None:
-        return _linear_result(graph, c, goal, ordered, y, deltas, error, hard)
+    reach = np.isfinite(hard.values)
+    judge = _Judge(graph, c, goal, ordered, row_sum_bound(graph, c, goal, reach) < 1.0)
+    judge.look_for_divergence(0, [], rounds=10)  # x = 1: catches loops of weight >= 1 up front
+    y = np.ones(ordered.order.size)
+    y, run = solve_linear(ordered, tol, max_sweeps, y, stall=judge.stall_linear(y))
+    if run.converged:
+        return _linear_result(graph, c, goal, ordered, y, run, hard)
+    if run.status == "stopped":
+        y, error = judge.solve_directly(ordered, y, tol, run, max_sweeps)
+        run.error = error
+        return _linear_result(graph, c, goal, ordered, y, run, hard)
+    if run.status == "budget":
+        _raise_stalled(tol, max_sweeps, run)
     # The scaled partition function left float range (J - V > ~575: astronomically many near-optimal
     # paths): iterate in log space from the Dijkstra start instead.
     values = hard.values.copy()
-    deltas, error = _solve_log_space(graph, c, goal, hard.order, values, tol, max_sweeps, parallel)
-    return SoftCostToGo(
-        values, goal, None, None, len(deltas), deltas[-1], error, hard, None, graph, c
+    run = _solve_log_space(graph, c, goal, hard.order, values, tol, max_sweeps, parallel, judge)
+    if run.converged:
+        return SoftCostToGo(
+            values, goal, None, None, len(run.deltas), run.deltas[-1], run.error, hard, None,
+            graph, c,
+        )  # fmt: skip
+    if run.status == "stopped":
+        # Re-centred on the current estimate, y = exp(V_k - V) is near one: solve that directly.
+        recentred = ordered.reweighted(c, values[ordered.order])
+        y, error = judge.solve_directly(
+            recentred, np.ones(ordered.order.size), tol, run, max_sweeps
+        )
+        run.error = error
+        return _linear_result(graph, c, goal, recentred, y, run, hard)
+    _raise_stalled(tol, max_sweeps, run)
+
+
+class _Judge:
+    """Decides, when the sweeps stall, between divergence, more sweeps and a direct solve."""
+
+    def __init__(self, graph: Graph, costs: np.ndarray, goal: int, ordered: OrderedSystem,
+                 certified: bool) -> None:  # fmt: skip
+        self.graph, self.costs, self.goal, self.ordered = graph, costs, goal, ordered
+        self.certified = certified
+        self.direct_ok = ordered.order.size <= DIRECT_MAX_NODES
+
+    def look_for_divergence(
+        self, sweep_no: int, candidates: list[np.ndarray], rounds: int = 60
+    ) -> None:
+        """Raise DivergenceError if one of the candidate vectors (log x on the ordered nodes) proves
+        rho >= 1. ``x = 1`` on the nodes that reach the goal is always tried as well."""
+        if self.certified:
+            return
+        order = self.ordered.order
+        for cand in [np.zeros(order.size), *candidates]:
+            log_x = np.full(self.graph.n_nodes, -np.inf)
+            log_x[order] = cand
+            theta, size = growth_lower_bound(
+                self.graph, self.costs, self.goal, log_x, rounds=rounds
+            )
+            if theta >= 1.0:
+                raise_divergence(
+                    f"the weighted adjacency exp(-cost) has spectral radius >= {theta:.6g} (on "
+                    f"{size} nodes that reach the goal, path weights grow by at least that factor "
+                    f"per step; a Collatz-Wielandt bound "
+                    + (
+                        f"from the iterate after {sweep_no} sweeps)"
+                        if sweep_no
+                        else "from the edge weights)"
+                    )
+                )
+
+    def _decide(self, sweep_no: int, hopeless: bool) -> bool:
+        if hopeless:
+            return True  # too slow for the budget: solve directly (or report) now
+        if self.certified:
+            return False  # a certified system only climbs for a while: keep sweeping
+        # Undecided after a long climb: the direct solve decides, where it is affordable.
+        return self.direct_ok and sweep_no >= 80
+
+    def stall_linear(self, y: np.ndarray):
+        phi = self.ordered.phi
+        previous: list[np.ndarray] = []
+
+        def stall(sweep_no: int, rate: float, hopeless: bool) -> bool:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                candidates = [np.log(y) - phi]
+                if previous:
+                    candidates.append(np.log(y - previous[0]) - phi)
+            self.look_for_divergence(sweep_no, candidates)
+            previous[:] = [y.copy()]
+            return self._decide(sweep_no, hopeless)
+
+        return stall
+
+    def stall_log(self, values: np.ndarray):
+        order = self.ordered.order
+        previous: list[np.ndarray] = []
+
+        def stall(sweep_no: int, rate: float, hopeless: bool) -> bool:
+            v = values[order]
+            candidates = [-v]
+            if previous:
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    # log(exp(-v) - exp(-v_prev)) where the values fell
+                    candidates.append(-v + np.log1p(-np.exp(v - previous[0])))
+            self.look_for_divergence(sweep_no, candidates)
+            previous[:] = [v.copy()]
+            return self._decide(sweep_no, hopeless)
+
+        return stall
+
+    def solve_directly(self, ordered: OrderedSystem, y: np.ndarray, tol: float, run: Sweeps,
+                       max_sweeps: int) -> tuple[np.ndarray, float]:  # fmt: skip
+        """The exact ``y`` by a sparse LU of the system re-centred on the iterate ``y`` (R,)."""
+        if not self.direct_ok:
+            raise_too_close(tol, run.rate, max_sweeps,
+                            f"the graph is too large for a direct solve ({ordered.order.size} > "
+                            f"{DIRECT_MAX_NODES} nodes)")  # fmt: skip
+        rows = np.repeat(np.arange(ordered.order.size), np.diff(ordered.indptr))
+        coef = ordered.coef * y[ordered.heads] / y[rows]
+        rhs = np.zeros(y.size)
+        rhs[0] = 1.0 / y[0]
+        sol = solve_direct(ordered.indptr, ordered.heads, coef, rhs, relative=True, condition=True)
+        if sol.x is None:
+            if self.certified:
+                raise_too_close(tol, run.rate, max_sweeps,
+                                "a direct solve finds the system singular to working precision")  # fmt: skip
+            raise_divergence(
+                "I - exp(-cost) on the nodes that reach the goal is singular (a sparse LU finds a "
+                "zero pivot), so 1 is an eigenvalue and the spectral radius is >= 1"
+            )
+        if sol.x.min() <= 0.0:
+            if self.certified or sol.backward_error > 1e-10:
+                raise_too_close(tol, run.rate, max_sweeps,
+                                "a direct solve is not accurate enough to decide "
+                                f"(backward error {sol.backward_error:.2g})")  # fmt: skip
+            bad = int(ordered.order[int(np.argmin(sol.x))])
+            raise_divergence(
+                "the linear system Z = exp(-cost) Z + (weights into the goal) has no positive "
+                f"solution (a direct sparse solve gives Z <= 0 at node {bad}), which happens exactly "
+                "when exp(-cost) on the nodes that reach the goal has spectral radius >= 1"
+            )
+        # Every coefficient exp(phi(s) - c_e - phi(t)) carries a rounding error of a few ulps of
+        # its argument; near divergence the solution amplifies it by the condition number.
+        scale = max(
+            float(np.abs(ordered.phi).max(initial=0.0)), float(self.costs.max(initial=0.0)), 1.0
+        )
+        rounding = 4.0 * float(np.spacing(scale)) * sol.condition
+        error = max(sol.correction, rounding)
+        if not error <= tol or sol.backward_error > 1e-8:
+            raise_too_close(tol, run.rate, max_sweeps,
+                            f"a direct solve is accurate only to about {error:.2g} in V (the "
+                            f"rounding of the costs is amplified {sol.condition:.3g} times)")  # fmt: skip
+        return y * sol.x, error
+
+
+def _raise_stalled(tol: float, max_sweeps: int, run: Sweeps) -> None:
+    raise ConvergenceError(
+        f"soft values did not reach tol={tol:g} in {max_sweeps} sweeps (last change "
+        f"{run.deltas[-1]:.3g}, contraction rate {run.rate:.6f} over the last 10); too close to "
+        "divergence to solve to tol within max_sweeps. Raise max_sweeps, raise the costs or pass a "
+        "horizon."
     )
 
 
@@ -200,17 +366,18 @@ def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bo
     )
 
 
-def _linear_result(graph, costs, goal, ordered, y, deltas, error, hard) -> SoftCostToGo:
+def _linear_result(graph, costs, goal, ordered, y, run: Sweeps, hard) -> SoftCostToGo:
     values = np.full(graph.n_nodes, np.inf)
     values[ordered.order] = ordered.phi - np.log(y)
     ordered.y = y
     return SoftCostToGo(
-        values, goal, None, None, len(deltas), deltas[-1], error, hard, ordered, graph, costs
-    )
+        values, goal, None, None, len(run.deltas), run.deltas[-1], run.error, hard, ordered,
+        graph, costs,
+    )  # fmt: skip
 
 
-def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
-    """Gauss-Seidel soft Bellman sweeps in log space (in place); returns (deltas, error bound)."""
+def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel, judge) -> Sweeps:
+    """Gauss-Seidel soft Bellman sweeps in log space (in place), judged as the linear sweeps are."""
     threaded = parallel and numba.get_num_threads() > 1 and graph.n_edges >= K.PARALLEL_MIN_SIZE
 
     def sweep(_omega: float) -> float:
@@ -220,20 +387,18 @@ def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel):
             ))  # fmt: skip
         return float(K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values))
 
-    deltas, error, _ = iterate(sweep, tol, max_sweeps, relax=False)
-    return deltas, error
+    return iterate(sweep, tol, max_sweeps, relax=False, stall=judge.stall_log(values))
 
 
-def _soft_finite(
-    graph: Graph, c: np.ndarray, goal: int, horizon: int, hard: CostToGo
-) -> SoftCostToGo:
+def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCostToGo:
+    """Exactly ``horizon`` synchronous sweeps from ``V_0`` (no Dijkstra: nothing here needs it)."""
     by_h = np.empty((horizon + 1, graph.n_nodes))
     by_h[0] = np.inf
     by_h[0, goal] = 0.0
     for h in range(1, horizon + 1):
         K.soft_sweep_jacobi(graph.indptr, graph.heads, c, goal, by_h[h - 1], by_h[h])
     return SoftCostToGo(
-        by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, hard, None, graph, c
+        by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, None, None, graph, c
     )
 
 

@@ -12,10 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from hioc.errors import ConvergenceError, DivergenceError
+from hioc.errors import ConvergenceError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.checks import check_iteration, check_reachable, start_mass
+from hioc.planning.divergence import DIRECT_MAX_NODES, solve_direct
 from hioc.planning.linear import OrderedSystem, contraction_rate, sor
 from hioc.planning.soft import SoftCostToGo, resolve_soft
 
@@ -81,7 +82,11 @@ def expected_edge_visits(
         settled = delta <= tol * mass and (rate >= 1.0 or delta * rate / (1.0 - rate) <= tol * mass)
         if settled and abs(absorbed - mass) <= tol * mass:
             return occ[graph.tails] * pi
-    _raise_visits_stalled(max_sweeps, mass - occ[soft.goal], mass)
+    if graph.n_nodes <= DIRECT_MAX_NODES:
+        occ = _occupancy_directly(rev_indptr, rev_tails, rev_pi, p0, tol * mass)
+        if occ is not None:
+            return occ[graph.tails] * pi
+    _raise_visits_stalled(max_sweeps, mass - occ[soft.goal], mass, contraction_rate(deltas, 10))
 
 
 def _visits_ordered(
@@ -100,24 +105,41 @@ def _visits_ordered(
     mass = rhs.sum()
     # The backward solve's relaxation usually suits the forward system too; if it does not, plain
     # Gauss-Seidel always converges here (the policy is absorbing at the goal).
+    # The backward solve's relaxation usually suits the forward system too; if it does not, plain
+    # Gauss-Seidel always converges here (the policy is absorbing at the goal). Sweeps too slow for
+    # the budget (near divergence) hand over to a direct sparse solve.
     for omega in dict.fromkeys([ordered.omega or 1.0, 1.0]):
         occupancy = rhs.copy()
-        try:
-            sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
-                 backwards=True, relative=False, omega=omega)  # fmt: skip
+        run = sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
+                  backwards=True, relative=False, omega=omega,
+                  scale=lambda occ=occupancy: max(mass, float(occ.max())),
+                  stall=lambda _sweep, _rate, hopeless: hopeless)  # fmt: skip
+        if run.status in ("converged", "stopped"):
             break
-        except (DivergenceError, ConvergenceError):
-            continue
-    else:
-        _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass)
+    if not run.converged:
+        direct = None
+        if ordered.order.size <= DIRECT_MAX_NODES and run.status != "budget":
+            direct = _occupancy_directly(t_indptr, t_tails, t_pi, rhs, tol * mass)
+        if direct is None:
+            _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass, run.rate)
+        occupancy = direct
     out = np.zeros(graph.n_edges)
     K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
     return out
 
 
-def _raise_visits_stalled(max_sweeps: int, left: float, mass: float) -> None:
+def _occupancy_directly(indptr, cols, coef, rhs, atol: float) -> np.ndarray | None:
+    """``D = rhs + C D`` by a sparse LU; None unless accurate to ``atol`` and non-negative."""
+    sol = solve_direct(indptr, cols, coef, rhs, relative=False)
+    if sol.x is None or sol.correction > atol or sol.x.min() < -atol:
+        return None
+    return np.maximum(sol.x, 0.0)
+
+
+def _raise_visits_stalled(max_sweeps: int, left: float, mass: float, rate: float) -> None:
     raise ConvergenceError(
         f"expected visits did not settle in {max_sweeps} passes ({left:.3g} of the start mass "
-        f"{mass:.6g} not yet absorbed at the goal); the paths loop a lot: raise the costs or pass a "
-        "horizon."
+        f"{mass:.6g} not yet absorbed at the goal, contraction rate {rate:.6f} per pass): too close "
+        "to divergence to solve to tol, the paths loop a lot. Raise max_sweeps or tol, raise the "
+        "costs or pass a horizon."
     )
