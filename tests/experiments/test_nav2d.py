@@ -14,8 +14,10 @@ from hioc.worlds.nav2d import nav2d_world
 
 
 @pytest.fixture(scope="module")
-def quick_result():
-    return nav2d.run(nav2d.Config.quick(), progress=False)
+def quick_result(quick_run):
+    result = quick_run("reproduce", "nav2d")  # shared with tests/test_runs.py
+    assert result.config == nav2d.Config.quick()
+    return result
 
 
 def test_quick_run_writes_results_and_figures(quick_result, tmp_path):

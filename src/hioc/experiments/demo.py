@@ -26,7 +26,27 @@ from hioc.worlds.grid2d import GridWorld, random_grid_world
 
 @dataclass(frozen=True)
 class Config:
-    """Settings of the demo (defaults: the full run, about 10-30 s on 2 cores)."""
+    """Settings of the demo (defaults: the full run, a few seconds on 2 cores).
+
+    Attributes
+    ----------
+    size : int
+        Side of the square grid in cells.
+    n_rbf : int
+        Number of random radial basis features of the hidden cost (plus a constant).
+    n_train_pairs : int
+        Start-goal pairs whose demonstrations train the model.
+    n_test_pairs : int
+        Start-goal pairs whose demonstrations are held out (the test set).
+    demos_per_pair : int
+        Demonstrations sampled from the true model for every pair.
+    optimizer : str
+        ``"lbfgs"`` or ``"eg"`` (exponentiated gradient).
+    max_iter : int
+        Iteration limit of the fit.
+    seed : int
+        Seed of the world, the true cost and the demonstrations.
+    """
 
     size: int = 32
     n_rbf: int = 8

@@ -83,7 +83,7 @@ def protocol_title(proto: str, config: Config) -> str:
 def stop_reason(message: str) -> str:
     """The optimiser's stop message in words (tol = 0, so "below tol" means "no decrease")."""
     if message.startswith("relative decrease below tol"):
-        return "its objective stopped decreasing (an accepted step left it unchanged)"
+        return "its objective stopped decreasing"
     if "step underflow" in message:
         return "no step, however small, lowered its objective"
     return message
@@ -93,9 +93,36 @@ def stop_reason(message: str) -> str:
 class Config:
     """Settings of the Sec. 5.1 experiment (defaults reproduce the paper's setup on 5 seeds).
 
-    ``seed`` is the first seed; seeds ``seed, seed + 1, ..., seed + n_seeds - 1`` are run and the
-    figures show the first. ``rel_margin``, ``alpha`` and ``tol``/``window`` are the parameters of
-    the verdict rules (:func:`hioc.verdicts.best_of`, :func:`hioc.verdicts.end_trend`).
+    Attributes
+    ----------
+    seed : int
+        The first seed; seeds ``seed .. seed + n_seeds - 1`` are run, the figures show the first.
+    n_seeds : int
+        Number of seeds (each draws its own world); the best-of rule needs at least 3.
+    size : int
+        Side of the square grid in cells.
+    n_rbf : int
+        Number of random radial basis cost features (the paper: 14), plus a constant.
+    rbf_width : float
+        RBF width as a fraction of the grid side.
+    n_examples : int
+        Number of demonstrations (the paper: 10).
+    max_iter : int
+        Iterations of exponentiated gradient on every objective.
+    fixed_step : float
+        The step alpha_k of Algorithm 1 as we read it (the same for every k).
+    step : float
+        First step of hioc's adaptive exponentiated gradient.
+    record_every : int
+        The surrogates are evaluated every this many iterates (the NLL at every one).
+    rel_margin : float
+        Margin of the best-of rule, as a fraction of the best method's mean.
+    alpha : float
+        Level of the best-of rule's one-sided paired t-test.
+    tol : float
+        Curve rules: a change within this fraction of the curve's range counts as level.
+    window : float
+        Curve rules: the fraction of the curve whose end slope decides "levels off".
     """
 
     seed: int = 0
@@ -305,7 +332,7 @@ def _verdicts(per_seed: list[dict[str, Any]], config: Config) -> list[Verdict]:
             "(Sec. 5.1)",
             [x["levels_off"] == "yes" for x in sb],
             f"per seed: {curve_rule}",
-            "end of the curve: " + seed_texts("soft_backup", "end"),
+            seed_texts("soft_backup"),
         ),
         per_seed_claim(
             "the perceptron and replacement NLLs rise from their minimum (Sec. 5.1)",

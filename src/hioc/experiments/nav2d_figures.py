@@ -158,7 +158,7 @@ def _stop_note(run: dict[str, Any], max_iter: int) -> str:
         return ""
     from hioc.experiments.nav2d import stop_reason
 
-    return f"\n  (stopped at {run['iterations']}: {stop_reason(run['message'])})"
+    return f"\n(stopped at {run['iterations']}: {stop_reason(run['message'])})"
 
 
 def _nll(result: Nav2DResult, proto: str, path: Path) -> Path:
@@ -199,11 +199,11 @@ def _nll(result: Nav2DResult, proto: str, path: Path) -> Path:
         + textwrap.fill(protocol_title(proto, cfg), 100),
         fontsize=9,
     )
-    ax.legend(handles=handles, fontsize=7.5, loc="best")
+    ax.legend(handles=handles, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     ax.grid(alpha=0.3)
     ax.margins(y=0.05)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
