@@ -466,3 +466,25 @@ def test_enumeration_helper_is_exhaustive():
     probs = [p for p, _, _ in _enumerate(mdp, soft)]
     assert sum(probs) == pytest.approx(1.0, abs=1e-12)
     assert len(probs) > len(list(itertools.product(range(2), repeat=2)))
+
+
+def test_stored_and_recomputed_policy_agree():
+    """Forward passes from the stored log-policy equal those that recompute Q from V."""
+    rng = np.random.default_rng(11)
+    P = random_transitions(rng, 25, 4, 0.3)
+    term = np.zeros(25, bool)
+    term[3] = True
+    mdp = TabularMDP.from_dense(P, horizon=9, discount=0.9, terminal=term)
+    R = rng.normal(size=(25, 4))
+    kept, lean = mce_values(mdp, R, store_policy=True), mce_values(mdp, R, store_policy=False)
+    assert kept.log_policy is not None and lean.log_policy is None
+    np.testing.assert_allclose(kept.pi, lean.pi, atol=1e-14)
+    a, b = mce_occupancy(mdp, kept, by_time=True), mce_occupancy(mdp, lean, by_time=True)
+    np.testing.assert_allclose(a.by_time, b.by_time, atol=1e-14)
+    np.testing.assert_allclose(a.state_action, b.state_action, atol=1e-14)
+    demos = sample_demos(rng, mdp, 5, 9)
+    np.testing.assert_allclose(
+        mce_gradient(mdp, R, demos, values=kept)[1],
+        mce_gradient(mdp, R, demos, values=lean)[1],
+        atol=1e-12,
+    )

@@ -217,6 +217,8 @@ class Result(RunResult):
                     "H",
                     "demos",
                     "fit s",
+                    "CPU s",
+                    "load",
                     "iterations",
                     "s / iteration",
                     "converged",
@@ -229,6 +231,8 @@ class Result(RunResult):
                         r["horizon"],
                         r["demos"],
                         r["seconds"],
+                        r["cpu_seconds"],
+                        r["load"],
                         r["n_iter"],
                         r["seconds_per_iteration"],
                         r["converged"],
@@ -316,12 +320,13 @@ def _fit(rows, config, rng, progress):
     mdp = slippery_grid(side, side, slip=config.slip, patch=1, horizon=H, start="uniform", rng=rng)
     values = mce_values(mdp, mdp.rewards(TRUE_WEIGHTS))
     demos = sample_trajectories(mdp, values, config.fit_demos, rng)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model = MCEIOC(progress=False, tol=1e-8, max_iter=200).fit(demos)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     fitted = model.weights_[:4] - model.weights_[0]
     _emit(rows, {"part": "fit", "n_states": mdp.n_states, "nnz": mdp.n_transitions, "horizon": H,
-                 "demos": len(demos), "seconds": seconds, "n_iter": model.n_iter_,
+                 "demos": len(demos), "seconds": seconds, "cpu_seconds": cpu,
+                 "n_iter": model.n_iter_, "load": os.getloadavg()[0],
                  "seconds_per_iteration": seconds / max(1, model.n_iter_),
                  "converged": model.converged_,
                  "weight_error": float(np.abs(fitted - (TRUE_WEIGHTS[:4] - TRUE_WEIGHTS[0])).max()),

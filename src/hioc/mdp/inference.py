@@ -83,6 +83,8 @@ class SoftValues:
     ``q(t)`` and ``policy(t)`` give one step's Q (S, A) and pi (S, A); ``Q`` and ``pi`` give every
     step at once, (H, S, A) (or (S, A) for the infinite horizon), which is H times larger than
     ``values``. Unavailable actions and terminal states have Q = -inf and pi = 0.
+    ``log_policy`` (H, S*A) holds ``log pi_t`` when the backward pass kept it (finite horizon,
+    ``store_policy``), so that forward passes need not recompute Q.
     """
 
     mdp: TabularMDP
@@ -90,6 +92,7 @@ class SoftValues:
     values: np.ndarray
     sweeps: int
     error_bound: float
+    log_policy: np.ndarray | None = None
 
     @property
     def finite(self) -> bool:
@@ -115,6 +118,9 @@ class SoftValues:
 
     def policy(self, t: int = 0) -> np.ndarray:
         """pi_t(a | s) = exp(Q_t - V_t), shape (S, A); rows of terminal states are zero."""
+        if self.log_policy is not None:
+            self._next(t)  # checks t
+            return np.exp(self.log_policy[t]).reshape(self.mdp.n_states, self.mdp.n_actions)
         v = self.values[t] if self.finite else self.values
         with np.errstate(invalid="ignore"):
             return np.exp(self.q(t) - v[:, None])
@@ -140,6 +146,7 @@ def mce_values(
     max_sweeps: int = 100_000,
     init: SoftValues | np.ndarray | None = None,
     parallel: bool | str = True,
+    store_policy: bool | None = None,
 ) -> SoftValues:
     """Maximum causal entropy soft values for ``reward`` (S,) or (S, A).
 
@@ -147,6 +154,9 @@ def mce_values(
     Jacobi sweeps from ``init`` (previous values, a warm start) or zero until the error bound is
     below ``tol``: ``gamma / (1 - gamma)`` times the last change for gamma < 1, the observed
     contraction rate for gamma = 1.
+
+    ``store_policy`` (finite horizon) keeps ``log pi_t`` (H, S*A) for the forward passes (saves one
+    sparse pass each); None keeps it when it takes at most ``STORE_POLICY_BYTES``.
 
     ``parallel``: True runs the threaded kernels where they pay (large problem, idle cores), False
     the serial ones, "always" the threaded ones.
@@ -163,10 +173,14 @@ def mce_values(
     S, gamma = mdp.n_states, mdp.discount
     backup = _Backup(mdp, r, parallel)
     if mdp.horizon is not None:
-        V = np.zeros((mdp.horizon + 1, S))
-        for t in range(mdp.horizon - 1, -1, -1):
-            backup(V[t + 1], V[t])
-        return SoftValues(mdp, r, V, mdp.horizon, 0.0)
+        H = mdp.horizon
+        V = np.zeros((H + 1, S))
+        if store_policy is None:
+            store_policy = H * r.size * 8 <= STORE_POLICY_BYTES
+        L = np.empty((H, r.size)) if store_policy else None
+        for t in range(H - 1, -1, -1):
+            backup(V[t + 1], V[t], None if L is None else L[t])
+        return SoftValues(mdp, r, V, H, 0.0, L)
     v = np.zeros(S)
     if init is not None:
         v0 = init.values if isinstance(init, SoftValues) else np.asarray(init, dtype=np.float64)
@@ -198,6 +212,10 @@ def mce_values(
     )
 
 
+STORE_POLICY_BYTES = 1 << 30
+"""Finite-horizon soft values keep ``log pi`` (H * S * A floats) when it fits in this many bytes."""
+
+
 class _Backup:
     """One soft Bellman backup ``out = softmax_a (r + gamma P v_next)``: the gather and the maxima in
     a compiled kernel, the exp and log in numpy's vectorised loops."""
@@ -211,10 +229,20 @@ class _Backup:
         self.m = np.empty(S)
         self.terminal, self.A = mdp.terminal, A
 
-    def __call__(self, v_next: np.ndarray, out: np.ndarray) -> None:
+    def __call__(
+        self, v_next: np.ndarray, out: np.ndarray, log_pi: np.ndarray | None = None
+    ) -> None:
+        """``out = V`` from ``v_next``; with ``log_pi`` (S*A,) also ``Q - V`` into it."""
         self.kernel(*self.args, v_next, self.q, self.m)
-        np.exp(self.q, out=self.q)
-        self.finish(self.q, self.m, self.terminal, self.A, out)
+        if log_pi is None:
+            np.exp(self.q, out=self.q)
+            self.finish(self.q, self.m, self.terminal, self.A, out)
+            return
+        np.exp(self.q, out=log_pi)
+        self.finish(log_pi, self.m, self.terminal, self.A, out)
+        # log pi = (Q - m) - (V - m); terminal states take no action
+        shift = np.where(self.terminal, np.inf, out - self.m)
+        np.subtract(self.q.reshape(-1, self.A), shift[:, None], out=log_pi.reshape(-1, self.A))
 
 
 def _rate(deltas: list[float], window: int) -> float:
@@ -275,8 +303,11 @@ def _forward_finite(mdp, values, s_ptr, s_idx, s_w, sa_ptr, sa_idx, sa_w, decay,
             D[t] = d
         if t == H:
             break
-        logits(*args, V[t], V[t + 1], d, pi)
-        np.exp(pi, out=pi)
+        if values.log_policy is None:
+            logits(*args, V[t], V[t + 1], d, pi)
+            np.exp(pi, out=pi)
+        else:
+            np.exp(values.log_policy[t], out=pi)
         lo, hi = sa_ptr[t], sa_ptr[t + 1]
         push(tptr, tsa, tprob, A, pi, d, counts, y, sa_idx[lo:hi], sa_w[lo:hi], decay, d_next)
         d, d_next = d_next, d
