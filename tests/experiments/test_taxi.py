@@ -14,22 +14,24 @@ from hioc.experiments import taxi, taxi_report
 from hioc.metrics import choice_metrics, choice_scores, paired_comparison
 
 
-def test_road_history_features_match_the_generic_value_features():
-    from hioc import decisions_from_path
-    from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
-    from hioc.worlds.roads import grid_city, simulate_trips
+def test_road_value_features_match_a_per_decision_reference():
+    """The vectorised Sec. 5.2 features on every step of 30 trips equal a plain set lookup."""
+    from hioc.worlds.roads import grid_city, simulate_trips, trip_steps
 
     net = grid_city(8, rng=np.random.default_rng(0))
     trips = simulate_trips(net, 30, rng=np.random.default_rng(1))
-    ours = taxi.road_value_features(net)
-    generic = StackedValueFeatures(RevisitedSegment(net.road), RevisitedIntersection(net.end))
-    n_on = 0
-    for trip in trips:
-        for dec in decisions_from_path(net.graph, trip.segments):
-            a, b = ours(dec), generic(dec)
-            np.testing.assert_array_equal(a, b)
-            n_on += int(a.sum())
-    assert n_on > 0  # U-turns are always candidates, and they revisit the road and a junction
+    steps = trip_steps(net, [t.segments for t in trips])
+    f = taxi.road_value_features(net).transform(steps)
+    expected = []
+    for t, trip in enumerate(trips):
+        segs = trip.segments
+        for i in np.flatnonzero(steps.trajectory == t):
+            hist = segs[: int(steps.history_stop[i] - steps.history_start[i])]
+            driven, met = set(net.road[hist].tolist()), set(net.end[hist].tolist())
+            ends = net.graph.heads[steps.edges[steps.offsets[i] : steps.offsets[i + 1]]]
+            expected += [[net.road[e] in driven, net.end[e] in met] for e in ends.tolist()]
+    np.testing.assert_array_equal(f, np.array(expected, dtype=float))
+    assert f.sum() > 0  # U-turns are always candidates, and they revisit the road and a junction
 
 
 def test_ablation_graphs_drop_exactly_the_turn_features():
@@ -140,7 +142,7 @@ def test_table2_json_is_turn_metrics_of_the_recorded_probabilities(quick):
         acc, logp = choice_metrics(probs, steps.chosen)
         assert r["accuracy"] == pytest.approx(acc, abs=1e-12)
         assert r["log_probability"] == pytest.approx(logp, abs=1e-12)
-        assert r["n_decisions"] == steps.n_steps and r["n_floored"] >= 0
+        assert r["n_decisions"] == steps.n_decisions and r["n_floored"] >= 0
     assert "Infinity" not in (out / "results.json").read_text()
 
 
@@ -177,7 +179,7 @@ def test_quick_run_orders_the_models_sensibly(quick):
             for m in ("Gibbs", "IOHC")
         )
         expected = paired_comparison(
-            g.credit, i.credit, g.log_probability, i.log_probability, steps.trip
+            g.credit, i.credit, g.log_probability, i.log_probability, steps.trajectory
         )
         for ours, key in names.items():
             assert result.significance[feats][ours] == pytest.approx(expected[key], rel=1e-12), key
@@ -194,7 +196,7 @@ def test_train_and_test_trips_are_disjoint_and_markov_counts_training_only(quick
     assert not train & test and train | test == set(range(len(result.trips)))
     assert len(test) == result.data["test_trips"] and len(train) == result.data["train_trips"]
     # The scored decisions are the test trips' decisions.
-    assert set(np.unique(result.test_index[result.test_steps.trip]).tolist()) <= test
+    assert set(np.unique(result.test_index[result.test_steps.trajectory]).tolist()) <= test
     net = read_osm(result.config.osm)
     g = net.graph
     steps = result.test_steps
@@ -202,7 +204,7 @@ def test_train_and_test_trips_are_disjoint_and_markov_counts_training_only(quick
     def markov(indices):
         chosen = trip_steps(net, [result.trips[k].segments for k in sorted(indices)]).chosen_edge
         p = markov_edge_probabilities(g, chosen, result.config.markov_alpha)
-        return p[steps.cand_edge]
+        return p[steps.edges]
 
     recorded = result.test_probabilities["Markov model"]
     np.testing.assert_allclose(recorded, markov(train), rtol=1e-12)

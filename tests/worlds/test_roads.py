@@ -288,7 +288,7 @@ def test_simulator_never_makes_an_impossible_move(city):
         assert city.decision_segments[segs[:-1]].sum() >= 2
         assert trip.destination % 7 == 0 and trip.origin != trip.destination
     steps = trip_steps(city, [t.segments for t in trips])
-    assert np.all(steps.chosen >= 0) and np.all(steps.chosen < steps.n_options)
+    assert np.all(steps.chosen >= 0) and np.all(steps.chosen < steps.n_actions)
     np.testing.assert_array_equal(
         city.graph.heads[steps.chosen_edge], np.concatenate([t.segments[1:] for t in trips])
     )

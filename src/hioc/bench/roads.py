@@ -29,8 +29,7 @@ from scipy.sparse.csgraph import dijkstra
 import hioc
 from hioc._validation import check_param
 from hioc.bench.common import BenchResult, peak_rss_mb, timed
-from hioc.experiments.taxi import road_value_features
-from hioc.worlds.roads import grid_city, simulate_trips
+from hioc.worlds.roads import grid_city, road_value_features, simulate_trips
 
 __all__ = ["Config", "run"]
 

@@ -39,10 +39,10 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_param
+from hioc.decisions import DecisionArrays
 from hioc.errors import InvalidParameterError
 from hioc.experiments.taxi_models import (
     ModelScore,
-    RoadHistoryFeatures,
     ScoreTable,
     TaxiData,
     baseline_rows,
@@ -66,12 +66,12 @@ from hioc.runs.protocol import RunResult
 from hioc.worlds.roads import (
     DEFAULT_DRIVERS,
     RoadNetwork,
-    TripSteps,
     count_history_states,
     grid_city,
     read_osm,
     simulate_trips,
     trip_steps,
+    turn_decisions,
 )
 from hioc.worlds.roads.plot import plot_turn_prediction, turn_figure_inputs
 
@@ -84,7 +84,6 @@ __all__ = [
     "Config",
     "ModelScore",
     "Result",
-    "RoadHistoryFeatures",
     "road_value_features",
     "run",
     "split_candidates",
@@ -210,9 +209,9 @@ class Result(RunResult):
     failures: list[str] = field(default_factory=list)
     figure_data: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Every model's probability of every candidate of every test decision (flat, as in
-    #: ``test_steps.cand_edge``), and the test decisions themselves: the inputs of Table 2.
+    #: ``test_steps.edges``), and the test decisions themselves: the inputs of Table 2.
     test_probabilities: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
-    test_steps: TripSteps | None = field(default=None, repr=False)
+    test_steps: DecisionArrays | None = field(default=None, repr=False)
     #: The simulated trips and the 80/20 split (indices into ``trips``).
     trips: list[Any] = field(default_factory=list, repr=False)
     train_index: np.ndarray | None = field(default=None, repr=False)
@@ -349,7 +348,7 @@ def _simulate(config: Config, progress: bool) -> TaxiData:
     test_all = trip_steps(net, [trips[i].segments for i in test_idx])
     return TaxiData(
         net, drivers, int(n_dest), trips, train_idx, test_idx, train_steps, test_all,
-        test_all.subset(test_all.decision),
+        test_all.subset(turn_decisions(net, test_all)),
     )  # fmt: skip
 
 
@@ -369,9 +368,9 @@ def _data_summary(world: TaxiData) -> dict[str, Any]:
         "test_trips": len(world.test_index),
         "destinations": world.n_destinations,
         "drivers": [d.name for d in world.drivers],
-        "train_decisions": int(np.sum(world.train_steps.decision)),
+        "train_decisions": int(np.sum(turn_decisions(world.net, world.train_steps))),
         "test_decisions": int(world.test_steps.chosen.size),
-        "mean_options": float(world.test_steps.n_options.mean()),
+        "mean_options": float(world.test_steps.n_actions.mean()),
         "mean_trip_segments": float(np.mean([t.segments.size for t in world.trips])),
     }
 

@@ -17,7 +17,8 @@ import numpy as np
 import hioc
 from hioc._progress import progress as progress_iter
 from hioc.baselines import markov_edge_probabilities
-from hioc.errors import HiocError, InvalidParameterError
+from hioc.decisions import DecisionArrays
+from hioc.errors import HiocError
 from hioc.graph import Graph
 from hioc.metrics import choice_scores, paired_comparison
 from hioc.value_features import ValueFeatures
@@ -25,8 +26,9 @@ from hioc.worlds.roads import (
     BASIC_FEATURES,
     TURN_TYPES,
     RoadNetwork,
-    TripSteps,
     oracle_turn_probabilities,
+    road_value_features,
+    turn_decisions,
 )
 
 if TYPE_CHECKING:
@@ -34,7 +36,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ModelScore",
-    "RoadHistoryFeatures",
     "ScoreTable",
     "TaxiData",
     "baseline_rows",
@@ -67,59 +68,9 @@ class ModelScore:
     n_floored: int = 0
 
 
-def split_candidates(steps: TripSteps, edge_prob: np.ndarray) -> list[np.ndarray]:
+def split_candidates(steps: DecisionArrays, edge_prob: np.ndarray) -> list[np.ndarray]:
     """Per-candidate values (K,) split into one array per decision of ``steps``."""
-    return np.split(np.asarray(edge_prob, dtype=np.float64), steps.ptr[1:-1])
-
-
-class RoadHistoryFeatures(ValueFeatures):
-    """The two value features of Sec. 5.2 on a :class:`RoadNetwork`'s segment graph, fast.
-
-    Column 0, "has the driver already driven on this road segment on this trip?" (either
-    direction, so a U-turn counts), and column 1, "does this segment lead to an intersection already
-    met on this trip?" (its end junction is the end of a segment of the history). The same values as
-    ``StackedValueFeatures(RevisitedSegment(network.road), RevisitedIntersection(network.end))`` of
-    :mod:`hioc.value_features` (the tests check it), with Python sets instead of one ``np.isin`` per
-    action, which is several times faster on the 50,000+ decisions of a taxi run.
-
-    Parameters
-    ----------
-    road : array of int, shape (N,)
-        Undirected road segment of every directed segment (:attr:`RoadNetwork.road`).
-    end : array of int, shape (N,)
-        Junction where every directed segment ends (:attr:`RoadNetwork.end`).
-    """
-
-    def __init__(self, road: Any, end: Any) -> None:
-        self.road = np.asarray(road, dtype=np.int64)
-        self.end = np.asarray(end, dtype=np.int64)
-        if self.road.shape != self.end.shape or self.road.ndim != 1:
-            raise InvalidParameterError(
-                f"road and end must be 1-D of one length (one per segment); got {self.road.shape} "
-                f"and {self.end.shape}."
-            )
-        self.n_features = 2
-        self.names = ("revisited_segment", "revisited_intersection")
-
-    def __call__(self, decision: Any) -> np.ndarray:
-        hist = decision.history
-        if hist.size and hist.max() >= self.road.size:
-            raise InvalidParameterError(
-                f"RoadHistoryFeatures knows {self.road.size} segments, but the decision's graph has "
-                f"{decision.graph.n_nodes}; build the features from the same network."
-            )
-        driven = set(self.road[hist].tolist())
-        met = set(self.end[hist].tolist())
-        ends = decision.ends
-        out = np.empty((ends.size, 2))
-        out[:, 0] = [r in driven for r in self.road[ends].tolist()]
-        out[:, 1] = [j in met for j in self.end[ends].tolist()]
-        return out
-
-
-def road_value_features(network: RoadNetwork) -> RoadHistoryFeatures:
-    """The two value features of Sec. 5.2 for ``network`` (see :class:`RoadHistoryFeatures`)."""
-    return RoadHistoryFeatures(network.road, network.end)
+    return np.split(np.asarray(edge_prob, dtype=np.float64), steps.offsets[1:-1])
 
 
 @dataclass
@@ -132,9 +83,9 @@ class TaxiData:
     trips: list
     train_index: np.ndarray
     test_index: np.ndarray
-    train_steps: TripSteps
-    test_all: TripSteps  # every step of the test trips
-    test_steps: TripSteps  # their turn decisions (two or more options)
+    train_steps: DecisionArrays
+    test_all: DecisionArrays  # every step of the test trips
+    test_steps: DecisionArrays  # their turn decisions (two or more options)
 
     @property
     def train(self) -> list:
@@ -148,7 +99,7 @@ class TaxiData:
 class ScoreTable:
     """Scores of every model on the test decisions, filled in row by row."""
 
-    def __init__(self, test_steps: TripSteps) -> None:
+    def __init__(self, test_steps: DecisionArrays) -> None:
         self.steps = test_steps
         self.scores: list[ModelScore] = []
         self.per_decision: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -183,12 +134,12 @@ class ScoreTable:
 
 def baseline_rows(world: TaxiData, config: Config, table: ScoreTable) -> None:
     """Step 2: the Random guess and the Markov model (fitted on every training step)."""
-    table.record("Random guess", np.ones(world.test_steps.cand_edge.size), 0.0)
+    table.record("Random guess", np.ones(world.test_steps.edges.size), 0.0)
     t0 = time.perf_counter()
     markov = markov_edge_probabilities(
         world.net.graph, world.train_steps.chosen_edge, config.markov_alpha
     )
-    table.record("Markov model", markov[world.test_steps.cand_edge], time.perf_counter() - t0)
+    table.record("Markov model", markov[world.test_steps.edges], time.perf_counter() - t0)
 
 
 def gibbs_and_iohc_rows(
@@ -206,8 +157,11 @@ def gibbs_and_iohc_rows(
         for feats, graph in graphs.items():
             label = feats + suffix
             t0 = time.perf_counter()
-            train_dec = _decisions(graph, world.train, keep=world.train_steps.decision)
-            test_dec = _decisions(graph, world.test, keep=world.test_all.decision)
+            # The scored records themselves, on this feature set's graph (same turns).
+            train_dec = world.train_steps.subset(
+                turn_decisions(world.net, world.train_steps)
+            ).on_graph(graph)
+            test_dec = world.test_steps.on_graph(graph)
             dec_s = time.perf_counter() - t0
             for name, model_vf, budget in (
                 (f"Gibbs ({label})", None, 3 * config.max_iter),
@@ -217,13 +171,13 @@ def gibbs_and_iohc_rows(
                 # GibbsIOC minimises the mean NLL per trip: l2 / n_trips is config.l2 on Eq. 3's sum.
                 model = hioc.GibbsIOC(
                     value_features=model_vf,
-                    l2=float(config.l2) / len(train_dec),
+                    l2=float(config.l2) / train_dec.n_trajectories,
                     optimizer="lbfgs",
                     max_iter=budget,
                     progress=progress,
                 ).fit(hioc.DecisionSet(train_dec, model_vf))
                 fit_s = dec_s + time.perf_counter() - t0
-                probs = _gibbs_test_probabilities(model, test_dec, model_vf, world.test_steps)
+                probs = _gibbs_test_probabilities(model, test_dec, model_vf)
                 table.record(
                     name,
                     probs,
@@ -237,38 +191,10 @@ def gibbs_and_iohc_rows(
 
 
 def _gibbs_test_probabilities(
-    model: Any, test_dec: list, model_vf: ValueFeatures | None, test_steps: TripSteps
+    model: Any, test_dec: DecisionArrays, model_vf: ValueFeatures | None
 ) -> np.ndarray:
     """A fitted Gibbs/IOHC model's probability of every candidate of every test decision."""
-    test_data = hioc.DecisionSet(test_dec, model_vf)
-    if test_data.n_actions_total != test_steps.cand_edge.size:
-        # decisions_from_path leaves out actions that cannot reach the goal; the metrics score
-        # every candidate, so the two must line up (they do on the strongly connected networks
-        # read_osm builds).
-        raise HiocError(
-            f"{test_steps.cand_edge.size - test_data.n_actions_total} candidate turns of the test "
-            "decisions cannot reach their destination; keep only the largest strongly connected "
-            "part of the network (read_osm does)."
-        )
-    return np.concatenate(hioc.gibbs_policy(test_data, model.weights_))
-
-
-def _decisions(graph: Graph, trips: list, *, keep: np.ndarray) -> list[list]:
-    """Decisions of every trip (one list per trip), as :class:`hioc.Decision` objects.
-
-    ``keep`` is a mask over all steps of all trips, in order; only the kept steps remain, and trips
-    left with none are dropped.
-    """
-    out = []
-    pos = 0
-    for trip in trips:
-        decs = hioc.decisions_from_path(graph, trip.segments)
-        mask = keep[pos : pos + len(decs)]
-        decs = [d for d, m in zip(decs, mask, strict=True) if m]
-        pos += trip.segments.size - 1
-        if decs:
-            out.append(decs)
-    return out
+    return np.concatenate(hioc.gibbs_policy(hioc.DecisionSet(test_dec, model_vf), model.weights_))
 
 
 def maxent_row(
@@ -289,12 +215,12 @@ def maxent_row(
             progress=progress,
         ).fit(demos)
         costs = full_graph.edge_costs(model.weights_)
-        probs = np.empty(test_steps.cand_edge.size)
+        probs = np.empty(test_steps.edges.size)
         for goal in np.unique(test_steps.goal):
             pol = hioc.soft_policy(full_graph, costs, int(goal))
             for i in np.flatnonzero(test_steps.goal == goal):
-                lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
-                probs[lo:hi] = pol[test_steps.cand_edge[lo:hi]]
+                lo, hi = test_steps.offsets[i], test_steps.offsets[i + 1]
+                probs[lo:hi] = pol[test_steps.edges[lo:hi]]
     except HiocError as err:  # e.g. the partition function diverges: report, keep the other rows
         table.failures.append(f"MaxEnt IOC (Full) could not be fitted: {type(err).__name__}: {err}")
         return
@@ -315,8 +241,8 @@ def oracle_row(world: TaxiData, config: Config, table: ScoreTable, progress: boo
     """Step 5: the simulator's own next-turn distribution, per (destination, driver type)."""
     test_steps = world.test_steps
     t0 = time.perf_counter()
-    oracle = np.empty(test_steps.cand_edge.size)
-    drivers = np.array([t.driver for t in world.test])[test_steps.trip]
+    oracle = np.empty(test_steps.edges.size)
+    drivers = np.array([t.driver for t in world.test])[test_steps.trajectory]
     pairs = sorted(set(zip(test_steps.goal.tolist(), drivers.tolist(), strict=True)))
     orng = np.random.default_rng([config.seed, 1])
     for goal, d in progress_iter(pairs, total=len(pairs), desc="oracle", enabled=progress):
@@ -324,8 +250,8 @@ def oracle_row(world: TaxiData, config: Config, table: ScoreTable, progress: boo
             world.net, world.drivers[d], goal, n_samples=config.oracle_samples, rng=orng
         )
         for i in np.flatnonzero((test_steps.goal == goal) & (drivers == d)):
-            lo, hi = test_steps.ptr[i], test_steps.ptr[i + 1]
-            oracle[lo:hi] = p[test_steps.cand_edge[lo:hi]]
+            lo, hi = test_steps.offsets[i], test_steps.offsets[i + 1]
+            oracle[lo:hi] = p[test_steps.edges[lo:hi]]
     table.record(
         "Oracle",
         oracle,
@@ -342,7 +268,7 @@ def iohc_against_gibbs(table: ScoreTable, labels: list[str]) -> tuple[dict, dict
     for feats in labels:
         cg, lg = table.per_decision[f"Gibbs ({feats})"]
         ci, li = table.per_decision[f"IOHC ({feats})"]
-        test = paired_comparison(cg, ci, lg, li, table.steps.trip)
+        test = paired_comparison(cg, ci, lg, li, table.steps.trajectory)
         significance[feats] = {
             "gibbs_error": test["a_error"],
             "iohc_error": test["b_error"],

@@ -6,14 +6,16 @@
   (:func:`grid_city`).
 * :func:`simulate_trips`: random-utility drivers (not one of hioc's models) and their oracle.
 * :func:`count_history_states`: Table 1, the size of an MDP whose state is the last K segments.
-* :func:`trip_steps`: every decision of a set of trips, flattened, for scoring predictions.
+* :func:`trip_steps`: every decision of a set of trips as a :class:`hioc.decisions.DecisionArrays`,
+  for scoring predictions and fitting; :func:`road_value_features`, the value features of Sec. 5.2.
 """
 
 from hioc.worlds.roads.generate import grid_city
 from hioc.worlds.roads.history import (
-    TripSteps,
     count_history_states,
+    road_value_features,
     trip_steps,
+    turn_decisions,
 )
 from hioc.worlds.roads.network import (
     BASIC_FEATURES,
@@ -40,14 +42,15 @@ __all__ = [
     "DriverType",
     "RoadNetwork",
     "Trip",
-    "TripSteps",
     "count_history_states",
     "grid_city",
     "helsinki_path",
     "oracle_turn_probabilities",
     "perceived_costs",
     "read_osm",
+    "road_value_features",
     "route",
     "simulate_trips",
     "trip_steps",
+    "turn_decisions",
 ]

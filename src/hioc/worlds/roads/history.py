@@ -7,24 +7,27 @@ segments, K = 2 the number of transitions), computed with K - 1 sparse matrix-ve
 
 IOHC avoids that growth: it keeps the K = 1 MDP for the cost-to-go and adds *value features* of the
 trip so far to every candidate next segment (paper 000, Sec. 5.2; :mod:`hioc.value_features` has
-them, and :func:`hioc.experiments.taxi.road_value_features` wires them to a :class:`RoadNetwork`).
+them, and :func:`road_value_features` wires them to a :class:`RoadNetwork`).
 
-:func:`trip_steps` flattens trips into their decisions (state, goal, candidates, choice), the common
-ground on which every model's next-segment probabilities are scored.
+:func:`trip_steps` flattens trips into their decisions (a :class:`hioc.decisions.DecisionArrays`:
+segment, goal, candidate turns, choice, the trip so far), the common ground on which every model's
+next-segment probabilities are scored and on which Gibbs / IOHC are fitted;
+:func:`road_value_features` gives the two value features of Sec. 5.2 for them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
+from hioc._validation import check_param
+from hioc.decisions import DecisionArrays
 from hioc.errors import InvalidParameterError
+from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
 from hioc.worlds.roads.network import UTURN, RoadNetwork
 
-__all__ = ["TripSteps", "count_history_states", "trip_steps"]
+__all__ = ["count_history_states", "road_value_features", "trip_steps", "turn_decisions"]
 
 
 def count_history_states(
@@ -44,14 +47,10 @@ def count_history_states(
     list of int, length k_max
         ``counts[K - 1]`` = number of drivable sequences of K directed segments.
     """
-    if not isinstance(k_max, int | np.integer) or k_max < 1:
-        raise InvalidParameterError(f"k_max must be a positive int; got {k_max!r}.")
+    check_param("count_history_states", "k_max", k_max, int, 1, None, closed="left")
     g = network.graph
     keep = np.ones(g.n_edges, bool) if u_turns else network.turn != UTURN
-    adj = sp.csr_matrix(
-        (np.ones(int(keep.sum()), dtype=np.int64), (g.tails[keep], g.heads[keep])),
-        shape=(g.n_nodes, g.n_nodes),
-    )
+    adj = g.adjacency(keep.astype(np.int64))  # stored zeros: the left-out U-turns count 0
     walks = np.ones(g.n_nodes, dtype=np.int64)  # walks ending at each segment
     counts = [int(walks.sum())]
     for _ in range(k_max - 1):
@@ -60,68 +59,15 @@ def count_history_states(
     return counts
 
 
-@dataclass(frozen=True, eq=False)
-class TripSteps:
-    """The decisions of a set of trips, flattened, with their candidate actions.
+def trip_steps(network: RoadNetwork, trips: Sequence[np.ndarray]) -> DecisionArrays:
+    """Every step of every trip as a decision among the next segments, in flat arrays.
 
-    Step ``i`` is leaving segment ``s = state[i]`` of trip ``trip[i]`` towards ``goal[i]``; its
-    candidate next segments are the graph edges ``graph.indptr[s]:graph.indptr[s + 1]``, listed in
-    ``cand_edge[ptr[i]:ptr[i + 1]]``, and ``chosen[i]`` is the position of the segment actually
-    driven within that slice.
-
-    Attributes
-    ----------
-    trip, state, goal, chosen : array of int, shape (M,)
-    decision : array of bool, shape (M,)
-        Whether the step is a turn decision (at an intersection with two or more options).
-    ptr : array of int, shape (M + 1,)
-    cand_edge : array of int, shape (K,)
-    """
-
-    trip: np.ndarray
-    state: np.ndarray
-    goal: np.ndarray
-    chosen: np.ndarray
-    decision: np.ndarray
-    ptr: np.ndarray
-    cand_edge: np.ndarray
-
-    @property
-    def n_steps(self) -> int:
-        """Number of steps M."""
-        return int(self.state.size)
-
-    @property
-    def n_options(self) -> np.ndarray:
-        """Number of candidates of every step, shape (M,)."""
-        return np.diff(self.ptr)
-
-    @property
-    def chosen_edge(self) -> np.ndarray:
-        """Graph edge taken at every step, shape (M,)."""
-        return self.cand_edge[self.ptr[:-1] + self.chosen]
-
-    def subset(self, mask: np.ndarray) -> TripSteps:
-        """The steps where ``mask`` (M,) is True."""
-        idx = np.flatnonzero(mask)
-        counts = self.n_options[idx]
-        new_ptr = np.concatenate([[0], np.cumsum(counts)])
-        src = np.repeat(self.ptr[idx], counts) + (
-            np.arange(new_ptr[-1]) - np.repeat(new_ptr[:-1], counts)
-        )
-        return TripSteps(
-            self.trip[idx],
-            self.state[idx],
-            self.goal[idx],
-            self.chosen[idx],
-            self.decision[idx],
-            new_ptr,
-            self.cand_edge[src],
-        )
-
-
-def trip_steps(network: RoadNetwork, trips: Sequence[np.ndarray]) -> TripSteps:
-    """Every step of every trip with its candidates.
+    The common record on which every model's next-segment probabilities are scored and which
+    :class:`hioc.GibbsIOC` fits (:class:`hioc.decisions.DecisionArrays`): step ``i`` leaves segment
+    ``node[i]`` of trip ``trajectory[i]`` towards ``goal[i]`` (the trip's last segment); its
+    candidates are the turns ``edges[offsets[i]:offsets[i + 1]]`` (one edge per action) and
+    ``chosen[i]`` is the position of the turn taken. Turns whose segment cannot reach the goal are
+    left out (none on the strongly connected networks :func:`read_osm` builds).
 
     Parameters
     ----------
@@ -131,33 +77,29 @@ def trip_steps(network: RoadNetwork, trips: Sequence[np.ndarray]) -> TripSteps:
 
     Returns
     -------
-    TripSteps
+    DecisionArrays
+        Trajectory labels ``0..len(trips) - 1``; :func:`turn_decisions` marks the turn decisions.
     """
-    g = network.graph
-    decision_seg = network.decision_segments
-    cols: dict[str, list] = {k: [] for k in ("trip", "state", "goal", "chosen", "decision", "n")}
-    cand: list[np.ndarray] = []
-    for t, seq in enumerate(trips):
-        seq = network.check_trip(seq, name=f"trip {t}")
-        states = seq[:-1]
-        edges = g.edge_ids(states, seq[1:])
-        lo, hi = g.indptr[states], g.indptr[states + 1]
-        cand.append(np.concatenate([np.arange(a, b) for a, b in zip(lo, hi, strict=True)]))
-        cols["trip"].append(np.full(states.size, t))
-        cols["state"].append(states)
-        cols["goal"].append(np.full(states.size, seq[-1]))
-        cols["chosen"].append(edges - lo)
-        cols["decision"].append(decision_seg[states])
-        cols["n"].append(hi - lo)
-    if not cand:
+    if len(trips) == 0:
         raise InvalidParameterError("trips is empty; give at least one trip.")
-    flat = {k: np.concatenate(v) for k, v in cols.items()}
-    return TripSteps(
-        trip=flat["trip"].astype(np.int64),
-        state=flat["state"].astype(np.int64),
-        goal=flat["goal"].astype(np.int64),
-        chosen=flat["chosen"].astype(np.int64),
-        decision=flat["decision"].astype(bool),
-        ptr=np.concatenate([[0], np.cumsum(flat["n"])]).astype(np.int64),
-        cand_edge=np.concatenate(cand).astype(np.int64),
+    checked = [network.check_trip(seq, name=f"trip {t}") for t, seq in enumerate(trips)]
+    return DecisionArrays.from_paths(network.graph, checked)
+
+
+def turn_decisions(network: RoadNetwork, steps: DecisionArrays) -> np.ndarray:
+    """Bool (M,): which steps are turn decisions (at an intersection with two or more options)."""
+    return network.decision_segments[steps.node]
+
+
+def road_value_features(network: RoadNetwork) -> StackedValueFeatures:
+    """The two value features of Sec. 5.2 on ``network``'s segment graph (vectorised).
+
+    Column 0, "has the driver already driven on this road segment on this trip?" (either
+    direction, so a U-turn counts: :class:`RevisitedSegment` over :attr:`RoadNetwork.road`), and
+    column 1, "does this segment lead to an intersection already met on this trip?" (its end
+    junction is the end of a segment of the history: :class:`RevisitedIntersection` over
+    :attr:`RoadNetwork.end`).
+    """
+    return StackedValueFeatures(
+        RevisitedSegment(network.road), RevisitedIntersection(network.end)
     )

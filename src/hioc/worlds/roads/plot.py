@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from hioc.worlds.roads.history import TripSteps
+from hioc.decisions import DecisionArrays
 from hioc.worlds.roads.network import TURN_TYPES, RoadNetwork
 
 __all__ = ["plot_turn_prediction", "turn_figure_inputs"]
@@ -153,7 +153,7 @@ def plot_turn_prediction(
 
 def turn_figure_inputs(
     net: RoadNetwork,
-    steps: TripSteps,
+    steps: DecisionArrays,
     trips: Sequence[Any],
     shown_trips: Sequence[Any],
     probs: dict[str, np.ndarray],
@@ -171,14 +171,14 @@ def turn_figure_inputs(
     Parameters
     ----------
     net : RoadNetwork
-    steps : TripSteps
-        The scored decisions (``steps.trip`` indexes ``trips``).
+    steps : DecisionArrays
+        The scored decisions (``steps.trajectory`` indexes ``trips``).
     trips : list of Trip
         The trips of ``steps``.
     shown_trips : list of Trip
         Other trips to draw on the map (some training trips).
     probs : dict of str to array of float, shape (K,)
-        Every model's probability of every candidate of ``steps`` (flat, as ``steps.cand_edge``).
+        Every model's probability of every candidate of ``steps`` (flat, as ``steps.edges``).
     compare : (str, str)
         The two models whose disagreement picks the decision.
     models : list of str
@@ -187,21 +187,21 @@ def turn_figure_inputs(
     a, b = probs.get(compare[0]), probs.get(compare[1])
     best, best_tv = 0, -1.0
     heads = net.graph.heads
-    for i in range(steps.n_steps):
-        lo, hi = steps.ptr[i], steps.ptr[i + 1]
+    for i in range(steps.n_decisions):
+        lo, hi = steps.offsets[i], steps.offsets[i + 1]
         if hi - lo < 3 or a is None or b is None:
             continue
-        cands = heads[steps.cand_edge[lo:hi]]
+        cands = heads[steps.edges[lo:hi]]
         if net.length_m[cands].min() < 25.0:
             continue  # too short to see on the zoomed map
-        if cands[steps.chosen[i]] == net.reverse[steps.state[i]]:
+        if cands[steps.chosen[i]] == net.reverse[steps.node[i]]:
             continue  # show an ordinary turn, not a U-turn
         tv = 0.5 * np.abs(a[lo:hi] - b[lo:hi]).sum()
         if tv > best_tv:
             best, best_tv = i, tv
-    lo, hi = steps.ptr[best], steps.ptr[best + 1]
-    trip = trips[int(steps.trip[best])].segments
-    state = int(steps.state[best])
+    lo, hi = steps.offsets[best], steps.offsets[best + 1]
+    trip = trips[int(steps.trajectory[best])].segments
+    state = int(steps.node[best])
     upto = int(np.flatnonzero(trip == state)[0])
     return {
         "net": net,
@@ -209,8 +209,8 @@ def turn_figure_inputs(
         "prefix": trip[: upto + 1],
         "goal": int(trip[-1]),
         "state": state,
-        "candidates": net.graph.heads[steps.cand_edge[lo:hi]],
-        "turns": [TURN_TYPES[t] for t in net.turn[steps.cand_edge[lo:hi]]],
+        "candidates": net.graph.heads[steps.edges[lo:hi]],
+        "turns": [TURN_TYPES[t] for t in net.turn[steps.edges[lo:hi]]],
         "chosen": int(steps.chosen[best]),
         "probs": {m: probs[m][lo:hi] / probs[m][lo:hi].sum() for m in models if m in probs},
     }
