@@ -709,3 +709,56 @@ def test_docs_example_runs():
     assert blocks, "docs/gibbs.md has no python example"
     for block in blocks:
         exec(compile(block, "docs/gibbs.md", "exec"), {})
+
+
+# ------------------------------------------------------------------------- callback and sampling
+def test_callback_sees_every_record_of_every_stage_and_can_stop():
+    _, demos, _ = _instance(5, n_trips=4)
+    seen = []
+    model = GibbsIOC(value_features=VALUE_FEATURES, max_iter=8).fit(
+        demos, callback=lambda est, rec: seen.append((rec["stage"], est.weights_.copy())) and None
+    )
+    assert [s for s, _ in seen] == [h["stage"] for h in model.history_]
+    assert {"stage1", "stage2", "stage3"} == {s for s, _ in seen}
+    assert np.all(seen[0][1][: VALUE_FEATURES.n_features] == 0)  # stage 1: w_v = 0
+    np.testing.assert_allclose(seen[-1][1], model.weights_)
+
+    def stop(est, rec):
+        return rec["stage"] == "stage2" and rec["iteration"] == 2
+
+    stopped = GibbsIOC(value_features=VALUE_FEATURES, max_iter=8).fit(demos, callback=stop)
+    assert stopped.history_[-1]["stage"] == "stage2" and stopped.history_[-1]["iteration"] == 2
+    assert not stopped.converged_ and "stage3" not in stopped.stage_results_
+    data = DecisionSet(demos, VALUE_FEATURES)
+    assert stopped.loss_ == pytest.approx(gibbs_nll(data, stopped.weights_)[0] / len(demos))
+
+
+@pytest.mark.parametrize("with_values", [False, True])
+def test_sampled_paths_follow_the_fitted_policy(with_values):
+    """Path frequencies of 4,000 samples = the product of the policy's p(a | o) along each path.
+
+    With value features the policy reads the walk so far, so this checks that sampling feeds each
+    walk's own history to them (the likelihood of a path is computed independently, from the path).
+    """
+    g = hioc.Graph.from_grid((3, 3), np.random.default_rng(0).uniform(0.2, 1, (3, 3, 2)))
+    demos = [hioc.Demonstration(g, np.array(p)) for p in ([0, 1, 2, 5, 8], [0, 3, 4, 7, 8])]
+    vf = StackedValueFeatures(RevisitedIntersection(), AngleHistory(1)) if with_values else None
+    model = GibbsIOC(value_features=vf, max_iter=5).fit(demos)
+    if with_values:
+        model.value_weights_[:] = [1.5, -0.3]  # make the history matter (a view of weights_)
+    walks = model.sample(g, 0, 8, 4000, np.random.default_rng(1))
+    assert all(w[0] == 0 and w[-1] == 8 and np.all(w[:-1] != 8) for w in walks)
+    counts: dict[tuple, int] = {}
+    for w in walks:
+        counts[tuple(w.tolist())] = counts.get(tuple(w.tolist()), 0) + 1
+    top = sorted(counts, key=counts.get, reverse=True)[:6]
+    p = np.exp(model.log_likelihood([hioc.Demonstration(g, np.array(t)) for t in top]))
+    freq = np.array([counts[t] for t in top]) / len(walks)
+    sigma = np.sqrt(p * (1 - p) / len(walks))
+    assert np.all(np.abs(freq - p) <= 4.5 * sigma + 1e-3), (freq, p)
+    a, b = (model.sample(g, 0, 8, 30, np.random.default_rng(7)) for _ in range(2))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))  # seeded
+    with pytest.raises(InvalidParameterError, match="rng must be a numpy.random.Generator"):
+        model.sample(g, 0, 8, 2, 0)
+    with pytest.raises(NotFittedError):
+        GibbsIOC().sample(g, 0, 8, 1, np.random.default_rng(0))

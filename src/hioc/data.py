@@ -56,7 +56,7 @@ class Demonstration:
             raise InvalidDemonstrationError(
                 f"a Demonstration needs a hioc.Graph; got {type(self.graph).__name__}."
             )
-        nodes = np.asarray(self.nodes)
+        nodes = as_node_ids(self.nodes, "a demonstration's nodes")
         if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
             raise InvalidDemonstrationError(
                 f"a demonstration's nodes must be a 1-D integer array of at least 2 nodes; got "
@@ -83,7 +83,11 @@ class Demonstration:
                 f"the demonstration reaches its goal node {int(nodes[-1])} at step {int(early[0])}, "
                 "before its end; the goal is absorbing, so cut the path at its first arrival."
             )
-        object.__setattr__(self, "nodes", nodes.astype(np.int64))
+        nodes = nodes.astype(np.int64)  # a copy: the caller's array stays the caller's
+        edges = np.array(edges, dtype=np.int64)
+        nodes.flags.writeable = False  # read-only, so no later write can reach a kernel
+        edges.flags.writeable = False
+        object.__setattr__(self, "nodes", nodes)
         object.__setattr__(self, "edges", edges)
 
     @property
@@ -366,6 +370,17 @@ class Decision:
     def n_actions(self) -> int:
         """Number of candidate actions ``|A_o|``."""
         return len(self.actions)
+
+
+def as_node_ids(value: Any, what: str) -> np.ndarray:
+    """``np.asarray(value)``, with ragged nested lists refused as a bad demonstration."""
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidDemonstrationError(
+            f"{what} must be a 1-D integer array of node ids; got {value!r}, which numpy cannot "
+            f"read as one array ({exc})."
+        ) from None
 
 
 def check_node_id(graph: Graph, node: Any, name: str) -> int:

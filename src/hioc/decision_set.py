@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from hioc._validation import as_float_array
 from hioc.data import Decision, Demonstration
 from hioc.decisions import DecisionArrays, decisions_from_path, reaches
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
@@ -281,7 +282,7 @@ class DecisionSet:
 
     def split_weights(self, w: Any) -> tuple[np.ndarray, np.ndarray]:
         """Validate ``w`` (k + d,) and split it into ``(w_v (k,), w_c (d,))``."""
-        w = np.asarray(w, dtype=np.float64)
+        w = as_float_array(w, "w", f"({self.n_weights},)")
         if w.shape != (self.n_weights,) or not np.all(np.isfinite(w)):
             raise InvalidParameterError(
                 f"w must be a finite array of shape ({self.n_weights},) = (k value weights + d "

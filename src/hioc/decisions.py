@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from hioc.data import Decision, check_node_id
+from hioc.data import Decision, as_node_ids, check_node_id
 from hioc.errors import InvalidDemonstrationError, NoPathError
 from hioc.graph import Graph
 
@@ -328,7 +328,7 @@ class DecisionArrays:
             )
         nodes_list, goal_list = [], []
         for j, p in enumerate(paths):
-            nodes = np.asarray(p)
+            nodes = as_node_ids(p, f"path {j}")
             if nodes.ndim != 1 or nodes.size < 2 or not np.issubdtype(nodes.dtype, np.integer):
                 raise InvalidDemonstrationError(
                     f"a path must be a 1-D integer array of at least two nodes; path {j} has "

@@ -52,6 +52,8 @@ from hioc.value_features import ValueFeatures, value_features_from_config
 
 __all__ = ["GibbsIOC", "gibbs_nll", "gibbs_policy"]
 
+_MAX_INIT = 1e100  # start weights beyond this overflow a path's cost (E edges x features)
+
 
 def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.ndarray]:
     """The Gibbs / IOHC policy ``p(a | o)`` of Eq. 1 and 2 at every decision.
@@ -70,6 +72,9 @@ def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.nda
     list of arrays, one per decision, each of shape (n_actions,): probabilities summing to one, or
     their logarithms with ``log=True``.
     """
+    _check_data(data, "gibbs_policy")
+    if not isinstance(log, (bool, np.bool_)):
+        raise InvalidParameterError(f"log must be True or False; got {log!r}.")
     wv, wc = data.split_weights(w)
     energies = data.energies(data.evaluate(wc), wv)
     lse, p = segment_log_partition(energies, data.offsets)
@@ -97,6 +102,8 @@ def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.nda
     loss : float
     grad : array, shape (k + d,)
     """
+    _check_data(data, "gibbs_nll")
+    l2 = float(check_param("gibbs_nll", "l2", l2, float, 0.0, None, closed="left"))
     wv, wc = data.split_weights(w)
     w = np.concatenate([wv, wc])
     ev = data.evaluate(wc)
@@ -108,6 +115,14 @@ def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.nda
     grad_v = data.value_matrix.T @ beta
     grad_c = data.cost_gradient(ev, beta, beta)
     return loss, np.concatenate([grad_v, grad_c]) + l2 * w
+
+
+def _check_data(data: Any, owner: str) -> None:
+    if not isinstance(data, DecisionSet):
+        raise InvalidParameterError(
+            f"{owner} takes a hioc.DecisionSet (DecisionSet(trajectories, value_features)); got "
+            f"{type(data).__name__}."
+        )
 
 
 class GibbsIOC(Estimator):
@@ -235,6 +250,11 @@ class GibbsIOC(Estimator):
                     f"The 'init' parameter of {name} must have shape ({d},), one start weight "
                     f"per cost feature. Got shape {w.shape} instead."
                 )
+        if not np.all(w <= _MAX_INIT):
+            raise InvalidParameterError(
+                f"The 'init' parameter of {name} must hold cost weights of at most {_MAX_INIT:g} "
+                f"(larger ones overflow the path costs). Got {self.init!r} instead."
+            )
         if not (np.all(w > 0) if self.optimizer == "eg" else np.all(w >= 0)):
             need = "positive" if self.optimizer == "eg" else "non-negative"
             raise InvalidParameterError(

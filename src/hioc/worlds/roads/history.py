@@ -100,6 +100,4 @@ def road_value_features(network: RoadNetwork) -> StackedValueFeatures:
     junction is the end of a segment of the history: :class:`RevisitedIntersection` over
     :attr:`RoadNetwork.end`).
     """
-    return StackedValueFeatures(
-        RevisitedSegment(network.road), RevisitedIntersection(network.end)
-    )
+    return StackedValueFeatures(RevisitedSegment(network.road), RevisitedIntersection(network.end))
