@@ -269,10 +269,10 @@ def test_edgeless_graphs_build():
 @pytest.mark.parametrize(
     ("args", "kwargs", "match"),
     [
-        ((3, [0.0], [1.0], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
-        ((3, [True], [False], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
-        ((3, "01", [1], np.ones((1, 1))), {}, "tails must be an array of int node ids"),
-        ((3, None, None, np.ones((1, 1))), {}, "tails must be an array of int node ids"),
+        ((3, [0.0], [1.0], np.ones((1, 1))), {}, "tails must be an array of ints"),
+        ((3, [True], [False], np.ones((1, 1))), {}, "tails must be an array of ints"),
+        ((3, "01", [1], np.ones((1, 1))), {}, "tails must be an array of ints"),
+        ((3, None, None, np.ones((1, 1))), {}, "tails must be an array of ints"),
         ((3, [0], [1], [[True]]), {}, "features must be an array of numbers"),
         ((3, [0], [1], [[1 + 1j]]), {}, "features must be an array of numbers"),
         ((3, [0], [1], [["1.5"]]), {}, "features must be an array of numbers"),

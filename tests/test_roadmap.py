@@ -586,7 +586,10 @@ def test_recipe_helpers_refuse_degenerate_inputs():
     with pytest.raises(InvalidParameterError, match=r"'n_samples' parameter of waypoint_counts"):
         waypoint_counts(2.5, np.ones(3))
     for scales in (np.zeros(3), np.array([1.0, -1.0, 1.0]), np.array([1.0, np.nan]), "abc"):
-        with pytest.raises(InvalidParameterError, match=r"^scales must be a 1-D array of finite"):
+        with pytest.raises(
+            InvalidParameterError,
+            match=r"^scales must be (a 1-D array of finite|an array of numbers)",
+        ):
             waypoint_counts(5, scales)
     assert waypoint_counts(0, np.ones(3)).tolist() == [0, 0, 0]
 
@@ -604,10 +607,11 @@ def test_edge_lengths_and_objective_check_their_inputs():
         projection_objective(np.zeros(5), [0, 1], demo)
     # Before: an IndexError, and float node ids silently truncated.
     with pytest.raises(
-        InvalidParameterError, match=r"^nodes must be node ids in \[0, 59\]; got 60"
+        InvalidParameterError,
+        match=r"^nodes must be node ids in \[0, 59\] \(rows of positions\); got 60",
     ):
         projection_objective(rm.positions, [0, 60], demo)
-    with pytest.raises(InvalidParameterError, match=r"^nodes must be a 1-D int array"):
+    with pytest.raises(InvalidParameterError, match=r"^nodes must be an array of ints"):
         projection_objective(rm.positions, [0.5, 1.7], demo)
     # Before: NaN.
     with pytest.raises(InvalidParameterError, match=r"'gamma' parameter of projection_objective"):
@@ -670,7 +674,7 @@ def test_sample_roadmap_refuses_requests_beyond_the_machines_memory():
     import psutil
 
     with pytest.raises(
-        InvalidParameterError, match=r"1,000,000,000 nodes .* needs about [\d,.]+ GiB"
+        InvalidParameterError, match=r"n_nodes = 1,000,000,000: .* needs about [\d,.]+ GiB"
     ):
         sample_roadmap(*ARGS, n_nodes=10**9, k=15, rng=np.random.default_rng(0))
     # The estimate grows linearly and stays below the machine for the paper's 210,000 nodes.

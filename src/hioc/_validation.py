@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import numbers
+import resource
 from typing import Any
 
 import numpy as np
@@ -11,6 +13,7 @@ from hioc.errors import HiocError, InvalidParameterError
 
 __all__ = [
     "as_float_array",
+    "as_int_array",
     "check_choice",
     "check_memory",
     "check_param",
@@ -92,8 +95,10 @@ def _same_option(value: Any, option: Any) -> bool:
 def _in_range(value: Any, low: float | None, high: float | None, closed: str) -> bool:
     if not isinstance(value, numbers.Real) or isinstance(value, bool):
         return low is None and high is None
-    if np.isnan(value) or np.isinf(value):
-        return False  # every interval here is open at infinity: "(0, inf)" excludes inf
+    # Every interval here is open at infinity: "(0, inf)" excludes inf. Python ints are finite at
+    # any size (np.isnan(10**30) would raise a TypeError).
+    if not isinstance(value, numbers.Integral) and not math.isfinite(float(value)):
+        return False
     above = low is None or (value >= low if closed in ("left", "both") else value > low)
     below = high is None or (value <= high if closed in ("right", "both") else value < high)
     return bool(above and below)
@@ -176,6 +181,7 @@ def check_points(
     shape: tuple[Any, ...],
     *,
     min_rows: int = 0,
+    bound: float | None = None,
     error: type[HiocError] = InvalidParameterError,
 ) -> np.ndarray:
     """A finite float64 array whose shape matches the pattern ``shape``, or ``error`` naming it.
@@ -183,7 +189,8 @@ def check_points(
     ``shape`` holds an int for an axis of fixed size, a str for an axis of any size (its symbol in
     the message) and, first, an ``...`` for any number of leading axes: ``("N", "D")`` is a set of
     points, ``(..., 3)`` points in space, ``("K", 3, 3)`` rotations. ``min_rows`` is the least size
-    of the first axis.
+    of the first axis. ``bound``, if given, is the largest magnitude an entry may have (for
+    coordinates in metres, whose squares and products must not overflow).
     """
     parts = ["..." if s is Ellipsis else str(s) for s in shape]
     expected = f"({parts[0]},)" if len(parts) == 1 else "(" + ", ".join(parts) + ")"
@@ -203,6 +210,37 @@ def check_points(
             f"{name} holds NaN or inf (first at index {tuple(int(i) for i in first)}); give "
             "finite numbers."
         )
+    if bound is not None and arr.size and np.abs(arr).max() > bound:
+        raise error(
+            f"{name} holds {float(np.abs(arr).max()):.3g} in magnitude, beyond the {bound:g} this "
+            "takes (distances would overflow); check the units."
+        )
+    return arr
+
+
+def as_int_array(
+    values: Any, name: str, expected: str, error: type[HiocError] = InvalidParameterError
+) -> np.ndarray:
+    """``values`` as an integer array (an empty list gives an empty int64 array), or ``error``.
+
+    Floats, booleans, strings, None and ragged lists are refused rather than truncated or read as
+    0/1; unsigned values beyond int64 as well.
+    """
+    if isinstance(values, (str, bytes, dict, set, frozenset)) or values is None:
+        raise error(
+            f"{name} must be an array of ints of shape {expected}; got {short_repr(values)}."
+        )
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError, OverflowError):
+        arr = None
+    if arr is not None and arr.size == 0 and arr.dtype.kind in "fO":
+        arr = arr.astype(np.int64)  # [] reads as float64
+    if arr is None or arr.dtype.kind not in "iu":
+        what = short_repr(values) if arr is None else f"dtype {arr.dtype}"
+        raise error(f"{name} must be an array of ints of shape {expected}; got {what}.")
+    if arr.dtype == np.uint64 and arr.size and arr.max() > np.iinfo(np.int64).max:
+        raise error(f"{name} holds {int(arr.max())}, beyond the int64 range.")
     return arr
 
 
@@ -215,10 +253,14 @@ def check_memory(n_bytes: float, what: str, fix: str) -> None:
     import psutil
 
     mem = psutil.virtual_memory()
-    if n_bytes > mem.total:
+    limit, where = float(mem.total), "this machine has"
+    cap = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if cap != resource.RLIM_INFINITY and cap < limit:
+        limit, where = float(cap), "this process may use (its address-space limit)"
+    if n_bytes > limit:
         raise InvalidParameterError(
-            f"{what} needs about {_gib(n_bytes)} of memory, more than this machine has "
-            f"({_gib(mem.total)} in all, {_gib(mem.available)} available). {fix}"
+            f"{what} needs about {_gib(n_bytes)} of memory, more than {where} ({_gib(limit)}; "
+            f"{_gib(mem.available)} available now). {fix}"
         )
 
 

@@ -31,13 +31,14 @@ import scipy.sparse as sp
 
 from hioc._validation import (
     as_float_array,
+    as_int_array,
     check_choice,
     check_memory,
     check_points,
     param_error,
     short_repr,
 )
-from hioc.errors import InvalidGraphError, InvalidParameterError
+from hioc.errors import HiocError, InvalidGraphError, InvalidParameterError
 
 if TYPE_CHECKING:
     import networkx as nx
@@ -226,8 +227,11 @@ class Graph:
         ):
             raise param_error(owner, "n_nodes", f"an int in [1, {_MAX_NODES}]", n_nodes)
         n_nodes = int(n_nodes)
+        # indptr, the out-degree count and its cumulative sum: three int64 arrays over the nodes.
         check_memory(
-            24.0 * n_nodes, f"a graph of {n_nodes:,} nodes", "Pass the number of nodes it has."
+            32.0 * n_nodes,
+            f"n_nodes = {n_nodes:,}: a graph of that many nodes",
+            "Pass the number of nodes it has.",
         )
         tails = _as_int_array("tails", tails, "(E,)")
         heads = _as_int_array("heads", heads, "(E,)")
@@ -308,7 +312,9 @@ class Graph:
         if n > _MAX_NODES:
             raise param_error(owner, "shape", f"a grid of at most {_MAX_NODES} cells", shape)
         # An 8-connected grid holds up to 8 edges a cell, each with an id, a head and d features.
-        check_memory(n * (8 * 40.0 + 48.0), f"a {h} x {w} grid", "Ask for a smaller grid.")
+        check_memory(
+            n * (8 * 40.0 + 48.0), f"shape = {shape!r}: a {h} x {w} grid", "Ask for a smaller grid."
+        )
         cells = check_points(cell_features, "cell_features", (h, w, "d"), error=InvalidGraphError)
         if cells.shape[2] < 1:
             raise InvalidGraphError(
@@ -597,10 +603,18 @@ class Graph:
     def feature_counts(self, edge_visits: Any) -> np.ndarray:
         """Feature counts ``sum_e visits[e] * f_e``, shape (d,), for edge visit counts (E,)."""
         visits = check_points(edge_visits, "edge_visits", (self.n_edges,))
-        if self.feature_kind == "edge":
-            return visits @ self.edge_features
-        node_visits = np.bincount(self.heads, weights=visits, minlength=self.n_nodes)
-        return np.asarray(self.node_features.T @ node_visits).ravel()
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.feature_kind == "edge":
+                counts = visits @ self.edge_features
+            else:
+                node_visits = np.bincount(self.heads, weights=visits, minlength=self.n_nodes)
+                counts = np.asarray(self.node_features.T @ node_visits).ravel()
+        if not np.all(np.isfinite(counts)):
+            raise InvalidParameterError(
+                f"the feature counts of these edge_visits overflow (visits up to "
+                f"{np.abs(visits).max():.3g}); give visit counts of a sensible size."
+            )
+        return counts
 
     def with_features(self, edge_features: Any = None, *, node_features: Any = None) -> Graph:
         """The same structure with other features (shares the structure arrays)."""
@@ -643,28 +657,10 @@ def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
 
 
 def _as_int_array(
-    name: str, values: Any, expected: str, error: type[Exception] = InvalidGraphError
+    name: str, values: Any, expected: str, error: type[HiocError] = InvalidGraphError
 ) -> np.ndarray:
-    """``values`` as an integer array (an empty list gives an empty int64 array).
-
-    Floats, booleans, strings and None are refused rather than truncated or read as 0/1.
-    """
-    if isinstance(values, (str, bytes, dict, set)) or values is None:
-        raise error(
-            f"{name} must be an array of int node ids of shape {expected}; got {short_repr(values)}."
-        )
-    try:
-        arr = np.asarray(values)
-    except (TypeError, ValueError, OverflowError):
-        arr = None
-    if arr is not None and arr.size == 0 and arr.dtype.kind in "fO":
-        arr = arr.astype(np.int64)  # [] reads as float64
-    if arr is None or arr.dtype.kind not in "iu":
-        what = short_repr(values) if arr is None else f"dtype {arr.dtype}"
-        raise error(f"{name} must be an array of int node ids of shape {expected}; got {what}.")
-    if arr.dtype == np.uint64 and arr.size and arr.max() > np.iinfo(np.int64).max:
-        raise error(f"{name} holds {int(arr.max())}, beyond any node id or edge count.")
-    return arr
+    """Node ids or row pointers as an integer array (see :func:`hioc._validation.as_int_array`)."""
+    return as_int_array(values, name, expected, error)
 
 
 def _attribute(data: dict, attr: str, where: str, attrs: Sequence[str]) -> float:

@@ -9,12 +9,13 @@ the progress made along the demonstration, see :func:`project_demonstration`.
 from __future__ import annotations
 
 import itertools
+import math
 from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
 
-from hioc._validation import as_float_array, check_param, check_points
+from hioc._validation import as_float_array, as_int_array, check_param, check_points
 from hioc.data import Demonstration
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
 from hioc.graph import Graph
@@ -142,8 +143,8 @@ def projection_objective(
     gamma = float(
         check_param("projection_objective", "gamma", gamma, float, 0, None, closed="left")
     )
-    ids = np.asarray(nodes)
-    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
+    ids = as_int_array(nodes, "nodes", "(n + 1,), a path of node ids")
+    if ids.ndim != 1:
         raise InvalidParameterError(
             f"nodes must be a 1-D int array of node ids (a path); got shape {ids.shape} and dtype "
             f"{ids.dtype}."
@@ -151,7 +152,7 @@ def projection_objective(
     if ids.size and (ids.min() < 0 or ids.max() >= pos.shape[0]):
         bad = int(ids.max()) if ids.max() >= pos.shape[0] else int(ids.min())
         raise InvalidParameterError(
-            f"nodes must be node ids in [0, {pos.shape[0] - 1}]; got {bad}."
+            f"nodes must be node ids in [0, {pos.shape[0] - 1}] (rows of positions); got {bad}."
         )
     nodes = ids.astype(np.int64)
     traj = _check_trajectory(trajectory, pos.shape[1])
@@ -161,6 +162,11 @@ def projection_objective(
         step = int(np.argmin(dist))
         total += gamma * float(np.linalg.norm(pos[node] - pos[prev])) + float(dist[step])
         progress += step
+    if not math.isfinite(total):
+        raise InvalidParameterError(
+            f"the projection objective overflows ({total}): positions or trajectory hold values so "
+            "large that their distances are not finite floats. Rescale them."
+        )
     return total
 
 
@@ -168,13 +174,13 @@ def _check_trajectory(trajectory: Any, n_dims: int) -> np.ndarray:
     traj = as_float_array(trajectory, "trajectory", f"(T, {n_dims})", InvalidDemonstrationError)
     if traj.ndim != 2 or traj.shape[1] != n_dims or traj.shape[0] < 2:
         raise InvalidDemonstrationError(
-            f"a continuous demonstration must have shape (T, {n_dims}) with T >= 2 points of the "
+            f"trajectory (a continuous demonstration) must have shape (T, {n_dims}) with T >= 2 points of the "
             f"graph's {n_dims} dimensions; got shape {traj.shape}. Pass one configuration per row."
         )
     bad = np.flatnonzero(~np.all(np.isfinite(traj), axis=1))
     if bad.size:
         raise InvalidDemonstrationError(
-            f"the demonstration has non-finite values (NaN or inf) at point {int(bad[0])} (and "
+            f"trajectory (the demonstration) has non-finite values (NaN or inf) at point {int(bad[0])} (and "
             f"{bad.size - 1} more points); interpolate or drop those points first."
         )
     return np.ascontiguousarray(traj)

@@ -40,7 +40,14 @@ from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from hioc._progress import progress_bar
-from hioc._validation import as_float_array, check_memory, check_param, check_points, param_error
+from hioc._validation import (
+    as_float_array,
+    as_int_array,
+    check_memory,
+    check_param,
+    check_points,
+    param_error,
+)
 from hioc.errors import InvalidParameterError, NoPathError
 from hioc.graph import Graph
 from hioc.projection import DEFAULT_GAMMA, project_demonstration, projection_objective
@@ -267,6 +274,9 @@ def waypoint_scales(n_waypoints: int, sigma: float) -> np.ndarray:
     """Kernel factors ``s_i = exp(-(i - (m - 1) / 2)^2 / (2 sigma))``, shape (m,); 1 mid-line."""
     check_param("waypoint_scales", "n_waypoints", n_waypoints, int, 1, None, closed="left")
     check_param("waypoint_scales", "sigma", sigma, float, 0, None)
+    check_memory(
+        16.0 * n_waypoints, f"n_waypoints = {n_waypoints:,}: that many scales", "Ask for fewer."
+    )
     i = np.arange(n_waypoints, dtype=np.float64)
     return np.exp(-((i - (n_waypoints - 1) / 2.0) ** 2) / (2.0 * sigma))
 
@@ -278,10 +288,7 @@ def waypoint_counts(n_samples: int, scales: np.ndarray) -> np.ndarray:
     """
     check_param("waypoint_counts", "n_samples", n_samples, int, 0, None, closed="left")
     given = scales
-    try:
-        scales = np.asarray(scales, dtype=np.float64)
-    except (TypeError, ValueError):
-        scales = np.full(0, np.nan)
+    scales = as_float_array(scales, "scales", "(m,), one kernel factor per waypoint")
     if (
         scales.ndim != 1
         or scales.size == 0
@@ -436,7 +443,12 @@ def knn_query(
     """
     points = check_points(points, "points", ("N", "D"), min_rows=2)
     n = points.shape[0]
-    k = check_param("knn_query", "k", k, int, 1, n - 1, closed="both")
+    try:
+        k = check_param("knn_query", "k", k, int, 1, n - 1, closed="both")
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(
+            f"{exc} A point's neighbours are the other points: points has N = {n} rows."
+        ) from None
     # Squared distances must not overflow: beyond that the tree reports no neighbour (id N, inf).
     extent = float(np.max(np.ptp(points, axis=0))) if n else 0.0
     if not extent * math.sqrt(points.shape[1]) < _MAX_EXTENT:
@@ -480,8 +492,8 @@ def _check_neighbours(nbr: Any, dist: Any) -> tuple[np.ndarray, np.ndarray]:
     Out-of-range ids would make scipy build an invalid CSR matrix and corrupt memory; a repeated
     neighbour would become a parallel edge; NaN or negative lengths are no lengths.
     """
-    nb = np.asarray(nbr) if not isinstance(nbr, (str, bytes)) else np.asarray(None)
-    if nb.ndim != 2 or not np.issubdtype(nb.dtype, np.integer):
+    nb = as_int_array(nbr, "nbr", "(N, k)")
+    if nb.ndim != 2:
         raise InvalidParameterError(
             f"nbr must be an int array (N, k) of neighbour ids; got shape {nb.shape} and dtype "
             f"{nb.dtype}."
@@ -660,7 +672,7 @@ def sample_roadmap(
     k, n_waypoints, n_nodes = int(k), int(n_waypoints), int(n_nodes)
     check_memory(
         roadmap_bytes(n_nodes, k, start.size),
-        f"a roadmap of {n_nodes:,} nodes with k = {k} in {start.size}-D",
+        f"n_nodes = {n_nodes:,}: a roadmap of that many nodes with k = {k} in {start.size}-D",
         "Lower n_nodes or k.",
     )
 

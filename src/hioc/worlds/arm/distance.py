@@ -20,6 +20,7 @@ import numpy as np
 from hioc._validation import check_points
 from hioc.errors import InvalidParameterError
 from hioc.worlds.arm.kinematics import (
+    MAX_METRES,
     Arm,
     check_arm,
     check_configurations,
@@ -59,7 +60,7 @@ def point_box_distances(
     array of float, shape (..., K)
         Negative inside a box.
     """
-    points = check_points(points, "points", (..., 3))
+    points = check_points(points, "points", (..., 3), bound=MAX_METRES)
     centers, halves, rotations = _check_boxes(centers, halves, rotations, "")
     rel = points[..., None, :] - centers  # (..., K, 3)
     local = np.einsum("...ki,kij->...kj", rel, rotations)  # R^T (p - c)
@@ -91,9 +92,9 @@ def sphere_box_distances(
     array of float, shape (B, S, K)
         ``sd(centre) - radius``; negative means the sphere penetrates the box.
     """
-    centers = check_points(centers, "centers", (..., "B", "S", 3))
+    centers = check_points(centers, "centers", (..., "B", "S", 3), bound=MAX_METRES)
     s = centers.shape[-2]
-    radii = check_points(radii, "radii", (s,))
+    radii = check_points(radii, "radii", (s,), bound=MAX_METRES)
     box_centers, box_halves, box_rotations = _check_boxes(
         box_centers, box_halves, box_rotations, "box_"
     )
@@ -104,10 +105,10 @@ def _check_boxes(
     centers: object, halves: object, rotations: object, prefix: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Box centres (K, 3), half extents (K, 3), >= 0, and rotations (K, 3, 3), all finite."""
-    c = check_points(centers, f"{prefix}centers", ("K", 3))
+    c = check_points(centers, f"{prefix}centers", ("K", 3), bound=MAX_METRES)
     k = c.shape[0]
-    h = check_points(halves, f"{prefix}halves", (k, 3))
-    r = check_points(rotations, f"{prefix}rotations", (k, 3, 3))
+    h = check_points(halves, f"{prefix}halves", (k, 3), bound=MAX_METRES)
+    r = check_points(rotations, f"{prefix}rotations", (k, 3, 3), bound=1.0 + 1e-6)
     if np.any(h < 0):
         raise InvalidParameterError(
             f"{prefix}halves must be non-negative half extents (metres); got {h.min():.4g}."
@@ -129,7 +130,7 @@ def self_distances(arm: Arm, centers: np.ndarray) -> np.ndarray:
         ``|c_i - c_j| - r_i - r_j`` for every pair.
     """
     check_arm(arm, "self_distances")
-    centers = check_points(centers, "centers", ("B", arm.n_spheres, 3))
+    centers = check_points(centers, "centers", ("B", arm.n_spheres, 3), bound=MAX_METRES)
     pairs = arm.self_pairs
     i, j = pairs[:, 0], pairs[:, 1]
     gap = np.linalg.norm(centers[:, i] - centers[:, j], axis=-1)

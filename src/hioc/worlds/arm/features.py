@@ -96,7 +96,7 @@ class HistogramGroup:
     unit: str = ""
 
     def __post_init__(self) -> None:
-        if self.quantity not in QUANTITIES:
+        if not isinstance(self.quantity, str) or self.quantity not in QUANTITIES:
             raise InvalidParameterError(
                 f"Unknown quantity {self.quantity!r} of HistogramGroup; choose one of "
                 f"{', '.join(QUANTITIES)}."

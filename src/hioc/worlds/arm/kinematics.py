@@ -46,6 +46,10 @@ __all__ = [
 
 Convention = Literal["standard", "modified"]
 
+MAX_METRES = 1e6
+"""Largest coordinate (metres) the arm world takes: a thousand kilometres, far beyond any scene,
+and far below where squared distances overflow."""
+
 
 def check_frames(arm: Arm, frames: object) -> np.ndarray:
     """Frames (B, n + 1, 4, 4) as returned by :func:`forward_kinematics`, finite, as float64."""
@@ -63,6 +67,11 @@ def check_frames(arm: Arm, frames: object) -> np.ndarray:
         raise InvalidParameterError(
             f"frames holds NaN or inf (first in configuration {b}); compute them with "
             "forward_kinematics from finite joint angles."
+        )
+    if arr.size and np.abs(arr).max() > MAX_METRES:
+        raise InvalidParameterError(
+            f"frames holds {float(np.abs(arr).max()):.3g}, beyond {MAX_METRES:g} (metres); compute "
+            "them with forward_kinematics."
         )
     return arr
 
@@ -657,7 +666,7 @@ def inverse_kinematics(
     check_arm(arm, owner)
     check_param(owner, "n_restarts", n_restarts, int, 0, None, closed="left")
     check_param(owner, "max_iter", max_iter, int, 1, None, closed="left")
-    check_param(owner, "damping", damping, float, 0.0, None)  # refuses inf (NaN steps) too
+    check_param(owner, "damping", damping, float, 0.0, 1e6)  # refuses inf (NaN steps) too
     check_param(owner, "tol", tol, float, 0.0, None)
     check_param(owner, "axis_tol", axis_tol, float, 0.0, None)
     check_param(owner, "max_step", max_step, float, 0.0, None)
@@ -674,6 +683,11 @@ def inverse_kinematics(
             f"target; got shape {np.shape(positions)}."
         )
     _check_finite(pos, "positions", "target")
+    if np.abs(pos).max() > MAX_METRES:
+        raise InvalidParameterError(
+            f"positions holds {float(np.abs(pos).max()):.3g}, beyond {MAX_METRES:g}; give target "
+            "points in metres."
+        )
     b = pos.shape[0]
     if axes is not None and rotations is not None:
         raise InvalidParameterError("Give at most one of axes and rotations to inverse_kinematics.")

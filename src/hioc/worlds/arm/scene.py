@@ -7,6 +7,7 @@ to the robot's left and z up. The table top is the plane ``z = 0``. Every object
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -66,7 +67,7 @@ class Box:
                 f"The 'electronic' parameter of {owner} must be a bool. Got {self.electronic!r} "
                 "instead."
             )
-        if not np.isfinite(self.yaw):
+        if not (abs(self.yaw) < 1e300 and math.isfinite(float(self.yaw))):  # 10**400 too
             raise InvalidParameterError(
                 f"The 'yaw' of Box {self.name!r} must be finite; got {self.yaw}."
             )
