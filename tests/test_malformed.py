@@ -212,7 +212,7 @@ _GIBBS_PARAMS = {
     "tol": 1e-7,
     "surrogate_init": None,
     "q_feature": False,
-    "cost_init": 1.0,
+    "init": 1.0,
     "progress": False,
 }
 _COSTS = ("cost", "costs")
@@ -820,10 +820,10 @@ KNOWN: list[Known] = [
     ),
     Known(
         ("GibbsIOC.fit",),
-        "cost_init",
+        "init",
         lambda v: isinstance(v, float) and v >= 1e300,
         "gibbs",
-        "GibbsIOC(cost_init=1e308) fails with an overflow message that does not name cost_init",
+        "GibbsIOC(init=1e308) fails with an overflow message that does not name init",
         example=1e308,
     ),
 ]
