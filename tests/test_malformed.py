@@ -776,56 +776,8 @@ KNOWN: list[Known] = [
         "that make the costs negative",
         example=np.array([-2.0, -2.0]),
     ),
-    # gibbs (src/hioc/gibbs.py, Demonstration), see /work/notes/TO-gibbs.md
-    Known(
-        ("gibbs_nll", "gibbs_policy"),
-        "data",
-        lambda v: not isinstance(v, hioc.DecisionSet),
-        "gibbs",
-        "gibbs_nll(None, w) / gibbs_policy('x', w) raise AttributeError (no split_weights)",
-        example=None,
-    ),
-    Known(
-        ("gibbs_nll", "gibbs_policy"),
-        "w",
-        _not_numbers,
-        "gibbs",
-        "gibbs_nll(data, w='x' | {} | 1+1j) raises raw ValueError/TypeError",
-        example="x",
-    ),
-    Known(
-        ("gibbs_nll",),
-        "l2",
-        _not_finite_real,
-        "gibbs",
-        "gibbs_nll(data, w, l2=nan | inf | None | 'x') returns NaN/inf or raises a raw TypeError",
-        example=math.nan,
-    ),
-    Known(
-        ("gibbs_policy",),
-        "log",
-        sp.issparse,
-        "gibbs",
-        "gibbs_policy(data, w, log=<sparse matrix>) raises a raw ValueError (truth value)",
-        example=sp.eye(3, format="csr"),
-    ),
-    Known(
-        ("decisions_from_path", "Demonstration"),
-        "nodes",
-        _ragged,
-        "gibbs",
-        "decisions_from_path(g, [[0, 1], [1]]) and Demonstration(g, [[0, 1], [1]]) raise a raw "
-        "ValueError (ragged list)",
-        example=[[0, 1], [1]],
-    ),
-    Known(
-        ("GibbsIOC.fit",),
-        "init",
-        lambda v: isinstance(v, float) and v >= 1e300,
-        "gibbs",
-        "GibbsIOC(init=1e308) fails with an overflow message that does not name init",
-        example=1e308,
-    ),
+    # gibbs: the six findings passed on 22:3x (gibbs_nll/gibbs_policy data, w, l2, log;
+    # ragged nodes; GibbsIOC init=1e308) were fixed by gibbs and are covered by the random tests.
 ]
 
 
