@@ -8,6 +8,8 @@ ESTIMATORS is the list the estimators' owners extend: add ``(factory, data)`` fo
 from __future__ import annotations
 
 import inspect
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,7 +109,7 @@ ESTIMATORS = [
         ),
         _grid_demos,
         id="iohc-custom-features",
-    ),  # fmt: skip
+    ),
     pytest.param(
         lambda: hioc.estimators.manipulation.MultiSceneMaxEntIOC(
             progress=False, max_iter=10, l2=0.01
@@ -167,3 +169,14 @@ class _ScoreIsASum(hioc.MaxEntIOC):
 def test_check_estimator_catches_a_broken_estimator(cls, match):
     with pytest.raises(AssertionError, match=match):
         check_estimator(cls(progress=False, max_iter=10), _grid_demos())
+
+
+def test_the_estimators_guide_runs(tmp_path, monkeypatch):
+    """docs/estimators.md: its examples (a toy estimator passing check_estimator) run as written."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "estimators.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2
+    monkeypatch.chdir(tmp_path)
+    for block in blocks:
+        exec(compile(block, "docs/estimators.md", "exec"), {"__name__": "__doc__"})
+    assert (tmp_path / "models" / "grid.npz").is_file()

@@ -215,3 +215,62 @@ def test_a_float_init_starts_every_weight_there():
     b = hioc.MaxEntIOC(init=np.full(3, 3.0), progress=False, max_iter=30).fit(demos)
     np.testing.assert_array_equal(a.weights_, b.weights_)
     assert a.history_[0]["loss"] == maxent_objective(np.full(3, 3.0), demos)[0]
+
+
+# ------------------------------------------------------------------------ malformed input (issue 10)
+def _tiny():
+    g = hioc.Graph.from_grid((4, 4), np.ones((4, 4, 2)), connectivity=4)
+    demos = [
+        hioc.Demonstration(g, [0, 1, 2, 3, 7, 11, 15]),
+        hioc.Demonstration(g, [0, 4, 8, 12, 13, 14, 15]),
+    ]
+    return g, demos
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "match"),
+    [
+        (lambda m, g, d: hioc.MaxEntIOC().fit(5), hioc.InvalidDemonstrationError, "got a int"),
+        (lambda m, g, d: hioc.MaxEntIOC().fit(True), hioc.InvalidDemonstrationError, "bool"),
+        (lambda m, g, d: m.score(1.5), hioc.InvalidDemonstrationError, "got a float"),
+        (lambda m, g, d: m.log_likelihood("ab"), hioc.InvalidDemonstrationError, "str"),
+        (lambda m, g, d: hioc.MaxEntIOC(init=1e308).fit(d), hioc.InvalidParameterError, "'init'"),
+        (lambda m, g, d: hioc.MaxEntIOC(init=[1e200, 1.0]).fit(d), hioc.InvalidParameterError,
+         r"'init' .* \[-1e\+100, 1e\+100\]"),
+        (lambda m, g, d: maxent_objective("x", d), hioc.InvalidParameterError, "weights must be"),
+        (lambda m, g, d: maxent_objective({}, d), hioc.InvalidParameterError, "weights must be"),
+        (lambda m, g, d: maxent_objective(1 + 1j, d), hioc.InvalidParameterError, "weights"),
+        (lambda m, g, d: maxent_objective([[1], [1, 2]], d), hioc.InvalidParameterError, "rows"),
+        (lambda m, g, d: maxent_objective([1.0], d), hioc.InvalidParameterError, r"shape \(2,\)"),
+        (lambda m, g, d: maxent_objective([1.0, np.nan], d), hioc.InvalidParameterError,
+         "non-finite"),
+        (lambda m, g, d: maxent_objective([1.0, 1.0], 5), hioc.InvalidDemonstrationError, "int"),
+        (lambda m, g, d: maxent_objective([1.0, 1.0], d, l2=None), hioc.InvalidParameterError,
+         "'l2' parameter of maxent_objective"),
+        (lambda m, g, d: maxent_objective([1.0, 1.0], d, l2=np.nan), hioc.InvalidParameterError,
+         "'l2'"),
+        (lambda m, g, d: maxent_objective([1.0, 1.0], d, horizon="x"), hioc.InvalidParameterError,
+         "'horizon'"),
+        (lambda m, g, d: maxent_objective([1.0, 1.0], d, tol=-1.0), hioc.InvalidParameterError,
+         "'tol'"),
+        (lambda m, g, d: m.objective(d, "x"), hioc.InvalidParameterError, "weights must be"),
+        (lambda m, g, d: m.costs(None), hioc.InvalidParameterError, "must be a hioc.Graph"),
+        (lambda m, g, d: m.costs(hioc.Graph.from_grid((2, 2), np.ones((2, 2, 3)))),
+         hioc.InvalidParameterError, "3 features but .* fitted with 2"),
+    ],
+)  # fmt: skip
+def test_malformed_calls_raise_typed_errors_naming_the_argument(call, error, match):
+    g, demos = _tiny()
+    model = hioc.MaxEntIOC(max_iter=3, progress=False).fit(demos)
+    with pytest.raises(error, match=match):
+        call(model, g, demos)
+
+
+def test_weights_outside_the_domain_give_an_infinite_objective_never_nan():
+    _, demos = _tiny()
+    for w in ([-2.0, -2.0], [1e308, 1e308], [1e-3, 0.0]):
+        nll, grad = maxent_objective(w, demos)
+        assert nll == np.inf and np.all(np.isnan(grad))
+    # huge but representable weights: a finite fit from there (no 0 * inf = NaN in the l2 term)
+    model = hioc.MaxEntIOC(init=1e30, progress=False, max_iter=5).fit(demos)
+    assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))

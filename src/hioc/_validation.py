@@ -292,7 +292,20 @@ class Interval:
         self.kind, self.low, self.high, self.closed = kind, low, high, closed
 
     def is_satisfied_by(self, value: Any) -> bool:
-        return _is_kind(value, self.kind) and _in_range(value, self.low, self.high, self.closed)
+        if not _is_kind(value, self.kind):
+            return False
+        if isinstance(value, numbers.Integral):
+            v: float = int(value)  # exact for any size (10**30 is a finite number)
+        else:
+            v = float(value)
+            if v != v or v in (float("inf"), float("-inf")):
+                return False  # every interval is open at infinity: "(0, inf)" excludes inf
+        closed = self.closed
+        above = self.low is None or (v >= self.low if closed in ("left", "both") else v > self.low)
+        below = self.high is None or (
+            v <= self.high if closed in ("right", "both") else v < self.high
+        )
+        return bool(above and below)
 
     def __str__(self) -> str:
         name = _kind_name(self.kind)

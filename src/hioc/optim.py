@@ -296,7 +296,11 @@ def lbfgs(
             method="L-BFGS-B",
             bounds=bounds,
             callback=on_iterate,
-            options={"maxiter": max_iter - (len(history) - 1), "ftol": tol, "gtol": tol},
+            options={
+                "maxiter": min(max_iter - (len(history) - 1), 2**31 - 1),  # scipy's C int
+                "ftol": tol,
+                "gtol": tol,
+            },
         )
         # Did the run's last iteration step outside the domain? (scipy may record the iterate
         # after the failed trial, so look at the last record of this run too.)

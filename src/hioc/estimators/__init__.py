@@ -1,5 +1,10 @@
-"""hioc's estimators, all on one base (:class:`hioc.estimators.base.Estimator`, the contract)."""
+"""hioc's estimators, all on one base (:class:`hioc.estimators.base.Estimator`, the contract).
 
+``Interval``, ``Options`` and ``InstanceOf`` are the constraints of an estimator's
+``_parameter_constraints`` table (see ``docs/estimators.md``).
+"""
+
+from hioc._validation import InstanceOf, Interval, Options
 from hioc.estimators.base import Estimator
 from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
@@ -8,8 +13,11 @@ from hioc.estimators.mce import MCEIOC, mce_objective
 __all__ = [
     "MCEIOC",
     "Estimator",
+    "InstanceOf",
+    "Interval",
     "MaxEntIOC",
     "MultiSceneMaxEntIOC",
+    "Options",
     "SceneGraph",
     "maxent_objective",
     "mce_objective",

@@ -17,12 +17,12 @@ count of their starts), so a fit costs one pair of passes per distinct (graph, g
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 
-from hioc._validation import InstanceOf, Interval, Options
+from hioc._validation import InstanceOf, Interval, Options, as_float_array, check_param
 from hioc.data import Demonstration
 from hioc.errors import (
     ConvergenceError,
@@ -77,10 +77,22 @@ def maxent_objective(
     """Mean negative log-likelihood of ``demos`` and its gradient at ``weights``.
 
     Returns ``(nll, grad (d,))``. ``nll`` is ``inf`` (and the gradient NaN) where the weights leave the
-    model's domain: negative edge costs, or an infinite partition function (infinite horizon).
+    model's domain: negative edge costs, edge costs that overflow, or an infinite partition
+    function (infinite horizon). Malformed arguments raise :class:`hioc.InvalidParameterError`.
     """
-    w = np.asarray(weights, dtype=np.float64)
-    demos = _check_horizon_fits(_check_demos(demos, "maxent_objective"), horizon)
+    owner = "maxent_objective"
+    demos = _check_demos(demos, owner)
+    d = demos[0].graph.n_features
+    w = as_float_array(weights, "weights", f"({d},)")
+    if w.shape != (d,) or not np.all(np.isfinite(w)):
+        raise InvalidParameterError(
+            f"weights must be a finite array of shape ({d},) to match the graph's {d} features; "
+            f"got shape {w.shape}" + ("." if w.shape != (d,) else " with non-finite entries.")
+        )
+    check_param(owner, "l2", l2, float, 0.0, None, closed="left")
+    check_param(owner, "horizon", horizon, int, 1, None, closed="left", allow_none=True)
+    check_param(owner, "tol", tol, float, 0.0, None)
+    demos = _check_horizon_fits(demos, horizon)
     return grouped_objective(w, group_demonstrations(demos), len(demos), l2, horizon, tol)
 
 
@@ -118,7 +130,10 @@ def grouped_objective(
     for graph, goal, starts, demo_features in groups:
         costs = cost_cache.get(id(graph))
         if costs is None:
-            costs = cost_cache[id(graph)] = graph.edge_costs(w)
+            try:
+                costs = cost_cache[id(graph)] = graph.edge_costs(w)
+            except InvalidParameterError:  # the costs overflow: outside the domain, like Z = inf
+                return np.inf, np.full_like(w, np.nan)
         if costs.size and costs.min() < 0:
             return np.inf, np.full_like(w, np.nan)
         key = (id(graph), goal)
@@ -138,12 +153,21 @@ def grouped_objective(
         grad += demo_features - graph.feature_counts(visits)
     nll /= n_demos
     grad /= n_demos
+    if l2 == 0:  # (skipping + 0 keeps huge weights from giving 0 * inf = NaN)
+        return nll, grad
     return nll + 0.5 * l2 * float(w @ w), grad + l2 * w
 
 
 def _check_demos(demos: Any, owner: str) -> list[Demonstration]:
     if isinstance(demos, Demonstration):
         demos = [demos]
+    if demos is not None and (
+        isinstance(demos, (str, bytes, dict)) or not isinstance(demos, Iterable)
+    ):
+        raise InvalidDemonstrationError(
+            f"{owner} needs a list of hioc.Demonstration; got a {type(demos).__name__} "
+            f"({demos!r:.60}). Wrap node paths as hioc.Demonstration(graph, nodes)."
+        )
     demos = list(demos) if demos is not None else []
     if not demos:
         raise InvalidDemonstrationError(
@@ -221,7 +245,7 @@ class MaxEntIOC(Estimator):
         "optimizer": [Options("lbfgs", "eg")],
         "positive": [InstanceOf(bool)],
         "horizon": [Interval(int, 1, None, closed="left"), None],
-        "init": [None, Interval(float, None, None), "array-like"],
+        "init": [None, Interval(float, -1e100, 1e100, closed="both"), "array-like"],
         "max_iter": [Interval(int, 1, None, closed="left")],
         "tol": [Interval(float, 0.0, None)],
         "step": [Interval(float, 0.0, None)],
@@ -274,6 +298,19 @@ class MaxEntIOC(Estimator):
                 f"The 'init' parameter of MaxEntIOC must be a finite array of shape ({d},) to match "
                 f"the {d} features. Got shape {w0.shape} instead."
             )
+        if np.abs(w0).max() > 1e100:
+            raise InvalidParameterError(
+                "The 'init' parameter of MaxEntIOC must have entries in [-1e+100, 1e+100]. Got "
+                f"max |init| = {np.abs(w0).max():.3g} instead."
+            )
+        for graph in {id(x.graph): x.graph for x in demos}.values():
+            try:
+                graph.edge_costs(w0)
+            except InvalidParameterError as err:
+                raise InvalidParameterError(
+                    f"The 'init' parameter of MaxEntIOC gives unusable edge costs ({err}). Start "
+                    "from smaller weights, or init=None."
+                ) from None
         if (self.optimizer == "eg" or self.positive) and np.any(w0 < 0):
             raise InvalidParameterError(
                 "The 'init' parameter of MaxEntIOC must be non-negative when positive=True or "
@@ -319,13 +356,24 @@ class MaxEntIOC(Estimator):
     # ------------------------------------------------------------------------------- prediction
     def costs(self, graph: Graph) -> np.ndarray:
         """Learned edge costs of ``graph``, shape (E,)."""
-        return graph.edge_costs(self._check_fitted())
+        w = self._check_fitted()
+        if not isinstance(graph, Graph):
+            raise InvalidParameterError(
+                f"graph must be a hioc.Graph; got {type(graph).__name__}. Build one with "
+                "hioc.Graph.from_edges(...) or Graph.from_grid(...)."
+            )
+        if graph.n_features != w.size:
+            raise InvalidParameterError(
+                f"the graph has {graph.n_features} features but this MaxEntIOC was fitted with "
+                f"{w.size}; give a graph with the same features."
+            )
+        return graph.edge_costs(w)
 
     def objective(
         self, demos: Sequence[Demonstration], weights: Any = None
     ) -> tuple[float, np.ndarray]:
         """Mean NLL (with the L2 term) and its gradient at ``weights`` (default: the fitted ones)."""
-        w = self._check_fitted() if weights is None else np.asarray(weights, dtype=np.float64)
+        w = self._check_fitted() if weights is None else weights
         return maxent_objective(w, demos, l2=self.l2, horizon=self.horizon)
 
     def log_likelihood(self, demos: Sequence[Demonstration]) -> np.ndarray:
