@@ -25,10 +25,8 @@ import io
 import json
 import numbers
 import os
-import struct
 import tempfile
 import zipfile
-import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -50,23 +48,6 @@ FORMAT_VERSION = 2
 """2: adds ``hioc_version`` and ``checksum``. Files of version 1 (no checksum) still load."""
 
 _HEADER = "__header__"
-# What a damaged zip or .npy member can raise while being read.
-_READ_ERRORS = (
-    zipfile.BadZipFile,
-    zipfile.LargeZipFile,
-    EOFError,
-    OSError,
-    ValueError,
-    KeyError,
-    IndexError,
-    TypeError,
-    struct.error,
-    zlib.error,
-    NotImplementedError,
-    RuntimeError,
-    UnicodeDecodeError,
-    OverflowError,
-)
 
 
 # ------------------------------------------------------------------------------------------ paths
@@ -333,15 +314,47 @@ def _read_members(raw: bytes, name: str) -> dict[str, np.ndarray]:
                         f"{name!r} is not a saved hioc model: unexpected member {entry!r}."
                     )
                 with archive.open(entry) as f:
-                    members[entry[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
-    except ModelFileError:
-        raise
-    except _READ_ERRORS as exc:
+                    members[entry[:-4]] = _read_npy(f, archive.getinfo(entry).file_size, entry)
+    except ModelFileError as exc:
+        if name in str(exc):
+            raise
+        raise ModelFileError(f"{name!r} is not a saved hioc model: {exc}") from exc
+    except Exception as exc:
+        # Untrusted bytes: the zip and .npy parsers can raise almost anything on a damaged
+        # member (BadZipFile, EOFError, ValueError, SyntaxError, tokenize.TokenError, ...).
         raise ModelFileError(
             f"{name!r} is not a saved hioc model, or is truncated or corrupt "
             f"({type(exc).__name__}: {exc}); save the model again."
         ) from exc
     return members
+
+
+def _read_npy(f: Any, size: int, entry: str) -> np.ndarray:
+    """One ``.npy`` member, read without trusting its header: the data it claims must fit in the
+    member's ``size`` bytes (a damaged shape cannot ask for terabytes), no object dtype."""
+    fmt = np.lib.format
+    version = fmt.read_magic(f)
+    if version == (1, 0):
+        shape, fortran, dtype = fmt.read_array_header_1_0(f)
+    elif version == (2, 0):
+        shape, fortran, dtype = fmt.read_array_header_2_0(f)
+    else:
+        raise ModelFileError(f"member {entry!r} has an unknown .npy version {version}.")
+    if dtype.hasobject:
+        raise ModelFileError(f"member {entry!r} holds Python objects, which are never loaded.")
+    count = 1
+    for n in shape:
+        count *= int(n)
+    n_bytes = count * dtype.itemsize
+    if n_bytes > size:
+        raise ModelFileError(
+            f"member {entry!r} claims {n_bytes} bytes of data but holds at most {size}."
+        )
+    data = f.read(n_bytes)
+    if len(data) != n_bytes:
+        raise ModelFileError(f"member {entry!r} is truncated.")
+    arr = np.frombuffer(data, dtype=dtype, count=count)
+    return arr.reshape(shape, order="F" if fortran else "C").copy()
 
 
 def _read_header(arr: np.ndarray, name: str) -> dict[str, Any]:
