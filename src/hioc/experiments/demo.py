@@ -193,11 +193,18 @@ class Result(RunResult):
         plt.close(fig)
 
         fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
-        ax.plot([h["iteration"] for h in self.history], [h["loss"] for h in self.history], "o-")
+        ax.plot(
+            [h["iteration"] for h in self.history],
+            [h["loss"] for h in self.history],
+            "o-",
+            label="MaxEnt IOC iterates",
+        )
         ax.axhline(self.nll["train_true"], color="k", ls="--", label="true weights (training NLL)")
         ax.set_xlabel("iteration")
         ax.set_ylabel("training NLL per demonstration")
-        ax.set_title("MaxEnt IOC fit")
+        ax.set_title(
+            f"MaxEnt IOC fit ({self.config.optimizer}): training NLL of every iterate", fontsize=10
+        )
         ax.legend()
         curve = out_dir / "demo_convergence.png"
         fig.savefig(curve, dpi=110)
