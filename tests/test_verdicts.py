@@ -167,6 +167,13 @@ def test_flat_curve_is_level_and_never_below_its_start():
     assert "never goes below its start" in describe_curve(flat)
 
 
+def test_rounding_noise_is_a_flat_curve():
+    """A step of 4e-205 is below rounding: level, before and after adding 1 (hypothesis found it)."""
+    y = np.array([0.0, 3.97e-205, 0.0, 0.0, 0.0])
+    assert end_trend(y).kind == end_trend(y + 1.0).kind == "level"
+    assert end_trend(y).relative_change == 0.0
+
+
 def test_too_short_curve_is_undetermined():
     assert end_trend([3.0, 2.0, 1.0]).kind == "too short"
     assert levels_off([3.0, 2.0, 1.0]).outcome == "undetermined"

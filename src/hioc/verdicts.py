@@ -16,7 +16,8 @@ The rules
 * **The end of a curve** (:func:`end_trend`): a least-squares line through the last ``window``
   fraction of the curve (at least ``min_points`` points). Its change over that window, relative to
   the range of the whole curve (max - min), decides: within ``+-tol`` the curve is *level*, below
-  it is *still falling*, above it *rising*.
+  it is *still falling*, above it *rising*. A range below 1e-12 of the values' size (rounding
+  noise) counts as a flat, level curve.
 * **Levels off** (:func:`levels_off`): the end is level and the final value is within ``tol`` of
   the range above the curve's minimum ("does not significantly increase from the minimum").
 * **Rises from its minimum** (:func:`rises_from_minimum`): the final value is more than ``tol`` of
@@ -315,16 +316,22 @@ def end_trend(values: Any, *, window: float = 0.2, min_points: int = 5, tol: flo
     x = np.arange(tail.size, dtype=np.float64)
     slope = float(np.polyfit(x, tail, 1)[0]) if tail.size > 1 else 0.0
     change = slope * (tail.size - 1)
-    span = float(y.max() - y.min())
+    span = _span(y)
     rel = 0.0 if span == 0.0 else change / span
     kind = "falling" if rel < -tol else ("rising" if rel > tol else "level")
     return Trend(kind, change, rel, int(tail.size), rule)
 
 
+def _span(y: np.ndarray) -> float:
+    """The curve's range max - min; 0 when it is below rounding (1e-12 of the values' size)."""
+    span = float(y.max() - y.min())
+    return 0.0 if span <= 1e-12 * max(1.0, float(np.abs(y).max())) else span
+
+
 def _drift(y: np.ndarray) -> tuple[float, float]:
     """Final minus minimum, and that divided by the range (0 for a flat curve)."""
     drift = float(y[-1] - y.min())
-    span = float(y.max() - y.min())
+    span = _span(y)
     return drift, (0.0 if span == 0.0 else drift / span)
 
 
@@ -408,7 +415,7 @@ def describe_curve(values: Any, *, tol: float = 0.02, **trend_kwargs: Any) -> st
     trend = end_trend(y, tol=tol, **trend_kwargs)
     i = int(np.argmin(y))
     last = y.size - 1
-    span = float(y.max() - y.min())
+    span = _span(y)
     end = {
         "falling": "still falling at the end",
         "level": "level at the end",
