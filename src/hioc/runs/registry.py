@@ -81,6 +81,13 @@ REGISTRY: tuple[RunEntry, ...] = (
         "Turn prediction on a real road network (paper 000, Sec. 5.2, Tables 1 and 2).",
     ),
     RunEntry(
+        "reproduce",
+        "pedestrian",
+        "hioc.experiments.pedestrian",
+        "Pedestrian prediction in an office (paper 000, Sec. 5.3, Fig. 4), walkers simulated by "
+        "JuPedSim.",
+    ),
+    RunEntry(
         "show",
         "arm-scene",
         "hioc.showcase.arm_scene",
