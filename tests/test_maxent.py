@@ -235,8 +235,9 @@ def _tiny():
         (lambda m, g, d: m.score(1.5), hioc.InvalidDemonstrationError, "got a float"),
         (lambda m, g, d: m.log_likelihood("ab"), hioc.InvalidDemonstrationError, "str"),
         (lambda m, g, d: hioc.MaxEntIOC(init=1e308).fit(d), hioc.InvalidParameterError, "'init'"),
+        (lambda m, g, d: hioc.MaxEntIOC(init=10**30).fit(d), hioc.InvalidParameterError, "'init'"),
         (lambda m, g, d: hioc.MaxEntIOC(init=[1e200, 1.0]).fit(d), hioc.InvalidParameterError,
-         r"'init' .* \[-1e\+100, 1e\+100\]"),
+         r"'init' .* \[-1e\+10, 1e\+10\]"),
         (lambda m, g, d: maxent_objective("x", d), hioc.InvalidParameterError, "weights must be"),
         (lambda m, g, d: maxent_objective({}, d), hioc.InvalidParameterError, "weights must be"),
         (lambda m, g, d: maxent_objective(1 + 1j, d), hioc.InvalidParameterError, "weights"),
@@ -272,5 +273,5 @@ def test_weights_outside_the_domain_give_an_infinite_objective_never_nan():
         nll, grad = maxent_objective(w, demos)
         assert nll == np.inf and np.all(np.isnan(grad))
     # huge but representable weights: a finite fit from there (no 0 * inf = NaN in the l2 term)
-    model = hioc.MaxEntIOC(init=1e30, progress=False, max_iter=5).fit(demos)
+    model = hioc.MaxEntIOC(init=1e10, progress=False, max_iter=5).fit(demos)
     assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))

@@ -245,7 +245,7 @@ class MaxEntIOC(Estimator):
         "optimizer": [Options("lbfgs", "eg")],
         "positive": [InstanceOf(bool)],
         "horizon": [Interval(int, 1, None, closed="left"), None],
-        "init": [None, Interval(float, -1e100, 1e100, closed="both"), "array-like"],
+        "init": [None, Interval(float, -1e10, 1e10, closed="both"), "array-like"],
         "max_iter": [Interval(int, 1, None, closed="left")],
         "tol": [Interval(float, 0.0, None)],
         "step": [Interval(float, 0.0, None)],
@@ -298,9 +298,9 @@ class MaxEntIOC(Estimator):
                 f"The 'init' parameter of MaxEntIOC must be a finite array of shape ({d},) to match "
                 f"the {d} features. Got shape {w0.shape} instead."
             )
-        if np.abs(w0).max() > 1e100:
+        if np.abs(w0).max() > 1e10:  # far beyond any useful weight; the solvers lose the paths
             raise InvalidParameterError(
-                "The 'init' parameter of MaxEntIOC must have entries in [-1e+100, 1e+100]. Got "
+                "The 'init' parameter of MaxEntIOC must have entries in [-1e+10, 1e+10]. Got "
                 f"max |init| = {np.abs(w0).max():.3g} instead."
             )
         for graph in {id(x.graph): x.graph for x in demos}.values():
