@@ -6,6 +6,7 @@
 
 from hioc._validation import InstanceOf, Interval, Options
 from hioc.estimators.base import Estimator
+from hioc.estimators.gibbs import GibbsIOC, gibbs_nll, gibbs_policy
 from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.estimators.mce import MCEIOC, mce_objective
@@ -13,12 +14,15 @@ from hioc.estimators.mce import MCEIOC, mce_objective
 __all__ = [
     "MCEIOC",
     "Estimator",
+    "GibbsIOC",
     "InstanceOf",
     "Interval",
     "MaxEntIOC",
     "MultiSceneMaxEntIOC",
     "Options",
     "SceneGraph",
+    "gibbs_nll",
+    "gibbs_policy",
     "maxent_objective",
     "mce_objective",
 ]

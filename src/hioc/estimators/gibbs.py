@@ -26,8 +26,9 @@ vector is ``w = (w_v; w_c)`` in that order (value weights first, as in the paper
 model ``w_v`` is empty and ``w = w_c``. :func:`gibbs_nll` is Eq. 3 as printed (a sum over
 decisions); :class:`GibbsIOC` minimises it divided by the number of trajectories (the mean NLL per
 demonstration, as every hioc estimator), so its ``l2`` means what MaxEntIOC's does. The decision
-data and the evaluation of ``C`` and ``J`` live in :mod:`hioc.decision_set`; the convex surrogates
-of Sec. 4 in :mod:`hioc.estimators.surrogates`.
+data and the evaluation of ``C`` and ``J`` live in :mod:`hioc.decision_set`; the losses
+(:func:`gibbs_nll`, :func:`gibbs_policy` and the convex surrogates of Sec. 4) in
+:mod:`hioc.estimators.surrogates`.
 """
 
 from __future__ import annotations
@@ -44,85 +45,15 @@ from hioc.decision_set import DecisionSet, segment_log_partition
 from hioc.decisions import DecisionArrays, reaches
 from hioc.errors import ConvergenceError, InvalidParameterError, ModelFileError, NoPathError
 from hioc.estimators.base import Estimator, EstimatorCallback
-from hioc.estimators.surrogates import SURROGATES
+from hioc.estimators.surrogates import SURROGATES, gibbs_nll, gibbs_policy
 from hioc.graph import Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
 from hioc.planning import check_node, cost_to_go
 from hioc.value_features import ValueFeatures, value_features_from_config
 
-__all__ = ["GibbsIOC", "gibbs_nll", "gibbs_policy"]
+__all__ = ["GibbsIOC", "gibbs_nll", "gibbs_policy"]  # the two functions live in .surrogates
 
 _MAX_INIT = 1e100  # start weights beyond this overflow a path's cost (E edges x features)
-
-
-def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.ndarray]:
-    """The Gibbs / IOHC policy ``p(a | o)`` of Eq. 1 and 2 at every decision.
-
-    Parameters
-    ----------
-    data : DecisionSet
-    w : array, shape (k + d,)
-        ``(w_v; w_c)``.
-    log : bool, default False
-        Return ``log p(a | o) = -E~(o, a) - log sum_a' exp(-E~(o, a'))``, computed in log space
-        from the energies (a segment log-sum-exp), so it stays finite where ``p`` underflows to 0.
-
-    Returns
-    -------
-    list of arrays, one per decision, each of shape (n_actions,): probabilities summing to one, or
-    their logarithms with ``log=True``.
-    """
-    _check_data(data, "gibbs_policy")
-    if not isinstance(log, (bool, np.bool_)):
-        raise InvalidParameterError(f"log must be True or False; got {log!r}.")
-    wv, wc = data.split_weights(w)
-    energies = data.energies(data.evaluate(wc), wv)
-    lse, p = segment_log_partition(energies, data.offsets)
-    if log:
-        return data.split(-energies - np.repeat(lse, np.diff(data.offsets)))
-    return data.split(p)
-
-
-def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.ndarray]:
-    """Negative log-likelihood of Eq. 3 (summed over decisions) and its (sub)gradient.
-
-    ``l(w) = sum_t E~(o_t, a_t) + log sum_a exp(-E~(o_t, a)) + l2 / 2 ||w||^2`` with gradient
-    ``sum_t G(o_t, a_t) - E_p[G(o_t, a)] + l2 w``, ``G = (f_v; F*)`` (Sec. 2.3). Where shortest
-    paths tie, the tree's path gives a valid subgradient.
-
-    Parameters
-    ----------
-    data : DecisionSet
-    w : array, shape (k + d,)
-    l2 : float
-        Regularisation ``lambda >= 0``.
-
-    Returns
-    -------
-    loss : float
-    grad : array, shape (k + d,)
-    """
-    _check_data(data, "gibbs_nll")
-    l2 = float(check_param("gibbs_nll", "l2", l2, float, 0.0, None, closed="left"))
-    wv, wc = data.split_weights(w)
-    w = np.concatenate([wv, wc])
-    ev = data.evaluate(wc)
-    energies = data.energies(ev, wv)
-    lse, p = segment_log_partition(energies, data.offsets)
-    loss = float(np.sum(energies[data.chosen] + lse)) + 0.5 * l2 * float(w @ w)
-    beta = -p
-    beta[data.chosen] += 1.0  # 1[a = a_t] - p(a | o_t)
-    grad_v = data.value_matrix.T @ beta
-    grad_c = data.cost_gradient(ev, beta, beta)
-    return loss, np.concatenate([grad_v, grad_c]) + l2 * w
-
-
-def _check_data(data: Any, owner: str) -> None:
-    if not isinstance(data, DecisionSet):
-        raise InvalidParameterError(
-            f"{owner} takes a hioc.DecisionSet (DecisionSet(trajectories, value_features)); got "
-            f"{type(data).__name__}."
-        )
 
 
 class GibbsIOC(Estimator):

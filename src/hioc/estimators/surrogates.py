@@ -1,4 +1,7 @@
-"""Convex surrogates of the Gibbs NLL (paper 000, Sec. 4), each a ``(loss, grad)`` function of ``w``.
+"""The losses of the Gibbs / IOHC model (paper 000): the NLL of Eq. 3 and its convex surrogates.
+
+:func:`gibbs_policy` is the policy of Eq. 1-2 and :func:`gibbs_nll` the negative log-likelihood of
+Eq. 3; the convex surrogates of Sec. 4 are each a ``(loss, grad)`` function of the same ``w``:
 
 * :func:`perceptron_loss`, ``h(w) = sum_i C(xi_i) - min_xi C(xi)`` (Eq. 6), a convex lower bound;
 * :func:`expert_augmentation_loss` (Sec. 4.2), the expert's energy replaced by the cost of the rest
@@ -12,7 +15,7 @@ actions *more* probability, and in fact ``h <= l~ <= l <= h + |xi| log |A|``: th
 objective is a convex *lower* bound that lies between the perceptron and the NLL. The tests check
 the ordering that holds (and show that ``l <= l~`` fails on random instances).
 
-Like :func:`hioc.gibbs_nll`, every function here is the paper's objective as printed: a **sum**
+Every function here is the paper's objective as printed: a **sum**
 over the decisions of all trajectories (no regulariser). :class:`hioc.GibbsIOC` divides by the
 number of trajectories. The bounds need complete action sets (every action set holds a first step
 of a shortest path, as with :func:`hioc.decisions_from_path`'s out-edges) and trajectories that are
@@ -25,14 +28,88 @@ from typing import Any
 
 import numpy as np
 
+from hioc._validation import check_param
 from hioc.decision_set import DecisionSet, segment_log_partition
+from hioc.errors import InvalidParameterError
 
 __all__ = [
     "SURROGATES",
     "expert_augmentation_loss",
+    "gibbs_nll",
+    "gibbs_policy",
     "perceptron_loss",
     "soft_backup_loss",
 ]
+
+
+def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.ndarray]:
+    """The Gibbs / IOHC policy ``p(a | o)`` of Eq. 1 and 2 at every decision.
+
+    Parameters
+    ----------
+    data : DecisionSet
+    w : array, shape (k + d,)
+        ``(w_v; w_c)``.
+    log : bool, default False
+        Return ``log p(a | o) = -E~(o, a) - log sum_a' exp(-E~(o, a'))``, computed in log space
+        from the energies (a segment log-sum-exp), so it stays finite where ``p`` underflows to 0.
+
+    Returns
+    -------
+    list of arrays, one per decision, each of shape (n_actions,): probabilities summing to one, or
+    their logarithms with ``log=True``.
+    """
+    _check_data(data, "gibbs_policy")
+    if not isinstance(log, (bool, np.bool_)):
+        raise InvalidParameterError(f"log must be True or False; got {log!r}.")
+    wv, wc = data.split_weights(w)
+    energies = data.energies(data.evaluate(wc), wv)
+    lse, p = segment_log_partition(energies, data.offsets)
+    if log:
+        return data.split(-energies - np.repeat(lse, np.diff(data.offsets)))
+    return data.split(p)
+
+
+def gibbs_nll(data: DecisionSet, w: Any, l2: float = 0.0) -> tuple[float, np.ndarray]:
+    """Negative log-likelihood of Eq. 3 (summed over decisions) and its (sub)gradient.
+
+    ``l(w) = sum_t E~(o_t, a_t) + log sum_a exp(-E~(o_t, a)) + l2 / 2 ||w||^2`` with gradient
+    ``sum_t G(o_t, a_t) - E_p[G(o_t, a)] + l2 w``, ``G = (f_v; F*)`` (Sec. 2.3). Where shortest
+    paths tie, the tree's path gives a valid subgradient.
+
+    Parameters
+    ----------
+    data : DecisionSet
+    w : array, shape (k + d,)
+    l2 : float
+        Regularisation ``lambda >= 0``.
+
+    Returns
+    -------
+    loss : float
+    grad : array, shape (k + d,)
+    """
+    _check_data(data, "gibbs_nll")
+    l2 = float(check_param("gibbs_nll", "l2", l2, float, 0.0, None, closed="left"))
+    wv, wc = data.split_weights(w)
+    w = np.concatenate([wv, wc])
+    ev = data.evaluate(wc)
+    energies = data.energies(ev, wv)
+    lse, p = segment_log_partition(energies, data.offsets)
+    loss = float(np.sum(energies[data.chosen] + lse)) + 0.5 * l2 * float(w @ w)
+    beta = -p
+    beta[data.chosen] += 1.0  # 1[a = a_t] - p(a | o_t)
+    grad_v = data.value_matrix.T @ beta
+    grad_c = data.cost_gradient(ev, beta, beta)
+    return loss, np.concatenate([grad_v, grad_c]) + l2 * w
+
+
+def _check_data(data: Any, owner: str) -> None:
+    if not isinstance(data, DecisionSet):
+        raise InvalidParameterError(
+            f"{owner} takes a hioc.DecisionSet (DecisionSet(trajectories, value_features)); got "
+            f"{type(data).__name__}."
+        )
 
 
 def perceptron_loss(data: DecisionSet, w: Any) -> tuple[float, np.ndarray]:
