@@ -97,6 +97,35 @@ def decision_set() -> hioc.DecisionSet:
     return hioc.DecisionSet([decisions()])
 
 
+def transitions() -> np.ndarray:
+    """P (S, A, S') of a 3-state chain: action 0 moves on, action 1 goes back or to the end."""
+    p = np.zeros((3, 2, 3))
+    p[0, 0, 1] = p[0, 1, 2] = p[1, 0, 2] = p[1, 1, 0] = 1.0
+    p[2, :, 2] = 1.0
+    return p
+
+
+@functools.cache
+def mdp() -> hioc.TabularMDP:
+    return hioc.TabularMDP.from_dense(
+        transitions(),
+        terminal=np.array([False, False, True]),
+        discount=0.9,
+        state_features=np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]),
+    )
+
+
+@functools.cache
+def mdp_demos() -> list[hioc.MDPTrajectory]:
+    return [hioc.MDPTrajectory(mdp(), [0, 1, 2], [0, 0])]
+
+
+def _fit_mce(data=None, **params):
+    params.setdefault("max_iter", 3)
+    params.setdefault("progress", False)
+    return hioc.MCEIOC(**params).fit(mdp_demos() if data is None else data)
+
+
 @functools.cache
 def small_roadmap() -> roadmap.Roadmap:
     return roadmap.sample_roadmap(
@@ -386,7 +415,7 @@ CASES: list[Case] = [
         "decisions_from_path",
         hioc.decisions_from_path,
         lambda: {"graph": grid(), "nodes": PATH, "goal": 15},
-        words={"nodes": ("node", "path", "step")},
+        words={"nodes": ("node", "path", "step"), "graph": ("graph", "node")},
     ),
     Case(
         "DecisionSet",
@@ -406,6 +435,77 @@ CASES: list[Case] = [
         hioc.gibbs_policy,
         lambda: {"data": decision_set(), "w": [1.0, 1.0], "log": False},
         words={"data": ("data", "DecisionSet"), "w": ("w", "weights")},
+    ),
+    Case(
+        "perceptron_loss",
+        hioc.perceptron_loss,
+        lambda: {"data": decision_set(), "w": [1.0, 1.0]},
+        words={"data": ("data", "DecisionSet"), "w": ("w", "weights")},
+        finite=True,
+    ),
+    Case(
+        "expert_augmentation_loss",
+        hioc.expert_augmentation_loss,
+        lambda: {"data": decision_set(), "w": [1.0, 1.0]},
+        words={"data": ("data", "DecisionSet"), "w": ("w", "weights")},
+        finite=True,
+    ),
+    Case(
+        "soft_backup_loss",
+        hioc.soft_backup_loss,
+        lambda: {"data": decision_set(), "w": [1.0, 1.0]},
+        words={"data": ("data", "DecisionSet"), "w": ("w", "weights")},
+        finite=True,
+    ),
+    Case(
+        "DecisionArrays.from_paths",
+        hioc.DecisionArrays.from_paths,
+        lambda: {"graph": grid(), "paths": [PATH], "goals": [15]},
+        words={"paths": ("path", "node", "step"), "goals": ("goal",), "graph": ("graph", "node")},
+    ),
+    Case(
+        "Trajectory",
+        hioc.Trajectory,
+        lambda: {
+            "times": np.linspace(0.0, 1.0, 5),
+            "configurations": np.zeros((5, 2)),
+            "name": "a",
+        },
+        words={"times": ("times", "configurations")},  # a time short: rows no longer match
+    ),
+    # --- tabular MDPs
+    Case(
+        "TabularMDP.from_dense",
+        hioc.TabularMDP.from_dense,
+        lambda: {
+            "transitions": transitions(),
+            "initial": np.array([1.0, 0.0, 0.0]),
+            "terminal": np.array([False, False, True]),
+            "discount": 0.9,
+            "horizon": None,
+            "state_features": np.ones((3, 2)),
+        },
+        words={"transitions": ("transition", "successor")},
+    ),
+    Case(
+        "MDPTrajectory",
+        hioc.MDPTrajectory,
+        lambda: {"mdp": mdp(), "states": [0, 1, 2], "actions": [0, 0]},
+    ),
+    Case(
+        "MCEIOC.fit",
+        _fit_mce,
+        lambda: {
+            "data": mdp_demos(),
+            "l2": 0.1,
+            "optimizer": "lbfgs",
+            "init": None,
+            "max_iter": 3,
+            "tol": 1e-7,
+            "progress": False,
+        },
+        words={"data": ("demos", "data", "trajectories", "MDPTrajectory", "demonstration")},
+        fixed=("max_iter",),
     ),
     # --- hioc.roadmap
     Case(
@@ -648,9 +748,14 @@ def _ragged(v: Any) -> bool:
 
 
 _ENGINE = (
-    "cost_to_go", "soft_cost_to_go", "expected_edge_visits", "sample_paths", "most_likely_path",
-    "path_log_probability", "soft_policy",
-)  # fmt: skip
+    "cost_to_go",
+    "soft_cost_to_go",
+    "expected_edge_visits",
+    "sample_paths",
+    "most_likely_path",
+    "path_log_probability",
+    "soft_policy",
+)
 _HORIZON = (*_ENGINE[1:], "MaxEntIOC.fit", "maxent_objective")
 
 KNOWN: list[Known] = [
@@ -726,6 +831,101 @@ KNOWN: list[Known] = [
         "maxent_objective(weights=[-2.0, -2.0], demos) returns inf instead of refusing weights "
         "that make the costs negative",
         example=np.array([-2.0, -2.0]),
+    ),
+    # gibbs (data.py, decision_set.py, losses), see /work/notes/TO-gibbs.md
+    Known(
+        ("perceptron_loss", "expert_augmentation_loss", "soft_backup_loss"),
+        "data",
+        lambda v: not isinstance(v, hioc.DecisionSet),
+        "gibbs",
+        "perceptron_loss(None, w) (and the two other losses) raise AttributeError "
+        "(no require_chains): check the DecisionSet first",
+        example=None,
+    ),
+    Known(
+        ("DecisionArrays.from_paths",),
+        "paths",
+        lambda v: not isinstance(v, list | tuple | dict | set | str | bytes),
+        "gibbs",
+        "DecisionArrays.from_paths(g, None | 5 | 1.5) raises a raw TypeError (no len)",
+        example=5,
+    ),
+    Known(
+        ("DecisionArrays.from_paths",),
+        "goals",
+        lambda v: v is not None and not isinstance(v, list | tuple | str | bytes | set),
+        "gibbs",
+        "DecisionArrays.from_paths(g, [path], goals=15 | {} | sparse) raises raw TypeError/KeyError",
+        example=15,
+    ),
+    Known(
+        ("Trajectory",),
+        "times",
+        lambda v: _ragged(v) or (isinstance(v, np.ndarray) and v.dtype.kind == "c"),
+        "gibbs",
+        "Trajectory(times=[[0, 1], [1]]) raises a raw ValueError; complex times are accepted",
+        example=[[0.0, 0.25, 0.5, 0.75, 1.0], [1]],
+    ),
+    Known(
+        ("Trajectory",),
+        "configurations",
+        lambda v: _ragged(v) or (isinstance(v, np.ndarray) and v.dtype.kind == "c"),
+        "gibbs",
+        "Trajectory(configurations=<complex array>) is accepted (imaginary part dropped); a ragged "
+        "list raises a raw ValueError",
+        example=np.zeros((5, 2)) + 1j,
+    ),
+    # mdp (src/hioc/mdp*, estimators/mce.py), see /work/notes/TO-mdp.md
+    Known(
+        ("TabularMDP.from_dense",),
+        "transitions",
+        _not_numbers,
+        "mdp",
+        "TabularMDP.from_dense('x' | {} | 1+1j | sparse | ragged) raises raw ValueError/TypeError; "
+        "string and complex arrays are accepted",
+        example="x",
+    ),
+    Known(
+        ("TabularMDP.from_dense",),
+        "initial",
+        _not_numbers,
+        "mdp",
+        "TabularMDP.from_dense(P, initial='x' | {}) raises raw ValueError/TypeError; string and "
+        "complex arrays are accepted",
+        example="x",
+    ),
+    Known(
+        ("TabularMDP.from_dense",),
+        "state_features",
+        _not_numbers,
+        "mdp",
+        "TabularMDP.from_dense(P, state_features='x' | {}) raises raw ValueError/TypeError; "
+        "string and complex arrays are accepted",
+        example="x",
+    ),
+    Known(
+        ("MCEIOC.fit",),
+        "data",
+        _not_iterable,
+        "mdp",
+        "MCEIOC(max_iter=3).fit(5) raises a raw TypeError (not iterable)",
+        example=5,
+    ),
+    Known(
+        ("MDPTrajectory",),
+        "states",
+        _ragged,
+        "mdp",
+        "MDPTrajectory(mdp, [[0, 1, 2], [1]], actions) raises a raw ValueError (ragged)",
+        example=[[0, 1, 2], [1]],
+    ),
+    Known(
+        ("MDPTrajectory",),
+        "actions",
+        _ragged,
+        "mdp",
+        "MDPTrajectory(mdp, states, [[0, 0], [1]]) raises a raw ValueError (ragged)",
+        example=[[0, 0], [1]],
     ),
     # gibbs: the six findings passed on 22:3x (gibbs_nll/gibbs_policy data, w, l2, log;
     # ragged nodes; GibbsIOC init=1e308) were fixed by gibbs and are covered by the random tests.
@@ -1083,9 +1283,16 @@ def seeded_digest(seed: int) -> str:
     for path in hioc.sample_paths(g, c, 0, 15, 20, np.random.default_rng(seed)):
         h.update(np.asarray(path, dtype=np.int64).tobytes())
     rm = roadmap.sample_roadmap(
-        [0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [-1.0] * 3, [2.0] * 3, n_nodes=300, k=6,
-        n_waypoints=7, rng=np.random.default_rng(seed), progress=False,
-    )  # fmt: skip
+        [0.0, 0.0, 0.0],
+        [1.0, 1.0, 1.0],
+        [-1.0] * 3,
+        [2.0] * 3,
+        n_nodes=300,
+        k=6,
+        n_waypoints=7,
+        rng=np.random.default_rng(seed),
+        progress=False,
+    )
     for a in (rm.positions, rm.graph.indptr, rm.graph.heads, rm.edge_lengths, rm.waypoint_index):
         h.update(np.ascontiguousarray(a).tobytes())
     model = hioc.MaxEntIOC(max_iter=5, progress=False).fit(demos())
