@@ -67,6 +67,7 @@ def _curves(ax: Any, runs: list[dict[str, Any]], title: str) -> None:
         if stages[i] != stages[i - 1]:
             ax.axvline(i, color=COLOURS["IOHC"], ls=":", lw=1)
             ax.text(i, ax.get_ylim()[1], f" IOHC {stages[i]}", va="top", fontsize=8)
+    ax.plot([], [], color=COLOURS["IOHC"], ls=":", lw=1, label="IOHC stage starts (thick seed)")
     ax.plot([], [], color="0.5", lw=0.8, label="other seeds (thin)")
     ax.set_xlabel("training iteration (records of every stage, in order)")
     ax.set_ylabel("validation NLL (mean per trajectory)")
