@@ -24,7 +24,7 @@ from hioc.worlds.roads import (
     simulate_trips,
     trip_steps,
 )
-from hioc.worlds.roads.network import ROAD_CLASSES, parse_lanes, parse_maxspeed, parse_oneway
+from hioc.worlds.roads.tags import ROAD_CLASSES, parse_lanes, parse_maxspeed, parse_oneway
 
 # A tiny OSM-like network, everything 100 m long, one 4-way junction at node 2:
 #

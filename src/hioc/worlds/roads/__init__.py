@@ -17,12 +17,7 @@ from hioc.worlds.roads.history import (
     trip_steps,
     turn_decisions,
 )
-from hioc.worlds.roads.network import (
-    BASIC_FEATURES,
-    ROAD_CLASSES,
-    TURN_TYPES,
-    RoadNetwork,
-)
+from hioc.worlds.roads.network import RoadNetwork
 from hioc.worlds.roads.osm import helsinki_path, read_osm
 from hioc.worlds.roads.simulate import (
     DEFAULT_DRIVERS,
@@ -33,6 +28,7 @@ from hioc.worlds.roads.simulate import (
     route,
     simulate_trips,
 )
+from hioc.worlds.roads.tags import BASIC_FEATURES, ROAD_CLASSES, TURN_TYPES
 
 __all__ = [
     "BASIC_FEATURES",

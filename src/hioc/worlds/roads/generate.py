@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from hioc.errors import InvalidParameterError
-from hioc.worlds.roads.network import ROAD_CLASSES, RoadNetwork
+from hioc.worlds.roads.network import RoadNetwork
+from hioc.worlds.roads.tags import ROAD_CLASSES
 
 __all__ = ["grid_city"]
 

@@ -25,7 +25,8 @@ from hioc._validation import check_param
 from hioc.decisions import DecisionArrays
 from hioc.errors import InvalidParameterError
 from hioc.value_features import RevisitedIntersection, RevisitedSegment, StackedValueFeatures
-from hioc.worlds.roads.network import UTURN, RoadNetwork
+from hioc.worlds.roads.network import RoadNetwork
+from hioc.worlds.roads.tags import UTURN
 
 __all__ = ["count_history_states", "road_value_features", "trip_steps", "turn_decisions"]
 

@@ -34,246 +34,29 @@ The core builders take plain arrays and tables, so a network can be made by hand
 
 from __future__ import annotations
 
-import itertools
-import math
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from hioc.errors import InvalidDemonstrationError, InvalidGraphError, InvalidParameterError
 from hioc.graph import Graph
-
-__all__ = [
-    "BASIC_FEATURES",
-    "DEFAULT_LANES",
-    "DEFAULT_SPEED_KMH",
-    "DRIVABLE_HIGHWAYS",
-    "ROAD_CLASSES",
-    "TURN_TYPES",
-    "RoadNetwork",
-    "classify_highway",
-    "lanes_per_direction",
-    "lanes_tag",
-    "parse_lanes",
-    "parse_maxspeed",
-    "parse_oneway",
-]
-
-#: Road classes, coarsest first; every drivable ``highway=*`` tag maps onto one of them.
-ROAD_CLASSES: tuple[str, ...] = (
-    "motorway",
-    "trunk",
-    "primary",
-    "secondary",
-    "tertiary",
-    "residential",
-    "unclassified",
-    "link",
+from hioc.worlds.roads.tags import (
+    BASIC_FEATURES,
+    DEFAULT_SPEED_KMH,
+    LEFT,
+    RIGHT,
+    ROAD_CLASSES,
+    STRAIGHT,
+    STRAIGHT_DEGREES,
+    UTURN,
+    lanes_per_direction,
 )
+from hioc.worlds.roads.ways import segments_from_ways
 
-#: ``highway=*`` values that cars may drive on, and their road class.
-DRIVABLE_HIGHWAYS: dict[str, str] = {
-    "motorway": "motorway",
-    "trunk": "trunk",
-    "primary": "primary",
-    "secondary": "secondary",
-    "tertiary": "tertiary",
-    "residential": "residential",
-    "living_street": "residential",
-    "unclassified": "unclassified",
-    "road": "unclassified",
-    "service": "unclassified",
-    "motorway_link": "link",
-    "trunk_link": "link",
-    "primary_link": "link",
-    "secondary_link": "link",
-    "tertiary_link": "link",
-}
-
-#: Speed limit (km/h) assumed where a way has no usable ``maxspeed`` tag, by ``highway`` value, then
-#: by road class.
-DEFAULT_SPEED_KMH: dict[str, float] = {
-    "motorway": 100.0,
-    "trunk": 80.0,
-    "primary": 50.0,
-    "secondary": 50.0,
-    "tertiary": 40.0,
-    "residential": 30.0,
-    "unclassified": 30.0,
-    "link": 40.0,
-    "living_street": 20.0,
-    "service": 20.0,
-}
-
-#: Lanes (both directions together, as OSM counts them) assumed where ``lanes`` is missing.
-DEFAULT_LANES: dict[str, int] = {
-    "motorway": 4,
-    "trunk": 4,
-    "primary": 2,
-    "secondary": 2,
-    "tertiary": 2,
-    "residential": 2,
-    "unclassified": 2,
-    "link": 1,
-}
-
-#: Turn types of a transition, in the order of their feature columns and of
-# :attr:`RoadNetwork.turn`.
-TURN_TYPES: tuple[str, ...] = ("straight", "right", "left", "uturn")
-STRAIGHT, RIGHT, LEFT, UTURN = range(4)
-
-#: Names of the Basic cost features (columns of ``RoadNetwork.graph.edge_features``).
-BASIC_FEATURES: tuple[str, ...] = (
-    "length_km",
-    "time_min",
-    *(f"km_{c}" for c in ROAD_CLASSES),
-    "km_lanes1",
-    "km_lanes2",
-    "km_lanes3plus",
-    *(f"turn_{t}" for t in TURN_TYPES),
-)
-
-#: Turns whose heading changes by at most this many degrees are "straight".
-STRAIGHT_DEGREES = 30.0
-
-_EARTH_RADIUS_M = 6_371_000.0
-
-
-# ---------------------------------------------------------------------------------------- tag
-# parsing
-def classify_highway(value: Any) -> str | None:
-    """Road class of a ``highway=*`` tag value, or None where cars may not drive."""
-    if not isinstance(value, str):
-        return None
-    return DRIVABLE_HIGHWAYS.get(value.strip().lower())
-
-
-def parse_maxspeed(value: Any, highway: str) -> float:
-    """Speed limit in km/h from a ``maxspeed`` tag (``"50"``, ``"30 mph"``, ``"40;50"``, ...).
-
-    Falls back to :data:`DEFAULT_SPEED_KMH` of the ``highway`` value (then of its class) where the
-    tag is missing or not a number (``"signals"``, ``"none"``, ``"FI:urban"``).
-    """
-    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
-        if value > 0:
-            return float(value)
-    elif isinstance(value, str):
-        match = re.search(r"\d+(?:\.\d+)?", value)
-        if match and float(match.group()) > 0:
-            speed = float(match.group())
-            return speed * 1.609344 if "mph" in value.lower() else speed
-    cls = DRIVABLE_HIGHWAYS.get(highway, "unclassified")
-    return DEFAULT_SPEED_KMH.get(highway, DEFAULT_SPEED_KMH[cls])
-
-
-def lanes_tag(value: Any) -> int:
-    """Lanes of a ``lanes``-like tag value, 0 where missing or not a positive number.
-
-    A list of values (``"2;3"``, a way whose lane count changes) gives its first value, as
-    :func:`parse_maxspeed` does; ``"2.5"`` gives 2.
-    """
-    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
-        if value >= 1:
-            return int(value)
-    elif isinstance(value, str):
-        match = re.search(r"\d+", value)
-        if match and int(match.group()) >= 1:
-            return int(match.group())
-    return 0
-
-
-def parse_lanes(value: Any, road_class: str) -> int:
-    """Number of lanes from a ``lanes`` tag (``"2"``; ``"2;3"`` takes the first value, 2).
-
-    The road's total, both directions together as OSM counts them; the class default
-    (:data:`DEFAULT_LANES`) where the tag is missing. :func:`lanes_per_direction` turns totals into
-    the lanes of each driving direction.
-    """
-    return lanes_tag(value) or DEFAULT_LANES[road_class]
-
-
-def lanes_per_direction(
-    road_class: Any,
-    oneway: Any,
-    lanes: Any = None,
-    lanes_forward: Any = None,
-    lanes_backward: Any = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lanes of each driving direction of every road, the one place this is decided.
-
-    Parameters
-    ----------
-    road_class : array of int, shape (R,)
-        Indices into :data:`ROAD_CLASSES`.
-    oneway : array of int, shape (R,)
-        +1, -1 or 0 (see :func:`parse_oneway`).
-    lanes, lanes_forward, lanes_backward : array of int, shape (R,), optional
-        The ``lanes``, ``lanes:forward`` and ``lanes:backward`` tags (see :func:`lanes_tag`), 0 or
-        None where missing.
-
-    Returns
-    -------
-    forward, backward : array of int, shape (R,)
-        Lanes along and against the way's direction (at least 1; 0 for a direction a one-way road
-        does not allow). The rules: a ``lanes:forward`` / ``lanes:backward`` tag where present; a
-        one-way road's ``lanes`` is its total in its one direction; a two-way road's ``lanes``
-        counts both directions, so a direction without its own tag gets ``lanes`` minus the other
-        direction's tag if that is tagged, else ``ceil(lanes / 2)``. Where ``lanes`` is missing the
-        class default of :data:`DEFAULT_LANES` (which counts both directions of a two-way road)
-        stands in for it, halved (at least 1) on a one-way road.
-    """
-    cls_idx = np.asarray(road_class, dtype=np.int64)
-    ow = np.asarray(oneway, dtype=np.int64)
-    n = cls_idx.size
-
-    def tag(value: Any) -> np.ndarray:
-        arr = np.zeros(n, np.int64) if value is None else np.asarray(value, dtype=np.int64)
-        return np.maximum(arr, 0)
-
-    total_tag, fwd_tag, bwd_tag = tag(lanes), tag(lanes_forward), tag(lanes_backward)
-    default = np.array([DEFAULT_LANES[c] for c in ROAD_CLASSES], dtype=np.int64)[cls_idx]
-    # One-way: the tag of its direction, else its total, else half the two-way default.
-    own_tag = np.where(ow > 0, fwd_tag, bwd_tag)
-    one = np.where(
-        own_tag > 0, own_tag, np.where(total_tag > 0, total_tag, np.maximum(default // 2, 1))
-    )
-    # Two-way: each direction's tag, else the rest of a tagged total, else half the total.
-    total = np.where(total_tag > 0, total_tag, default)
-    half = np.maximum((total + 1) // 2, 1)
-
-    def rest(own: np.ndarray, other: np.ndarray) -> np.ndarray:
-        left = total_tag - other
-        return np.where(own > 0, own, np.where((other > 0) & (left >= 1), left, half))
-
-    two_f, two_b = rest(fwd_tag, bwd_tag), rest(bwd_tag, fwd_tag)
-    forward = np.where(ow == 0, two_f, np.where(ow > 0, one, 0))
-    backward = np.where(ow == 0, two_b, np.where(ow < 0, one, 0))
-    return forward.astype(np.int64), backward.astype(np.int64)
-
-
-def parse_oneway(value: Any, highway: str = "", junction: Any = None) -> int:
-    """Direction of travel: +1 along the way, -1 against it, 0 both ways.
-
-    ``oneway=yes/true/1`` gives +1, ``oneway=-1/reverse`` gives -1; motorways and roundabouts
-    (``junction=roundabout``) are one-way unless tagged ``oneway=no``.
-    """
-    text = value.strip().lower() if isinstance(value, str) else None
-    if text in ("yes", "true", "1"):
-        return 1
-    if text in ("-1", "reverse"):
-        return -1
-    if text in ("no", "false", "0"):
-        return 0
-    if highway == "motorway" or (
-        isinstance(junction, str) and junction in ("roundabout", "circular")
-    ):
-        return 1
-    return 0
+__all__ = ["RoadNetwork", "check_segment"]
 
 
 # ------------------------------------------------------------------------------------ the network
@@ -474,102 +257,8 @@ class RoadNetwork:
         InvalidGraphError
             No drivable way, a way referring to a node missing from ``nodes``, or malformed tables.
         """
-        node_ids, xy = _node_table(nodes)
-        index = {int(i): k for k, i in enumerate(node_ids.tolist())}
-        chains: list[np.ndarray] = []
-        # way id, oneway, speed, class, lanes, lanes:forward, lanes:backward (0: not tagged)
-        attrs: list[tuple[int, int, float, int, int, int, int]] = []
-        n_ways = 0
-        for way in ways:
-            n_ways += 1
-            if not isinstance(way, Mapping) or "nodes" not in way:
-                raise InvalidGraphError(
-                    "every way must be a mapping with a 'nodes' list and OSM tags; got "
-                    f"{way!r:.80}."
-                )
-            highway = way.get("highway")
-            road_class = classify_highway(highway)
-            if road_class is None:
-                continue
-            way_id = int(way.get("id", -1))
-            try:
-                chain = np.array([index[int(n)] for n in way["nodes"]], dtype=np.int64)
-            except KeyError as err:
-                raise InvalidGraphError(
-                    f"way {way_id} refers to node {err.args[0]}, which is not in the node "
-                    "table; give "
-                    "every node a way uses (or drop the way)."
-                ) from None
-            if chain.size < 2:
-                continue
-            hw = highway.strip().lower()
-            attrs.append(
-                (
-                    way_id,
-                    parse_oneway(way.get("oneway"), hw, way.get("junction")),
-                    parse_maxspeed(way.get("maxspeed"), hw),
-                    ROAD_CLASSES.index(road_class),
-                    lanes_tag(way.get("lanes")),
-                    lanes_tag(way.get("lanes:forward")),
-                    lanes_tag(way.get("lanes:backward")),
-                )
-            )
-            chains.append(chain)
-        if not chains:
-            raise InvalidGraphError(
-                f"the network has no drivable roads: none of its {n_ways} ways has a drivable "
-                f"highway tag ({', '.join(sorted(DRIVABLE_HIGHWAYS))}). Use an extract that "
-                "contains "
-                "streets, or check the tags."
-            )
-        # Junctions: way end points and nodes used more than once (shared by ways or revisited).
-        flat = np.concatenate(chains)
-        uses = np.bincount(flat, minlength=node_ids.size)
-        is_junction = uses >= 2
-        for chain in chains:
-            is_junction[chain[0]] = is_junction[chain[-1]] = True
-        seg_nodes: list[np.ndarray] = []
-        seg_attr: list[int] = []
-        for k, chain in enumerate(chains):
-            cuts = np.flatnonzero(is_junction[chain])
-            for a, b in itertools.pairwise(cuts):
-                piece = chain[a : b + 1]
-                if piece[0] == piece[-1]:  # a closed loop between one junction: split it in two
-                    if piece.size < 4:
-                        continue
-                    mid = piece.size // 2
-                    is_junction[piece[mid]] = True
-                    seg_nodes += [piece[: mid + 1], piece[mid:]]
-                    seg_attr += [k, k]
-                else:
-                    seg_nodes.append(piece)
-                    seg_attr.append(k)
-        a = np.asarray([attrs[k] for k in seg_attr], dtype=np.float64)
-        lengths = np.array([len(p) for p in seg_nodes], dtype=np.int64)
-        ptr = np.concatenate([[0], np.cumsum(lengths)])
-        pts = np.concatenate(seg_nodes)
-        # Renumber junctions 0..J-1.
-        junction_nodes = np.flatnonzero(is_junction)
-        jindex = np.full(node_ids.size, -1, dtype=np.int64)
-        jindex[junction_nodes] = np.arange(junction_nodes.size)
-        seg_from = jindex[pts[ptr[:-1]]]
-        seg_to = jindex[pts[ptr[1:] - 1]]
         return cls.from_segments(
-            junction_xy=xy[junction_nodes],
-            seg_from=seg_from,
-            seg_to=seg_to,
-            oneway=a[:, 1].astype(np.int64),
-            speed_kmh=a[:, 2],
-            road_class=a[:, 3].astype(np.int64),
-            lanes=a[:, 4].astype(np.int64),
-            lanes_forward=a[:, 5].astype(np.int64),
-            lanes_backward=a[:, 6].astype(np.int64),
-            coords=xy[pts],
-            coords_ptr=ptr,
-            way_id=a[:, 0].astype(np.int64),
-            junction_id=node_ids[junction_nodes],
-            largest_component=largest_component,
-            name=name,
+            **segments_from_ways(nodes, ways), largest_component=largest_component, name=name
         )
 
     @classmethod
@@ -840,10 +529,8 @@ class RoadNetwork:
 
     def _largest_strong_component(self) -> RoadNetwork:
         """The sub-network of the largest strongly connected set of directed segments."""
-        g = self.graph
-        adj = sp.csr_matrix((np.ones(g.n_edges), g.heads, g.indptr), shape=(g.n_nodes, g.n_nodes))
-        n_comp, labels = connected_components(adj, directed=True, connection="strong")
-        if n_comp == 1:
+        labels = self.graph.strong_components
+        if labels.max(initial=0) == 0:
             return self
         keep_label = np.argmax(np.bincount(labels))
         keep = labels == keep_label
@@ -893,45 +580,6 @@ class RoadNetwork:
             coords_ptr=cptr,
             name=self.name,
         )
-
-
-def _node_table(nodes: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Node ids (M,) and metric coordinates (M, 2) from an OSM-like node table."""
-    if not isinstance(nodes, Mapping) or "id" not in nodes:
-        raise InvalidGraphError(
-            "nodes must be a mapping with an 'id' column and 'lon'/'lat' or 'x'/'y' columns."
-        )
-    ids = np.asarray(nodes["id"])
-    if ids.ndim != 1 or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-        raise InvalidGraphError(f"node ids must be a 1-D integer array; got dtype {ids.dtype}.")
-    if "x" in nodes and "y" in nodes:
-        xy = np.column_stack([np.asarray(nodes["x"], float), np.asarray(nodes["y"], float)])
-    elif "lon" in nodes and "lat" in nodes:
-        lon = np.asarray(nodes["lon"], dtype=np.float64)
-        lat = np.asarray(nodes["lat"], dtype=np.float64)
-        if lon.size and (np.nanmax(np.abs(lat)) > 90 or np.nanmax(np.abs(lon)) > 180):
-            raise InvalidGraphError(
-                "node 'lat' must lie in [-90, 90] and 'lon' in [-180, 180] degrees."
-            )
-        lon0 = np.nanmean(lon) if lon.size else 0.0
-        lat0 = np.nanmean(lat) if lat.size else 0.0
-        # Local equirectangular projection: metres east and north of the mean position (exact
-        # enough within a city).
-        xy = np.column_stack(
-            [
-                np.radians(lon - lon0) * _EARTH_RADIUS_M * np.cos(np.radians(lat0)),
-                np.radians(lat - lat0) * _EARTH_RADIUS_M,
-            ]
-        )
-    else:
-        raise InvalidGraphError(
-            "nodes need 'lon' and 'lat' (degrees) or 'x' and 'y' (metres) columns."
-        )
-    if xy.shape[0] != ids.size or not np.all(np.isfinite(xy)):
-        raise InvalidGraphError("node coordinates must be finite, one per node id.")
-    if np.unique(ids).size != ids.size:
-        raise InvalidGraphError("node ids must be unique.")
-    return ids.astype(np.int64), xy
 
 
 def check_segment(network: RoadNetwork, segment: Any, name: str) -> int:

@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 from hioc.decisions import DecisionArrays
-from hioc.worlds.roads.network import TURN_TYPES, RoadNetwork
+from hioc.worlds.roads.network import RoadNetwork
+from hioc.worlds.roads.tags import TURN_TYPES
 
 __all__ = ["plot_turn_prediction", "turn_figure_inputs"]
 

@@ -31,7 +31,8 @@ from scipy.sparse.csgraph import dijkstra
 from hioc._progress import progress
 from hioc._validation import check_param
 from hioc.errors import InvalidParameterError, NoPathError
-from hioc.worlds.roads.network import ROAD_CLASSES, TURN_TYPES, RoadNetwork, check_segment
+from hioc.worlds.roads.network import RoadNetwork, check_segment
+from hioc.worlds.roads.tags import ROAD_CLASSES, TURN_TYPES
 
 __all__ = [
     "DEFAULT_DRIVERS",
