@@ -5,12 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hioc.worlds.arm.kinematics import (
-    Arm,
-    forward_kinematics,
-    inverse_kinematics,
-    posture_cost,
-)
+from hioc.worlds.arm.ik import inverse_kinematics, posture_cost
+from hioc.worlds.arm.kinematics import Arm, forward_kinematics
 from hioc.worlds.arm.tasks import make_task_scene
 
 A1, A2 = 0.3, 0.25

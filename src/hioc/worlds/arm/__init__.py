@@ -23,14 +23,8 @@ from hioc.worlds.arm.features import (
     arm_features,
     arm_quantities,
 )
-from hioc.worlds.arm.kinematics import (
-    Arm,
-    IKResult,
-    forward_kinematics,
-    inverse_kinematics,
-    jacobian,
-    sphere_centers,
-)
+from hioc.worlds.arm.ik import IKResult, inverse_kinematics, posture_cost
+from hioc.worlds.arm.kinematics import Arm, forward_kinematics, jacobian, sphere_centers
 from hioc.worlds.arm.robots import get_arm, panda, wam
 from hioc.worlds.arm.scene import Box, Scene, default_table
 from hioc.worlds.arm.tasks import (
@@ -68,6 +62,7 @@ __all__ = [
     "jacobian",
     "make_task_scene",
     "panda",
+    "posture_cost",
     "scene_distances",
     "self_distances",
     "sphere_box_distances",

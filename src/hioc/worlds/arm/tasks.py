@@ -27,7 +27,8 @@ from hioc._validation import as_float_array, check_choice, check_param
 from hioc.errors import ConvergenceError, InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.features import DOWN, ArmFeatures, angle_deg, arm_features
-from hioc.worlds.arm.kinematics import Arm, inverse_kinematics, link_frames, posture_cost
+from hioc.worlds.arm.ik import inverse_kinematics, posture_cost
+from hioc.worlds.arm.kinematics import Arm, link_frames
 from hioc.worlds.arm.robots import get_arm
 from hioc.worlds.arm.scene import Box, Scene
 
