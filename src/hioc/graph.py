@@ -29,16 +29,23 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
+from hioc._graph_arrays import (
+    attribute_value,
+    check_features,
+    check_ids,
+    freeze,
+    frozen,
+    graph_ids,
+)
 from hioc._validation import (
     as_float_array,
-    as_int_array,
     check_choice,
     check_memory,
     check_points,
     param_error,
     short_repr,
 )
-from hioc.errors import HiocError, InvalidGraphError, InvalidParameterError
+from hioc.errors import InvalidGraphError, InvalidParameterError
 
 if TYPE_CHECKING:
     import networkx as nx
@@ -87,8 +94,8 @@ class Graph:
         positions: np.ndarray | None = None,
         node_labels: Sequence[Hashable] | None = None,
     ) -> None:
-        indptr = _as_int_array("indptr", indptr, "(n_nodes + 1,)")
-        heads = _as_int_array("heads", heads, "(n_edges,)")
+        indptr = graph_ids("indptr", indptr, "(n_nodes + 1,)")
+        heads = graph_ids("heads", heads, "(n_edges,)")
         if indptr.ndim != 1 or indptr.size < 2:
             raise InvalidGraphError(
                 f"indptr must be a 1-D integer array of length n_nodes + 1 >= 2 (a graph has at "
@@ -105,10 +112,10 @@ class Graph:
                 f"indptr must start at 0, be non-decreasing and end at the number of edges "
                 f"({n_edges}); got indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}."
             )
-        _check_ids("heads", heads, n_nodes)
+        check_ids("heads", heads, n_nodes)
         self.n_nodes: int = int(n_nodes)
-        self.indptr: np.ndarray = _frozen(indptr, np.int64)
-        self.heads: np.ndarray = _frozen(heads, _INDEX)
+        self.indptr: np.ndarray = frozen(indptr, np.int64)
+        self.heads: np.ndarray = frozen(heads, _INDEX)
         if n_edges > 1:
             # Within a row (same tail), heads must strictly increase: sorted and no parallel edges.
             same_row = self.tails[1:] == self.tails[:-1]
@@ -134,13 +141,13 @@ class Graph:
             )
         if edge_features is not None:
             self.feature_kind: str = "edge"
-            self.edge_features = _check_features("edge_features", edge_features, n_edges, "E")
+            self.edge_features = check_features("edge_features", edge_features, n_edges, "E")
             self.node_features = None
             self.n_features: int = int(self.edge_features.shape[1])
         else:
             self.feature_kind = "node"
             self.edge_features = None
-            self.node_features = _check_features("node_features", node_features, n_nodes, "N")
+            self.node_features = check_features("node_features", node_features, n_nodes, "N")
             self.n_features = int(self.node_features.shape[1])
 
         if positions is not None:
@@ -154,7 +161,7 @@ class Graph:
                 raise InvalidGraphError(
                     f"positions must have shape ({n_nodes}, p) with p >= 1; got {positions.shape}."
                 )
-            positions = _frozen(positions, np.float64)
+            positions = frozen(positions, np.float64)
         self.positions: np.ndarray | None = positions
         if node_labels is not None:
             if isinstance(node_labels, (str, bytes)) or not isinstance(node_labels, Sequence):
@@ -184,7 +191,7 @@ class Graph:
     def __setstate__(self, state: dict[str, Any]) -> None:
         # Unpickled arrays come back writable: freeze them again (the arrays are the graph's own).
         for value in state.values():
-            _freeze(value)
+            freeze(value)
         self.__dict__.update(state)
 
     # ------------------------------------------------------------------ builders
@@ -233,15 +240,15 @@ class Graph:
             f"n_nodes = {n_nodes:,}: a graph of that many nodes",
             "Pass the number of nodes it has.",
         )
-        tails = _as_int_array("tails", tails, "(E,)")
-        heads = _as_int_array("heads", heads, "(E,)")
+        tails = graph_ids("tails", tails, "(E,)")
+        heads = graph_ids("heads", heads, "(E,)")
         if tails.shape != heads.shape or tails.ndim != 1:
             raise InvalidGraphError(
                 f"tails and heads must be 1-D arrays of the same length; got shapes {tails.shape} "
                 f"and {heads.shape}."
             )
         for name, ids in (("tails", tails), ("heads", heads)):
-            _check_ids(name, ids, n_nodes)
+            check_ids(name, ids, n_nodes)
         order = np.lexsort((heads, tails))
         indptr = np.zeros(n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(tails, minlength=n_nodes), out=indptr[1:])
@@ -254,10 +261,10 @@ class Graph:
                     f"features must have shape (E, d), one row per edge: expected {tails.size} "
                     f"rows; got shape {features.shape}."
                 )
-            features = _freeze(features[order])  # a fresh array: the graph may keep it uncopied
+            features = freeze(features[order])  # a fresh array: the graph may keep it uncopied
         return cls(
-            _freeze(indptr),
-            _freeze(heads[order]),
+            freeze(indptr),
+            freeze(heads[order]),
             edge_features=features,
             node_features=node_features,
             positions=positions,
@@ -352,10 +359,8 @@ class Graph:
         positions = np.column_stack([rows.ravel(), cols.ravel()]).astype(np.float64)
         if scale_by_length:
             feats = cells[heads_a] * np.concatenate(lengths)[:, None]
-            return cls.from_edges(n, tails_a, heads_a, feats, positions=_freeze(positions))
-        return cls.from_edges(
-            n, tails_a, heads_a, node_features=cells, positions=_freeze(positions)
-        )
+            return cls.from_edges(n, tails_a, heads_a, feats, positions=freeze(positions))
+        return cls.from_edges(n, tails_a, heads_a, node_features=cells, positions=freeze(positions))
 
     @classmethod
     def from_networkx(
@@ -414,13 +419,15 @@ class Graph:
             features = np.empty((len(edges), len(feature_attrs)))
             for i, (u, v, data) in enumerate(edges):
                 for j, attr in enumerate(feature_attrs):
-                    features[i, j] = _attribute(data, attr, f"edge ({u!r}, {v!r})", feature_attrs)
+                    features[i, j] = attribute_value(
+                        data, attr, f"edge ({u!r}, {v!r})", feature_attrs
+                    )
         else:
             node_features = np.empty((len(labels), len(node_feature_attrs)))
             for i, label in enumerate(labels):
                 data = G.nodes[label]
                 for j, attr in enumerate(node_feature_attrs):
-                    node_features[i, j] = _attribute(
+                    node_features[i, j] = attribute_value(
                         data, attr, f"node {label!r}", node_feature_attrs
                     )
         return cls.from_edges(
@@ -436,12 +443,12 @@ class Graph:
     @cached_property
     def tails(self) -> np.ndarray:
         """Tail node of every edge, shape (E,)."""
-        return _freeze(np.repeat(np.arange(self.n_nodes, dtype=_INDEX), np.diff(self.indptr)))
+        return freeze(np.repeat(np.arange(self.n_nodes, dtype=_INDEX), np.diff(self.indptr)))
 
     @cached_property
     def out_degree(self) -> np.ndarray:
         """Number of out-edges of every node, shape (N,)."""
-        return _freeze(np.diff(self.indptr))
+        return freeze(np.diff(self.indptr))
 
     @cached_property
     def reverse(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -453,7 +460,7 @@ class Graph:
         order = np.argsort(self.heads, kind="stable").astype(np.int64)
         rev_indptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
         np.cumsum(np.bincount(self.heads, minlength=self.n_nodes), out=rev_indptr[1:])
-        return _freeze(rev_indptr), _freeze(order), _freeze(self.tails[order])
+        return freeze(rev_indptr), freeze(order), freeze(self.tails[order])
 
     # ------------------------------------------------------------------ the graph layer
     # Every module that needs a scipy matrix, components or reachability asks the graph for it, so
@@ -496,7 +503,7 @@ class Graph:
         from scipy.sparse.csgraph import connected_components
 
         labels = connected_components(self.adjacency(), directed=True, connection="strong")[1]
-        return _freeze(labels)
+        return freeze(labels)
 
     def reaching(self, goal: int) -> np.ndarray:
         """Bool (N,): the nodes from which ``goal`` can be reached along edges (``goal`` included).
@@ -520,7 +527,7 @@ class Graph:
 
         mask = np.zeros(self.n_nodes, dtype=bool)
         mask[breadth_first_order(adj, source, directed=True, return_predecessors=False)] = True
-        return _freeze(mask)
+        return freeze(mask)
 
     @cached_property
     def _reach_cache(self) -> dict[int, np.ndarray]:
@@ -555,7 +562,7 @@ class Graph:
     @cached_property
     def _keys(self) -> np.ndarray:
         """``tail * N + head`` of every edge, increasing (edge lookups by binary search)."""
-        return _freeze(self._keys_of(self.tails, self.heads))
+        return freeze(self._keys_of(self.tails, self.heads))
 
     def _keys_of(self, tails: np.ndarray, heads: np.ndarray) -> np.ndarray:
         return tails.astype(np.int64) * self.n_nodes + heads.astype(np.int64)
@@ -566,8 +573,8 @@ class Graph:
         ``tails`` and ``heads`` are int arrays of one shape (ids outside the graph have no edge);
         the result has that shape.
         """
-        tails = _as_int_array("tails", tails, "(n,)", InvalidParameterError).astype(np.int64)
-        heads = _as_int_array("heads", heads, "(n,)", InvalidParameterError).astype(np.int64)
+        tails = graph_ids("tails", tails, "(n,)", InvalidParameterError).astype(np.int64)
+        heads = graph_ids("heads", heads, "(n,)", InvalidParameterError).astype(np.int64)
         if tails.shape != heads.shape:
             raise InvalidParameterError(
                 f"tails and heads must have the same shape; got {tails.shape} and {heads.shape}."
@@ -643,99 +650,3 @@ class Graph:
             f"Graph(n_nodes={self.n_nodes}, n_edges={self.n_edges}, "
             f"n_features={self.n_features}, feature_kind={self.feature_kind!r})"
         )
-
-
-def _check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
-    if ids.size == 0:
-        return
-    lo, hi = int(ids.min()), int(ids.max())
-    if lo < 0 or hi >= n_nodes:
-        bad = lo if lo < 0 else hi
-        raise InvalidGraphError(
-            f"{name} holds node id {bad}, outside 0..{n_nodes - 1}; node ids must be in range."
-        )
-
-
-def _as_int_array(
-    name: str, values: Any, expected: str, error: type[HiocError] = InvalidGraphError
-) -> np.ndarray:
-    """Node ids or row pointers as an integer array (see :func:`hioc._validation.as_int_array`)."""
-    return as_int_array(values, name, expected, error)
-
-
-def _attribute(data: dict, attr: str, where: str, attrs: Sequence[str]) -> float:
-    if attr not in data:
-        raise InvalidGraphError(
-            f"{where} has no attribute {attr!r}; every one needs all of {list(attrs)}."
-        )
-    value = data[attr]
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise InvalidGraphError(
-            f"attribute {attr!r} of {where} must be a real number; got {short_repr(value)}."
-        )
-    return float(value)
-
-
-def _is_frozen(a: np.ndarray) -> bool:
-    """True when no array in ``a``'s chain of bases can be written: nobody can change its data."""
-    while isinstance(a, np.ndarray):
-        if a.flags.writeable:
-            return False
-        a = a.base
-    return a is None or isinstance(a, bytes)
-
-
-def _frozen(a: np.ndarray, dtype: Any) -> np.ndarray:
-    """A read-only ``dtype`` array equal to ``a``: ``a`` itself when frozen, else the graph's copy."""
-    out = a.astype(dtype, copy=False)
-    if out is a and not _is_frozen(a):
-        out = a.copy()
-    out.flags.writeable = False
-    return out
-
-
-def _freeze(value: Any) -> Any:
-    """Make an array (or a sparse matrix's arrays, or a tuple's arrays) read-only, in place."""
-    if isinstance(value, np.ndarray):
-        value.flags.writeable = False
-    elif sp.issparse(value):
-        for part in (value.data, value.indices, value.indptr):
-            part.flags.writeable = False
-    elif isinstance(value, tuple):
-        for part in value:
-            _freeze(part)
-    return value
-
-
-def _check_features(name: str, features: Any, n_rows: int, rows: str) -> np.ndarray | sp.csr_matrix:
-    if sp.issparse(features):
-        if features.dtype.kind not in "iuf":
-            raise InvalidGraphError(
-                f"{name} must hold int or float values; got a sparse matrix of dtype {features.dtype}."
-            )
-        shared = (
-            all(_is_frozen(a) for a in (features.data, features.indices, features.indptr))
-            if features.format == "csr"
-            else False
-        )
-        features = sp.csr_matrix(features, dtype=np.float64, copy=not shared)
-        if not features.has_canonical_format:
-            features = features.copy()
-            features.sum_duplicates()  # sorted indices, no duplicates: nothing sorts in place later
-        values = features.data
-    else:
-        features = as_float_array(features, name, f"({rows}, d)", InvalidGraphError)
-        if features.ndim == 1:
-            features = features[:, None]
-        values = features
-    if features.ndim != 2 or features.shape[0] != n_rows or features.shape[1] < 1:
-        raise InvalidGraphError(
-            f"{name} must have shape ({n_rows}, d) with d >= 1; got {features.shape}."
-        )
-    if not np.all(np.isfinite(values)):
-        raise InvalidGraphError(
-            f"{name} holds non-finite values (NaN or inf); features must be finite."
-        )
-    if sp.issparse(features):
-        return _freeze(features)
-    return _frozen(features, np.float64)
