@@ -88,6 +88,13 @@ REGISTRY: tuple[RunEntry, ...] = (
         "JuPedSim.",
     ),
     RunEntry(
+        "reproduce",
+        "manipulation",
+        "hioc.experiments.manipulation_learning",
+        "Paper 002, Sec. 3.1 and 4: learn manipulation costs from demonstrations over many arm "
+        "scenes.",
+    ),
+    RunEntry(
         "show",
         "arm-scene",
         "hioc.showcase.arm_scene",
@@ -126,6 +133,13 @@ REGISTRY: tuple[RunEntry, ...] = (
         "hioc.bench.roadmap",
         "The paper's 7-D joint-space roadmap (002, Sec. 4.2: M = 210,000, k = 15, m = 21) and "
         "the projection of a demonstration.",
+    ),
+    RunEntry(
+        "bench",
+        "manipulation",
+        "hioc.bench.manipulation",
+        "One MaxEnt gradient over 35 arm scenes of 210,000 nodes (paper 002, Eq. 4), against 35 "
+        "single-scene gradients.",
     ),
     RunEntry(
         "bench",

@@ -1,0 +1,180 @@
+"""One MaxEnt gradient over 35 arm scenes of 210,000 nodes (paper 002, Eq. 4), against 35 single-scene gradients.
+
+Rows:
+
+* ``build``: per training scene, the roadmap (Algorithm 1), the ~100 histogram features of its
+  nodes and the write to disk (:func:`hioc.worlds.arm.learning.scene_graph`), seconds summed over
+  the scenes, with the bytes on disk: what the full run of ``hioc reproduce manipulation`` pays
+  once per scene;
+* ``single_scene``: the baseline, each scene's graph held in memory with its one-hot feature matrix
+  (scipy CSR) and MaxEntIOC's objective (:func:`hioc.estimators.maxent.maxent_objective`) timed on
+  it alone; the row reports the sum over the scenes, the largest one and the tracemalloc peak of one
+  scene's gradient;
+* ``multi_scene``: one :func:`hioc.estimators.manipulation.multi_scene_objective` call over all the
+  scenes, streamed from disk one at a time; its time against the sum of the single-scene ones
+  (``ratio`` <= 1 is the claim), its tracemalloc peak in scenes' worth, and the largest difference
+  between its gradient and the demonstration-weighted mean of the single-scene gradients.
+
+Each scene is a random ``laptop`` scene of :func:`hioc.worlds.arm.learning_scenes.make_learning_scene`;
+its "demonstration" is the least-cost path under unit weights (the gradient's cost does not depend on
+which path is demonstrated, and Eq. 3's projection is timed in ``hioc bench roadmap``). Weights are
+uniform in [0.5, 1.5], as the fit's random start.
+
+    hioc bench manipulation                 # 35 scenes x M = 210,000, k = 15
+    hioc bench manipulation --quick         # 3 scenes x M = 2,000
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hioc._validation import check_param
+from hioc.bench.common import BenchResult, load_average, peak_rss_mb, timed
+from hioc.data import Demonstration
+from hioc.errors import HiocError
+from hioc.estimators.manipulation import SceneGraph, multi_scene_objective
+from hioc.estimators.maxent import maxent_objective
+from hioc.planning import most_likely_path
+from hioc.roadmap import sample_roadmap
+from hioc.worlds.arm.features import DEFAULT_GROUPS, ArmFeatures
+from hioc.worlds.arm.learning_scenes import make_learning_scene
+
+__all__ = ["Config", "run"]
+
+
+@dataclass(frozen=True)
+class Config:
+    """Size of the multi-scene gradient benchmark.
+
+    Attributes
+    ----------
+    n_scenes : int
+        Training scenes (paper 002: about 35 a task, 70 % of 50).
+    n_nodes : int
+        Roadmap nodes M of every scene (paper 002: 210,000).
+    k : int
+        Nearest neighbours (paper 002: 15).
+    repeats : int
+        Timed repetitions of every gradient (best kept).
+    folder : str
+        Where the scenes are written ("" for a temporary folder, removed afterwards).
+    seed : int
+    """
+
+    n_scenes: int = 35
+    n_nodes: int = 210_000
+    k: int = 15
+    repeats: int = 1
+    folder: str = ""
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> Config:
+        """3 scenes of 2,000 nodes (a few seconds)."""
+        return cls(n_scenes=3, n_nodes=2_000, k=8)
+
+    def __post_init__(self) -> None:
+        owner = "manipulation.Config"
+        for name in ("n_scenes", "n_nodes", "k", "repeats"):
+            check_param(owner, name, getattr(self, name), int, 1, None, closed="left")
+        check_param(owner, "seed", self.seed, int, 0, None, closed="left")
+
+
+def _disk_mb(folder: Path) -> float:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 2**20
+
+
+def run(config: Config, *, progress: bool = True) -> BenchResult:
+    """Build the scenes, time the single-scene gradients, then one gradient over all of them."""
+    result = BenchResult(
+        "manipulation",
+        f"MaxEnt gradient over {config.n_scenes} laptop scenes of M = {config.n_nodes} nodes, "
+        f"k = {config.k}; {os.cpu_count()} CPUs.",
+        config,
+        progress=progress,
+    )
+    common = {"n_scenes": config.n_scenes, "n_nodes": config.n_nodes, "k": config.k}
+    own = not config.folder
+    root = Path(tempfile.mkdtemp(prefix="hioc-bench-manip-")) if own else Path(config.folder)
+    rng = np.random.default_rng(config.seed)
+    try:
+        scenes: list[SceneGraph] = []
+        t_roadmap = t_features = t_write = 0.0
+        edges = 0
+        for i in range(config.n_scenes):
+            ts = make_learning_scene("laptop", seed=config.seed * 1000 + i)
+            t0 = time.perf_counter()
+            rm = sample_roadmap(ts.start, ts.goal, ts.arm.lower, ts.arm.upper,
+                                n_nodes=config.n_nodes, k=config.k, rng=rng, progress=False)  # fmt: skip
+            t1 = time.perf_counter()
+            feats = ts.features(rm.positions)
+            t2 = time.perf_counter()
+            unit = np.ones(feats.n_features)
+            path = most_likely_path(rm.graph, feats.costs(unit)[rm.graph.heads], 0, rm.goal_node)
+            scenes.append(SceneGraph.write(root / f"scene{i:03d}", rm.graph, feats.bins,
+                                           feats.offsets, rm.start_node, rm.goal_node, [path],
+                                           f"laptop-{i}"))  # fmt: skip
+            t3 = time.perf_counter()
+            t_roadmap, t_features, t_write = (
+                t_roadmap + t1 - t0,
+                t_features + t2 - t1,
+                t_write + t3 - t2,
+            )
+            edges += rm.graph.n_edges
+            del rm, feats
+        result.add(
+            "build", **common, mean_edges=edges / config.n_scenes, roadmap_s=t_roadmap,
+            features_s=t_features, path_and_write_s=t_write,
+            per_scene_s=(t_roadmap + t_features + t_write) / config.n_scenes,
+            disk_mb=_disk_mb(root), load_avg_1min=load_average(), peak_rss_mb=peak_rss_mb(),
+        )  # fmt: skip
+
+        w = np.random.default_rng(config.seed + 1).uniform(0.5, 1.5, scenes[0].n_features)
+        single_s, grads, nlls, peak_one = [], [], [], 0.0
+        for i, s in enumerate(scenes):
+            graph, _ = s.load()
+            onehot = ArmFeatures(np.load(s.folder / "bins.npy"), DEFAULT_GROUPS).to_csr()
+            demo = Demonstration(graph.with_features(node_features=onehot), s.paths[0])
+            t = timed(lambda demo=demo: maxent_objective(w, [demo]), repeats=config.repeats,
+                      trace_memory=i == 0)  # fmt: skip
+            if i == 0:
+                peak_one = t.peak_mb
+            single_s.append(t.seconds)
+            nlls.append(t.result[0])
+            grads.append(t.result[1])
+            del graph, onehot, demo, t
+        single_total = float(np.sum(single_s))
+        result.add(
+            "single_scene", **common, baseline="MaxEntIOC objective, one in-memory scene at a time",
+            total_s=single_total, max_s=float(np.max(single_s)), mean_s=single_total / len(scenes),
+            peak_traced_mb_one_scene=peak_one, load_avg_1min=load_average(),
+        )  # fmt: skip
+
+        multi = timed(lambda: multi_scene_objective(w, scenes), repeats=config.repeats,
+                      trace_memory=True)  # fmt: skip
+        nll, grad = multi.result
+        ref_grad = np.mean(grads, axis=0)
+        ref_nll = float(np.mean(nlls))
+        if not np.isfinite(nll) or abs(nll - ref_nll) > 1e-8 * max(1.0, abs(ref_nll)):
+            raise HiocError(
+                f"the multi-scene NLL {nll} differs from the mean of the single-scene NLLs "
+                f"{ref_nll}; the benchmark is invalid: report it with its seed."
+            )
+        result.add(
+            "multi_scene", **common, seconds=multi.seconds, cpu_seconds=multi.cpu_seconds,
+            single_scene_total_s=single_total, ratio=multi.seconds / single_total,
+            peak_traced_mb=multi.peak_mb, peak_in_scenes=multi.peak_mb / peak_one,
+            max_grad_difference=float(np.max(np.abs(grad - ref_grad))),
+            load_avg_1min=load_average(), peak_rss_mb=peak_rss_mb(),
+        )  # fmt: skip
+    finally:
+        if own:
+            shutil.rmtree(root, ignore_errors=True)
+    return result

@@ -1,0 +1,243 @@
+"""Paper 002, Sec. 3.1 and 4: learn manipulation costs from demonstrations over many arm scenes.
+
+For every task (L/R approach, move-can, laptop): ``n_scenes`` random scenes in which the naive
+answers fail (:func:`hioc.worlds.arm.learning_scenes.make_learning_scene`), one demonstration per
+scene by one of four simulated users with hidden preferences
+(:mod:`hioc.worlds.arm.demonstrators`), a 70/30 split of the scenes, and then paper 002's pipeline:
+
+1. every scene's own roadmap from its start and goal (Algorithm 1: M nodes, k neighbours, m = 21),
+   the ~100 histogram features of its nodes and the Eq. 3 projection of its demonstration
+   (:func:`hioc.worlds.arm.learning.scene_graph`), kept on disk;
+2. MaxEnt IOC (Eq. 4) over all training scenes at once from random weights to convergence
+   (:class:`hioc.estimators.manipulation.MultiSceneMaxEntIOC`), and the constant-feature model;
+3. on the test scenes: held-out log-likelihood of the projected demonstrations under both models
+   (per task, mean and standard error of the paired difference), and paths from the learned cost:
+   the least-cost graph path and 25 samples with rejection by the task criteria (paper 001),
+   interpolated 10x, scored by the task metrics of Table 1 beside the demonstrations, the straight
+   line and a collision-only planner;
+4. inspection: the learned weights grouped by the 16 histogram groups (table and plot), and the
+   learned cost along the demonstrations against the straight lines.
+
+The full run is the paper's size (M = 210,000, k = 15, 50 scenes a task); ``--quick`` is a tiny one
+for CI. See docs/manipulation.md for what the full run costs on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hioc._progress import progress_bar
+from hioc._validation import check_param
+from hioc.errors import InvalidParameterError
+from hioc.estimators.manipulation import MultiSceneMaxEntIOC
+from hioc.runs.protocol import RunResult
+from hioc.worlds.arm import TASKS, evaluate_trajectory, summarize
+from hioc.worlds.arm.demonstrators import USERS, collision_only_trajectory, demonstrate
+from hioc.worlds.arm.features import DEFAULT_GROUPS
+from hioc.worlds.arm.learning import cost_along, plan_paths, scene_graph
+from hioc.worlds.arm.learning_scenes import make_learning_scene
+
+__all__ = ["Config", "ManipulationResult", "run", "run_task"]
+
+
+@dataclass(frozen=True)
+class Config:
+    """Settings of the manipulation-learning experiment.
+
+    Attributes
+    ----------
+    tasks : str
+        Comma-separated task names.
+    n_scenes : int
+        Scenes (one demonstration each) per task; 70 % train, 30 % test (paper: about 50).
+    n_nodes, k : int
+        Roadmap size of every scene (paper 002: 210,000 and 15).
+    n_samples : int
+        Paths sampled from the learned distribution on every test scene (paper 002: 25).
+    max_iter : int
+        L-BFGS iterations of each fit (to convergence if it gets there first).
+    l2 : float
+        L2 regularisation of the weights.
+    demo_iter : int
+        L-BFGS-B iterations of every simulated demonstration.
+    folder : str
+        Where the scene graphs are written ("" for a temporary folder, removed afterwards).
+    seed : int
+    """
+
+    tasks: str = "approach_right,approach_left,move_can,laptop"
+    n_scenes: int = 50
+    n_nodes: int = 210_000
+    k: int = 15
+    n_samples: int = 25
+    max_iter: int = 200
+    l2: float = 1e-3
+    demo_iter: int = 80
+    folder: str = ""
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> Config:
+        """One task, 4 scenes of 600 nodes (seconds)."""
+        return cls(tasks="laptop", n_scenes=4, n_nodes=600, k=8, n_samples=3, max_iter=10,
+                   demo_iter=8)  # fmt: skip
+
+    def __post_init__(self) -> None:
+        owner = "manipulation.Config"
+        for name in ("n_scenes", "n_nodes", "k", "max_iter", "demo_iter"):
+            check_param(owner, name, getattr(self, name), int, 1, None, closed="left")
+        check_param(owner, "n_scenes", self.n_scenes, int, 3, None, closed="left")
+        check_param(owner, "n_samples", self.n_samples, int, 0, None, closed="left")
+        check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
+        check_param(owner, "seed", self.seed, int, 0, None, closed="left")
+        for t in self.task_list:
+            if t not in TASKS:
+                raise InvalidParameterError(
+                    f"The 'tasks' field of manipulation.Config names {t!r}; choose from "
+                    f"{', '.join(TASKS)} (comma-separated)."
+                )
+
+    @property
+    def task_list(self) -> list[str]:
+        """The task names."""
+        return [t.strip() for t in self.tasks.split(",") if t.strip()]
+
+
+def _mean_se(x: Any) -> tuple[float, float]:
+    x = np.asarray(x, dtype=float)
+    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
+
+
+def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -> dict[str, Any]:
+    """Everything for one task (see the module docstring); returns a JSON-able dict."""
+    rng = np.random.default_rng([config.seed, list(TASKS).index(task)])
+    n = config.n_scenes
+    scenes = [make_learning_scene(task, rng=rng) for _ in range(n)]
+    demos = []
+    with progress_bar(total=n, desc=f"{task}: demonstrations", enabled=progress) as bar:
+        for i, ts in enumerate(scenes):
+            demos.append(demonstrate(ts, USERS[i % len(USERS)], rng, max_iter=config.demo_iter))
+            bar.update(1)
+    order = rng.permutation(n)
+    n_train = max(1, min(n - 1, round(0.7 * n)))
+    train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
+    graphs = []
+    with progress_bar(total=n, desc=f"{task}: scene graphs", enabled=progress) as bar:
+        for i, ts in enumerate(scenes):
+            graphs.append(scene_graph(ts, [demos[i]], root / task / f"scene{i:03d}",
+                                      n_nodes=config.n_nodes, k=config.k, rng=rng,
+                                      name=f"{task}-{i}"))  # fmt: skip
+            bar.update(1)
+    d = graphs[0].n_features
+    fit_kw = {"l2": config.l2, "max_iter": config.max_iter, "random_state": config.seed,
+              "progress": progress}  # fmt: skip
+    model = MultiSceneMaxEntIOC(**fit_kw).fit([graphs[i] for i in train])
+    const = MultiSceneMaxEntIOC(**fit_kw, active=[d - 1]).fit([graphs[i] for i in train])
+    test_graphs = [graphs[i] for i in test]
+    ll_model = model.log_likelihood(test_graphs)
+    ll_const = const.log_likelihood(test_graphs)
+    diff = ll_model - ll_const
+
+    # Task metrics on the test scenes.
+    rows: dict[str, list] = {k: [] for k in ("human", "straight line", "collision-only planner",
+                                             "least-cost graph path", "graph samples + rejection")}  # fmt: skip
+    cost_demo, cost_line, accepted = [], [], []
+    for i in test:
+        ts, q = scenes[i], demos[i].q
+        line = ts.straight_line(q.shape[0])
+        rows["human"].append(evaluate_trajectory(ts, q))
+        rows["straight line"].append(evaluate_trajectory(ts, line))
+        rows["collision-only planner"].append(
+            evaluate_trajectory(ts, collision_only_trajectory(ts, max_iter=config.demo_iter))
+        )
+        plan = plan_paths(model.weights_, graphs[i], ts, n_samples=config.n_samples, rng=rng,
+                          reject=True)  # fmt: skip
+        rows["least-cost graph path"].append(plan.least_cost_metrics)
+        rows["graph samples + rejection"].append(evaluate_trajectory(ts, plan.best))
+        accepted.append(len(plan.accepted))
+        cost_demo.append(float(cost_along(model.weights_, ts, q).mean()))
+        cost_line.append(float(cost_along(model.weights_, ts, line).mean()))
+    example = test[0]
+    ts = scenes[example]
+    profile = {
+        "demonstration": cost_along(model.weights_, ts, demos[example].q).tolist(),
+        "straight line": cost_along(model.weights_, ts, ts.straight_line(demos[example].q.shape[0])).tolist(),
+    }  # fmt: skip
+    return {
+        "task": task,
+        "n_train": len(train),
+        "n_test": len(test),
+        "users": [demos[i].user for i in range(n)],
+        "mean_nodes": float(np.mean([g.n_nodes for g in graphs])),
+        "mean_edges": float(np.mean([g.n_edges for g in graphs])),
+        "projected_nodes": float(np.mean([len(g.paths[0]) for g in graphs])),
+        "weights": model.weights_.tolist(),
+        "constant_weight": float(const.weights_[-1]),
+        "fit": {
+            "loss": model.loss_,
+            "n_iter": model.n_iter_,
+            "converged": model.converged_,
+            "const_loss": const.loss_,
+            "const_converged": const.converged_,
+        },
+        "heldout": {
+            "model": _mean_se(ll_model),
+            "constant": _mean_se(ll_const),
+            "difference": _mean_se(diff),
+            "model_wins": int(np.sum(diff > 0)),
+            "per_scene": diff.tolist(),
+        },
+        "metrics": {k: summarize(v) for k, v in rows.items()},
+        "accepted_samples": _mean_se(accepted) if accepted else None,
+        "cost_per_point": {
+            "demonstration": _mean_se(cost_demo),
+            "straight line": _mean_se(cost_line),
+            "demo_cheaper": int(np.sum(np.array(cost_demo) < np.array(cost_line))),
+        },
+        "cost_profile": profile,
+    }
+
+
+@dataclass
+class ManipulationResult(RunResult):
+    """Per-task results of :func:`run` (see :mod:`hioc.experiments.manipulation_report`)."""
+
+    config: Config
+    tasks: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"config": asdict(self.config), "tasks": self.tasks}
+
+    def to_markdown(self) -> str:
+        from hioc.experiments.manipulation_report import markdown
+
+        return markdown(self)
+
+    def figures(self, out_dir: Path) -> list[Path]:
+        from hioc.experiments.manipulation_report import figures
+
+        return figures(self, out_dir)
+
+
+def run(config: Config, *, progress: bool = True) -> ManipulationResult:
+    """Run every task of ``config``."""
+    own = not config.folder
+    root = Path(tempfile.mkdtemp(prefix="hioc-manip-")) if own else Path(config.folder)
+    try:
+        out = ManipulationResult(config)
+        for task in config.task_list:
+            out.tasks.append(run_task(task, config, root, progress=progress))
+        return out
+    finally:
+        if own:
+            shutil.rmtree(root, ignore_errors=True)
+
+
+GROUP_NAMES = [g.quantity for g in DEFAULT_GROUPS]
+"""The 16 histogram groups, in feature order."""
