@@ -154,6 +154,18 @@ def test_demonstration_from_another_scene_is_refused(laptop_scenes, tmp_path):
         scene_graph(ts1, [demo0], tmp_path / "x", n_nodes=500, k=5, rng=np.random.default_rng(0))
 
 
+def test_trajectory_records_are_accepted_with_their_scene(laptop_scenes):
+    ts0, demo0, _ = laptop_scenes[0]
+    ts1, _, _ = laptop_scenes[1]
+    traj = demo0.to_trajectory()
+    assert isinstance(traj, hioc.Trajectory) and traj.scene is ts0
+    np.testing.assert_array_equal(check_demonstration(traj, ts0), demo0.q)
+    with pytest.raises(InvalidDemonstrationError, match="another scene"):
+        check_demonstration(traj, ts1)
+    with pytest.raises(InvalidDemonstrationError, match="without its TaskScene"):
+        check_demonstration(hioc.Trajectory(traj.times, demo0.q), ts0)
+
+
 def test_trajectory_outside_joint_limits_is_refused(laptop_scenes):
     ts, demo, _ = laptop_scenes[0]
     q = demo.q.copy()

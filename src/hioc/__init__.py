@@ -20,6 +20,7 @@ from hioc.errors import (
     NotFittedError,
 )
 from hioc.estimators.gibbs import GibbsIOC, gibbs_nll, gibbs_policy
+from hioc.estimators.manipulation import MultiSceneMaxEntIOC
 from hioc.estimators.maxent import MaxEntIOC, maxent_objective
 from hioc.estimators.mce import MCEIOC
 from hioc.estimators.surrogates import (
@@ -62,6 +63,7 @@ __all__ = [
     "MDPTrajectory",
     "MaxEntIOC",
     "ModelFileError",
+    "MultiSceneMaxEntIOC",
     "NoPathError",
     "NotFittedError",
     "SoftCostToGo",

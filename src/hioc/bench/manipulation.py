@@ -65,6 +65,10 @@ class Config:
         Timed repetitions of every gradient (best kept).
     folder : str
         Where the scenes are written ("" for a temporary folder, removed afterwards).
+    reuse : bool
+        Open the scenes already in ``folder`` (from an earlier run of the same size) instead of
+        building them; if there are fewer than ``n_scenes``, they are cycled (``distinct_scenes``
+        in the ``build`` row says how many differ; the build times are then zero).
     seed : int
     """
 
@@ -73,6 +77,7 @@ class Config:
     k: int = 15
     repeats: int = 1
     folder: str = ""
+    reuse: bool = False
     seed: int = 0
 
     @classmethod
@@ -107,8 +112,18 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
     try:
         scenes: list[SceneGraph] = []
         t_roadmap = t_features = t_write = 0.0
-        edges = 0
-        for i in range(config.n_scenes):
+        if config.reuse:
+            found = sorted(p for p in root.glob("scene*") if (p / "meta.json").exists())
+            distinct = [SceneGraph.open(p) for p in found[: config.n_scenes]]
+            if not distinct or any(s.n_nodes != config.n_nodes for s in distinct):
+                raise HiocError(
+                    f"--reuse found {len(distinct)} scenes, or scenes of another size than "
+                    f"n_nodes={config.n_nodes}, in {str(root)!r}; build them first (without "
+                    "--reuse)."
+                )
+            # Fewer on disk than asked for: cycle through them (each is streamed from disk anew).
+            scenes = [distinct[i % len(distinct)] for i in range(config.n_scenes)]
+        for i in range(0 if config.reuse else config.n_scenes):
             ts = make_learning_scene("laptop", seed=config.seed * 1000 + i)
             t0 = time.perf_counter()
             rm = sample_roadmap(ts.start, ts.goal, ts.arm.lower, ts.arm.upper,
@@ -127,10 +142,11 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
                 t_features + t2 - t1,
                 t_write + t3 - t2,
             )
-            edges += rm.graph.n_edges
             del rm, feats
         result.add(
-            "build", **common, mean_edges=edges / config.n_scenes, roadmap_s=t_roadmap,
+            "build", **common, reused=config.reuse,
+            distinct_scenes=len({str(s.folder) for s in scenes}),
+            mean_edges=np.mean([s.n_edges for s in scenes]), roadmap_s=t_roadmap,
             features_s=t_features, path_and_write_s=t_write,
             per_scene_s=(t_roadmap + t_features + t_write) / config.n_scenes,
             disk_mb=_disk_mb(root), load_avg_1min=load_average(), peak_rss_mb=peak_rss_mb(),

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from hioc._validation import check_choice, check_param
+from hioc.data import Trajectory
 from hioc.errors import InvalidParameterError
 from hioc.worlds.arm.distance import scene_distances
 from hioc.worlds.arm.features import DOWN
@@ -103,6 +104,11 @@ class ArmDemonstration:
     task_scene: TaskScene
     q: np.ndarray
     user: str = ""
+
+    def to_trajectory(self, duration: float = 1.0) -> Trajectory:
+        """The same demonstration as a :class:`hioc.data.Trajectory` (evenly timed, its scene kept)."""
+        times = np.linspace(0.0, duration, self.q.shape[0])
+        return Trajectory(times, self.q, scene=self.task_scene, name=self.user or None)
 
 
 def _basis(n_points: int, n_modes: int) -> tuple[np.ndarray, np.ndarray]:

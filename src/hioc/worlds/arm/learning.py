@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_param
+from hioc.data import Trajectory
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError
 from hioc.estimators.manipulation import SceneGraph
 from hioc.planning import most_likely_path, sample_paths, soft_cost_to_go
@@ -47,10 +48,18 @@ def check_demonstration(demo: Any, task_scene: TaskScene, index: int = 0) -> np.
         Not an :class:`ArmDemonstration`; demonstrated in another scene; wrong shape or NaN; a joint
         outside the arm's limits; not starting at the start or not ending at the goal.
     """
+    if isinstance(demo, Trajectory):
+        if not isinstance(demo.scene, TaskScene):
+            raise InvalidDemonstrationError(
+                f"demonstration {index} is a Trajectory without its TaskScene (scene="
+                f"{type(demo.scene).__name__}); record it as Trajectory(times, q, scene=task_scene)."
+            )
+        demo = ArmDemonstration(demo.scene, demo.configurations, demo.name or "")
     if not isinstance(demo, ArmDemonstration):
         raise InvalidDemonstrationError(
-            f"demonstration {index} is a {type(demo).__name__}, not an ArmDemonstration; wrap the "
-            "joint trajectory with its TaskScene: ArmDemonstration(task_scene, q)."
+            f"demonstration {index} is a {type(demo).__name__}, not an ArmDemonstration or a "
+            "hioc.data.Trajectory; record the joint trajectory with its TaskScene: "
+            "Trajectory(times, q, scene=task_scene)."
         )
     if demo.task_scene is not task_scene:
         raise InvalidDemonstrationError(
@@ -101,8 +110,9 @@ def scene_graph(
     Parameters
     ----------
     task_scene : TaskScene
-    demonstrations : sequence of ArmDemonstration
-        Demonstrations recorded in ``task_scene`` (may be empty for a scene only planned in).
+    demonstrations : sequence of ArmDemonstration or hioc.data.Trajectory
+        Demonstrations recorded in ``task_scene`` (a Trajectory's ``scene`` must be it); may be
+        empty for a scene only planned in.
     folder : path
         Where the scene is written (replaced if it exists).
     n_nodes, k, n_waypoints : int
