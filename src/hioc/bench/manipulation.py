@@ -96,6 +96,21 @@ def _disk_mb(folder: Path) -> float:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 2**20
 
 
+def _warm_up(root: Path, w: np.ndarray) -> None:
+    """Both objectives once on a 300-node scene, so no timing includes loading numba kernels."""
+    ts = make_learning_scene("laptop", seed=0)
+    rm = sample_roadmap(ts.start, ts.goal, ts.arm.lower, ts.arm.upper, n_nodes=300, k=6,
+                        rng=np.random.default_rng(0), progress=False)  # fmt: skip
+    feats = ts.features(rm.positions)
+    path = most_likely_path(rm.graph, feats.costs(w)[rm.graph.heads], 0, rm.goal_node)
+    scene = SceneGraph.write(root / "warm-up", rm.graph, feats.bins, feats.offsets, 0,
+                             rm.goal_node, [path])  # fmt: skip
+    multi_scene_objective(w, [scene])
+    demo = Demonstration(rm.graph.with_features(node_features=feats.to_csr()), path)
+    maxent_objective(w, [demo])
+    shutil.rmtree(scene.folder, ignore_errors=True)
+
+
 def run(config: Config, *, progress: bool = True) -> BenchResult:
     """Build the scenes, time the single-scene gradients, then one gradient over all of them."""
     result = BenchResult(
@@ -153,6 +168,7 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
         )  # fmt: skip
 
         w = np.random.default_rng(config.seed + 1).uniform(0.5, 1.5, scenes[0].n_features)
+        _warm_up(root, w)  # compiled kernels loaded before anything is timed
         single_s, grads, nlls, peak_one = [], [], [], 0.0
         for i, s in enumerate(scenes):
             graph, _ = s.load()

@@ -77,7 +77,7 @@ class Config:
     k: int = 15
     n_samples: int = 25
     max_iter: int = 200
-    l2: float = 1e-3
+    l2: float = 0.1
     demo_iter: int = 80
     folder: str = ""
     seed: int = 0
