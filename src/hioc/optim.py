@@ -25,6 +25,7 @@ from scipy.optimize import minimize
 
 from hioc._progress import progress_bar
 from hioc._validation import check_param
+from hioc.checkpoint import claim_stage
 from hioc.errors import DivergenceError, InvalidParameterError
 
 __all__ = ["OptimizeResult", "exponentiated_gradient", "lbfgs"]
@@ -139,19 +140,38 @@ def exponentiated_gradient(
             "exponentiated gradient needs strictly positive starting weights where positive=True; "
             f"got min {w[pos].min():.3g}. Start from ones or a positive L-BFGS solution."
         )
+    hooks = _hooks(callback)
+    state = None if hooks is None else hooks.resume("eg")
+    if state is not None and state["done"]:
+        return _stored_result(state)
     t0 = time.perf_counter()
-    loss, grad = _safe(fun, w)
-    if not np.isfinite(loss):
-        raise DivergenceError(
-            "the objective is infinite at the starting weights; start from larger cost weights "
-            "or use a finite horizon."
-        )
-    history = [_record(0, loss, grad, 0.0, t0)]
-    if callback is not None and callback(w.copy(), history[-1]):
-        return OptimizeResult(w, loss, False, _STOPPED, history, stopped=True)
+    if state is None:
+        loss, grad = _safe(fun, w)
+        if not np.isfinite(loss):
+            raise DivergenceError(
+                "the objective is infinite at the starting weights; start from larger cost "
+                "weights or use a finite horizon."
+            )
+        history = [_record(0, loss, grad, 0.0, t0)]
+        if hooks is not None:
+            hooks.save("eg", w, loss, grad, step, history)
+        if callback is not None and callback(w.copy(), history[-1]):
+            return OptimizeResult(w, loss, False, _STOPPED, history, stopped=True)
+    else:  # continue from the checkpoint: the state after its last record, exactly
+        w, loss, grad = state["x"].copy(), state["loss"], state["grad"].copy()
+        step, history = float(state["step"]), state["history"]
+        t0 -= history[-1]["seconds"]
+        if len(history) >= 2 and history[-1]["iteration"] > 0:
+            change = history[-2]["loss"] - history[-1]["loss"]
+            if (abs(change) if not line_search else change) <= tol * max(1.0, abs(loss)):
+                result = OptimizeResult(w, loss, True, "relative decrease below tol", history)
+                hooks.finish("eg", result, grad)  # type: ignore[union-attr]
+                return result
+    first = history[-1]["iteration"] + 1
     converged, message, stopped = False, "iteration limit reached", False
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
-    for it in range(1, max_iter + 1):
+    bar.update(first - 1)
+    for it in range(first, max_iter + 1):
         if not line_search:
             trial = np.where(pos, w * np.exp(-np.clip(step * grad, -50, 50)), w - step * grad)
             new_loss, new_grad = _safe(fun, trial)
@@ -161,6 +181,8 @@ def exponentiated_gradient(
             change = abs(loss - new_loss)
             w, loss, grad = trial, new_loss, new_grad
             history.append(_record(it, loss, grad, step, t0))
+            if hooks is not None:
+                hooks.save("eg", w, loss, grad, step, history)
             bar.update(1)
             bar.set_postfix(loss=f"{loss:.6g}")
             if callback is not None and callback(w.copy(), history[-1]):
@@ -185,6 +207,8 @@ def exponentiated_gradient(
         decrease = loss - new_loss
         w, loss, grad = trial, new_loss, new_grad
         history.append(_record(it, loss, grad, step, t0, diverged))
+        if hooks is not None:  # the state the next iteration starts from (its step grown by 1.2)
+            hooks.save("eg", w, loss, grad, step * 1.2, history)
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.6g}")
         if callback is not None and callback(w.copy(), history[-1]):
@@ -195,7 +219,10 @@ def exponentiated_gradient(
             converged, message = True, "relative decrease below tol"
             break
     bar.close()
-    return OptimizeResult(w, loss, converged, message, history, stopped=stopped)
+    result = OptimizeResult(w, loss, converged, message, history, stopped=stopped)
+    if hooks is not None and not stopped:  # a stopped stage stays resumable from its last record
+        hooks.finish("eg", result, grad)
+    return result
 
 
 def lbfgs(
@@ -241,6 +268,10 @@ def lbfgs(
     check_param("lbfgs", "max_iter", max_iter, int, 1, None, closed="left")
     check_param("lbfgs", "tol", tol, float, 0.0, None, closed="left")
     check_param("lbfgs", "max_restarts", max_restarts, int, 0, None, closed="left")
+    hooks = _hooks(callback)
+    state = None if hooks is None else hooks.resume("lbfgs")
+    if state is not None and state["done"]:
+        return _stored_result(state)
     t0 = time.perf_counter()
     history: list[dict[str, Any]] = []
     best = {"x": w0, "loss": np.inf, "grad": np.full_like(w0, np.nan)}
@@ -263,21 +294,40 @@ def lbfgs(
         return loss, grad
 
     bar = progress_bar(total=max_iter, desc=desc, enabled=progress)
+    if state is not None:
+        # Continue from the checkpoint: scipy keeps L-BFGS-B's curvature memory to itself, so the
+        # stage restarts from the checkpointed iterate with an empty memory.
+        w0, history = state["x"].copy(), state["history"]
+        t0 -= history[-1]["seconds"]
+        bar.update(len(history) - 1)
     initial, g0 = wrapped(w0)
     if not np.isfinite(initial):
         raise DivergenceError(
             "the objective is infinite at the starting weights; start from larger cost weights "
             "or use a finite horizon."
         )
-    history.append(_record(0, initial, g0, None, t0))
-    if callback is not None and callback(w0.copy(), history[-1]):
+    if state is None:
+        history.append(_record(0, initial, g0, None, t0))
+        if hooks is not None:
+            hooks.save("lbfgs", w0, initial, g0, None, history)
+        if callback is not None and callback(w0.copy(), history[-1]):
+            bar.close()
+            return OptimizeResult(w0, float(initial), False, _STOPPED, history, stopped=True)
+    elif len(history) - 1 >= max_iter:
         bar.close()
-        return OptimizeResult(w0, float(initial), False, _STOPPED, history, stopped=True)
+        result = OptimizeResult(w0, float(initial), False, "iteration limit reached", history)
+        hooks.finish("lbfgs", result, g0)  # type: ignore[union-attr]
+        return result
 
     def on_iterate(intermediate_result: Any) -> None:  # scipy passes the iterate under this name
         record = _record(len(history), intermediate_result.fun, best["grad"], None, t0, diverged[0])
         history.append(record)
         diverged[0] = 0
+        if hooks is not None:
+            hooks.save(
+                "lbfgs", np.array(intermediate_result.x, dtype=np.float64),
+                intermediate_result.fun, best["grad"], None, history,
+            )  # fmt: skip
         bar.update(1)
         bar.set_postfix(loss=f"{best['loss']:.6g}")
         if callback is not None and callback(
@@ -320,7 +370,24 @@ def lbfgs(
     message = str(res.message)
     if restarts:
         message += f" (after {restarts} restart(s) from steps outside the objective's domain)"
-    return OptimizeResult(best["x"], float(best["loss"]), bool(res.success), message, history)
+    result = OptimizeResult(best["x"], float(best["loss"]), bool(res.success), message, history)
+    if hooks is not None:
+        hooks.finish("lbfgs", result, best["grad"])
+    return result
+
+
+def _hooks(callback: Any) -> Any:
+    """The checkpoint hooks of the stage running (a :class:`hioc.checkpoint.StageCheckpoint`
+    inside ``fit(..., checkpoint=...)``), or None."""
+    return claim_stage()
+
+
+def _stored_result(state: dict[str, Any]) -> OptimizeResult:
+    """A stage a checkpoint holds as finished: its result, without evaluating anything."""
+    return OptimizeResult(
+        state["x"].copy(), float(state["loss"]), bool(state["converged"]), str(state["message"]),
+        state["history"], stopped=bool(state["stopped"]),
+    )  # fmt: skip
 
 
 def _record(

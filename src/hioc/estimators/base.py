@@ -34,6 +34,7 @@ demonstration + ``0.5 * l2 * ||w||^2``), ``history_``, ``n_iter_``, ``converged_
 from __future__ import annotations
 
 import abc
+import functools
 import inspect
 import numbers
 from collections.abc import Callable, Iterator, Mapping
@@ -45,6 +46,7 @@ import numpy as np
 
 from hioc._io import check_saved_array, check_saved_value, load_model, save_model
 from hioc._validation import validate_parameter
+from hioc.checkpoint import CheckpointSession, active_session
 from hioc.errors import HiocError, InvalidParameterError, ModelFileError, NotFittedError
 from hioc.optim import OptimizeResult
 
@@ -88,6 +90,12 @@ class Estimator(abc.ABC):
     _kind: ClassVar[str] = ""
     _old_kinds: ClassVar[tuple[str, ...]] = ()
     _parameter_constraints: ClassVar[dict[str, list[Any]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Give every subclass's ``fit`` the ``checkpoint=`` and ``resume=`` keywords."""
+        super().__init_subclass__(**kwargs)
+        if "fit" in vars(cls) and not getattr(cls.fit, "_hioc_checkpointed", False):
+            cls.fit = _with_checkpoint(cls.fit)
 
     # ------------------------------------------------------------------------------ parameters
     @classmethod
@@ -159,6 +167,10 @@ class Estimator(abc.ABC):
         ``callback(estimator, record)`` is called with every history record (the start of every
         stage included); during the call ``estimator.weights_`` is the current iterate. Returning
         True stops the fit there (``converged_`` False, ``history_`` kept).
+
+        Every subclass's ``fit`` also takes ``checkpoint=PATH`` (write the optimiser state after
+        every record, atomically) and ``resume=True`` (continue from that file); the base adds them
+        (see :mod:`hioc.checkpoint`).
         """
 
     @abc.abstractmethod
@@ -210,6 +222,9 @@ class Estimator(abc.ABC):
             with self._iterate(w, stage):
                 return bool(callback(self, record))
 
+        session = vars(self).get("_checkpoint_session")
+        if session is not None:  # the next hioc.optim run saves / resumes this stage
+            session.announce(stage)
         return on_record
 
     def _finish_fit(self, results: Mapping[str, OptimizeResult]) -> None:
@@ -370,6 +385,54 @@ class Estimator(abc.ABC):
         self.n_iter_ = int(check_saved_value(extra, "n_iter", "int", n_iter))
         self.converged_ = bool(check_saved_value(extra, "converged", "bool", False))
         self.n_features_in_ = int(n_features)
+
+
+def _with_checkpoint(fit: Callable[..., Any]) -> Callable[..., Any]:
+    """Wrap a subclass's ``fit(data, *, callback=None)`` to take ``checkpoint`` and ``resume``."""
+
+    @functools.wraps(fit)
+    def wrapper(
+        self: Estimator,
+        data: Any,
+        *args: Any,
+        checkpoint: Any = None,
+        resume: bool = False,
+        **kwargs: Any,
+    ) -> Any:
+        if not isinstance(resume, bool):
+            raise InvalidParameterError(f"resume must be True or False; got {resume!r}.")
+        if checkpoint is None:
+            if resume:
+                raise InvalidParameterError(
+                    "resume=True needs the checkpoint to resume from: fit(data, "
+                    "checkpoint=PATH, resume=True)."
+                )
+            return fit(self, data, *args, **kwargs)  # (an outer fit's checkpoint stays active)
+        if "_checkpoint_session" in vars(self):
+            raise InvalidParameterError("fit(checkpoint=...) cannot be nested in another one.")
+        self._validate_params()
+        params = {k: v for k, v in self.get_params().items() if _jsonable(v)}
+        self._checkpoint_session = CheckpointSession(checkpoint, self._kind, params, resume)
+        try:
+            with active_session(self._checkpoint_session):
+                return fit(self, data, *args, **kwargs)
+        finally:
+            del self._checkpoint_session
+
+    wrapper._hioc_checkpointed = True  # type: ignore[attr-defined]
+    sig = inspect.signature(fit)
+    extra = [
+        inspect.Parameter("checkpoint", inspect.Parameter.KEYWORD_ONLY, default=None),
+        inspect.Parameter("resume", inspect.Parameter.KEYWORD_ONLY, default=False),
+    ]
+    names = set(sig.parameters)
+    plist = list(sig.parameters.values())
+    tail = [p for p in plist if p.kind is p.VAR_KEYWORD]
+    head = [p for p in plist if p.kind is not p.VAR_KEYWORD]
+    wrapper.__signature__ = sig.replace(  # type: ignore[attr-defined]
+        parameters=head + [p for p in extra if p.name not in names] + tail
+    )
+    return wrapper
 
 
 def _is_fitted_name(name: str) -> bool:
