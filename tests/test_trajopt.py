@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from hioc.errors import InvalidParameterError
 from hioc.trajopt import (
+    CHOMP_DURATION,
     DEFAULT_DURATION,
     AccelerationMetric,
     SphereObstacleCost,
@@ -272,6 +273,7 @@ def test_chomp_pushes_a_trajectory_out_of_a_box():
         start,
         goal,
         cost,
+        duration=CHOMP_DURATION,
         eta=1.0,
         step=0.005,
         n_iterations=200,
@@ -314,3 +316,103 @@ def test_chomp_on_a_wam_scene_clears_a_box_on_the_straight_line():
     res = chomp(scene, xi0, ts.start, ts.goal)
     after = cost.distances(res.trajectories[0])
     assert after.min() > 0  # every sphere of every waypoint clears the box and the table
+
+
+# -------------------------------------------------------------------------------------------- LTO
+
+
+@pytest.fixture(scope="module")
+def laptop_cost():
+    from hioc.trajopt import LearnedCost
+    from hioc.worlds.arm.tasks import make_task_scene
+
+    ts = make_task_scene("laptop", "wam", seed=1, n_obstacles=2)
+    d = sum(g.n_bins for g in __import__("hioc").worlds.arm.features.DEFAULT_GROUPS)
+    w = np.random.default_rng(7).uniform(0.0, 1.0, size=d)
+    return ts, LearnedCost(ts.scene, w, ts.start, upright=ts.upright)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    x=st.lists(st.floats(-2, 2), min_size=1, max_size=20),
+    width=st.floats(1e-3, 0.5),
+)
+def test_soft_memberships_sum_to_one_and_tend_to_the_indicator(x, width):
+    from hioc.trajopt import soft_memberships
+
+    edges = (-0.5, 0.0, 0.3, 1.0)
+    xs = np.asarray(x)
+    m = soft_memberships(xs, edges, width)
+    np.testing.assert_allclose(m.sum(axis=1), 1.0, atol=1e-12)
+    assert np.all(m >= -1e-15)
+    hard = np.searchsorted(edges, xs, side="right")
+    sharp = soft_memberships(xs, edges, 1e-9)
+    far = np.min(np.abs(xs[:, None] - np.asarray(edges)), axis=1) > 1e-6
+    np.testing.assert_allclose(sharp[far], np.eye(len(edges) + 1)[hard[far]], atol=1e-9)
+
+
+def test_hard_costs_are_theta_dot_features(laptop_cost):
+    ts, cost = laptop_cost
+    q = straight_line(ts.start, ts.goal, 30)[0]
+    np.testing.assert_allclose(cost.hard_costs(q), ts.features(q).costs(cost.weights), rtol=1e-12)
+    # A vanishing blur gives back the hard cost (away from bin edges: almost surely here).
+    from hioc.trajopt import LearnedCost
+
+    sharp = LearnedCost(ts.scene, cost.weights, ts.start, upright=ts.upright, smoothing=1e-9)
+    right = sharp.quantities(q)["target_dy"]
+    assert np.all(np.abs(right) > 1e-6)
+    np.testing.assert_allclose(sharp.smoothed_costs(q), cost.hard_costs(q), atol=1e-6)
+
+
+def test_smoothed_gradient_matches_central_differences_of_the_smoothed_cost(laptop_cost):
+    ts, cost = laptop_cost
+    xi = smooth_perturbations(
+        ts.start,
+        ts.goal,
+        8,
+        2,
+        scale=0.3,
+        rng=np.random.default_rng(2),
+        lower=ts.arm.lower,
+        upper=ts.arm.upper,
+    )
+    value, grad = cost(xi)
+    np.testing.assert_allclose(value.ravel(), cost.smoothed_costs(xi.reshape(-1, 7)), rtol=1e-12)
+    assert np.any(np.abs(grad) > 1e-3)  # informative, unlike a finite difference of the bins
+    h = 1e-6
+    flat = xi.reshape(-1, 7)
+    for j in range(7):
+        e = np.zeros(7)
+        e[j] = h
+        fd = (cost.smoothed_costs(flat + e) - cost.smoothed_costs(flat - e)) / (2 * h)
+        # Forward differences of step 1e-4 against central ones of 1e-6: O(h) apart, plus the kinks
+        # of the min-distance quantities.
+        scale = np.abs(grad).max()
+        np.testing.assert_allclose(grad.reshape(-1, 7)[:, j], fd, rtol=5e-2, atol=1e-2 * scale)
+
+
+def test_lto_lowers_the_cost_and_executes_the_cheapest(laptop_cost):
+    from hioc.trajopt import LTO_PARAMETERS, lto
+
+    ts, cost = laptop_cost
+    xi0 = smooth_perturbations(
+        ts.start,
+        ts.goal,
+        20,
+        3,
+        scale=0.2,
+        rng=np.random.default_rng(0),
+        lower=ts.arm.lower,
+        upper=ts.arm.upper,
+    )
+    out = lto(cost, xi0, ts.goal, parameters="aggressive", n_iterations=15)
+    assert out.best == int(np.argmin(out.costs))
+    eta, _ = LTO_PARAMETERS["aggressive"]
+    traj = out.refined.trajectories
+    expect = eta * out.refined.smoothness[-1] + cost.hard_costs(traj.reshape(-1, 7)).reshape(
+        3, 20
+    ).sum(1)
+    np.testing.assert_allclose(out.costs, expect, rtol=1e-12)
+    assert np.all(out.refined.objective[-1] < out.refined.objective[0])
+    assert out.trajectory.shape == (22, 7)
+    assert np.all(traj >= ts.arm.lower) and np.all(traj <= ts.arm.upper)

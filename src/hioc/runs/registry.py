@@ -129,6 +129,12 @@ REGISTRY: tuple[RunEntry, ...] = (
     ),
     RunEntry(
         "bench",
+        "trajopt",
+        "hioc.bench.trajopt",
+        "One LTO and one CHOMP iteration, 7-DOF, 100 waypoints, against one feature evaluation.",
+    ),
+    RunEntry(
+        "bench",
         "roadmap",
         "hioc.bench.roadmap",
         "The paper's 7-D joint-space roadmap (002, Sec. 4.2: M = 210,000, k = 15, m = 21) and "

@@ -14,7 +14,9 @@ from hioc.trajopt.core import (
     smooth_perturbations,
     straight_line,
 )
+from hioc.trajopt.learned import LTO_PARAMETERS, LearnedCost, LTOResult, lto, soft_memberships
 from hioc.trajopt.obstacles import (
+    CHOMP_DURATION,
     SphereObstacleCost,
     box_distance_gradients,
     chomp,
@@ -23,8 +25,12 @@ from hioc.trajopt.obstacles import (
 )
 
 __all__ = [
+    "CHOMP_DURATION",
     "DEFAULT_DURATION",
+    "LTO_PARAMETERS",
     "AccelerationMetric",
+    "LTOResult",
+    "LearnedCost",
     "SphereObstacleCost",
     "TrajOptResult",
     "WaypointCost",
@@ -33,7 +39,9 @@ __all__ = [
     "chomp_penalty",
     "covariant_descent",
     "full_trajectory",
+    "lto",
     "smooth_perturbations",
+    "soft_memberships",
     "sphere_jacobians",
     "straight_line",
 ]

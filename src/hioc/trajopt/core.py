@@ -27,7 +27,9 @@ Time scale. The paper gives ``eta`` and ``1 / lambda`` but not the time unit of 
 unit decides how far a per-waypoint cost can bend the trajectory against ``eta U_smooth``: ``A``
 scales as ``T^-3``, so ``A^-1 grad c`` (the step) as ``T^3``. With ``T = 1`` and CHOMP's unit
 weights the smoothness term wins and a trajectory through a 8 cm box moves by 8 mm in 200
-iterations; with :data:`DEFAULT_DURATION` ``T = 5`` it clears the box (tests/test_trajopt.py).
+iterations; with ``T = 5`` (:data:`hioc.trajopt.obstacles.CHOMP_DURATION`) it clears the box
+(tests/test_trajopt.py). LTO keeps ``T = 1``: its learned gradients are larger (a weight difference
+across a bin), and at ``T = 5`` the aggressive set overshoots and raises the objective.
 Both LTO parameter sets have ``eta / lambda = 0.1`` (the smoothness part of the step removes 10 % of
 the deviation from the smooth optimum each iteration, whatever ``T``), so ``T`` only sets how strong
 the learned cost is relative to smoothness.
@@ -57,8 +59,8 @@ __all__ = [
 ]
 
 
-DEFAULT_DURATION = 5.0
-"""Default time ``T`` of a motion (module docstring, "Time scale")."""
+DEFAULT_DURATION = 1.0
+"""Default time ``T`` of a motion (module docstring, "Time scale"); CHOMP uses 5."""
 
 
 class WaypointCost(Protocol):

@@ -25,12 +25,16 @@ import numpy as np
 
 from hioc._validation import as_float_array, check_param
 from hioc.errors import InvalidParameterError
-from hioc.trajopt.core import DEFAULT_DURATION, TrajOptResult, covariant_descent
+from hioc.trajopt.core import TrajOptResult, covariant_descent
 from hioc.worlds.arm.distance import sphere_box_distances
 from hioc.worlds.arm.kinematics import Arm, check_arm, link_frames, sphere_centers
 from hioc.worlds.arm.scene import Scene
 
+CHOMP_DURATION = 5.0
+"""Time scale of CHOMP's metric (see :mod:`hioc.trajopt.core`, "Time scale")."""
+
 __all__ = [
+    "CHOMP_DURATION",
     "SphereObstacleCost",
     "box_distance_gradients",
     "chomp",
@@ -172,7 +176,7 @@ def chomp(
     smoothness_weight: float = 1.0,
     obstacle_weight: float = 1.0,
     n_iterations: int = 200,
-    duration: float = DEFAULT_DURATION,
+    duration: float = CHOMP_DURATION,
 ) -> TrajOptResult:
     """CHOMP + obstacle avoidance with paper 002's settings (Sec. 4.2), from B initial trajectories.
 
