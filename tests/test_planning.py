@@ -338,7 +338,7 @@ def test_sampler_and_paths_reject_bad_input():
     g = _line()
     with pytest.raises(hioc.InvalidParameterError, match="numpy.random.Generator"):
         sample_paths(g, [1.0, 1.0], 0, 2, 3, rng=42)
-    with pytest.raises(hioc.InvalidParameterError, match="n must be a positive int"):
+    with pytest.raises(hioc.InvalidParameterError, match="n must be an int >= 1"):
         sample_paths(g, [1.0, 1.0], 0, 2, 0, np.random.default_rng())
     with pytest.raises(hioc.InvalidDemonstrationError, match="no such edge"):
         path_log_probability(g, [1.0, 1.0], [0, 2])
@@ -489,7 +489,7 @@ def test_more_bad_arguments_raise():
         soft_policy(graph, c, 0, remaining=3)
     with pytest.raises(hioc.InvalidParameterError, match=r"remaining must be an int in 0..5"):
         soft_cost_to_go(graph, c, 0, horizon=5).at(99)
-    with pytest.raises(hioc.InvalidParameterError, match="max_length must be a positive int"):
+    with pytest.raises(hioc.InvalidParameterError, match="max_length must be an int >= 1"):
         sample_paths(graph, c, 15, 0, 2, np.random.default_rng(0), max_length=0)
     with pytest.raises(hioc.InvalidParameterError, match="node -1 is not a node"):
         graph.successors(-1)

@@ -57,7 +57,7 @@ def test_path_union_push_equals_sum_along_each_path(case):
     union.push(np.bincount(union.index(query), weights=mass, minlength=union.size), visits)
     # Brute force: walk every query node's path and count its edges.
     expected = np.zeros(graph.n_edges)
-    for node, m in zip(query, mass):
+    for node, m in zip(query, mass, strict=True):
         path = tree.path(int(node))
         np.add.at(expected, graph.edge_ids(path[:-1], path[1:]), m)
     np.testing.assert_allclose(visits, expected)

@@ -9,12 +9,16 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from hioc.errors import HiocError, InvalidParameterError, NoPathError
 from hioc.graph import Graph
 
 __all__ = [
+    "SOFT_MAX_COST",
+    "check_cost_scale",
     "check_costs",
+    "check_count",
     "check_graph",
     "check_horizon",
     "check_iteration",
@@ -35,9 +39,31 @@ def check_graph(graph: Any) -> Graph:
 
 
 def check_costs(graph: Graph, costs: Any) -> np.ndarray:
-    """Validate edge costs for ``graph``: shape (E,), finite, non-negative. Returns float64 (E,)."""
+    """Validate edge costs for ``graph``: shape (E,), real, finite, non-negative. Returns float64 (E,).
+
+    Refuses what numpy would convert silently or with a raw error: dicts, sets, generators, strings,
+    sparse matrices, complex and non-numeric values.
+    """
     check_graph(graph)
-    c = np.asarray(costs, dtype=np.float64)
+    fix = f"pass an array (or list) of {graph.n_edges} real numbers, one per edge"
+    if (
+        isinstance(costs, (dict, set, frozenset, str, bytes))
+        or sp.issparse(costs)
+        or (not hasattr(costs, "__len__") and not np.isscalar(costs) and hasattr(costs, "__iter__"))
+    ):
+        raise InvalidParameterError(f"costs must be an array; got a {type(costs).__name__}: {fix}.")
+    try:
+        raw = np.asarray(costs)
+    except (ValueError, TypeError) as err:
+        raise InvalidParameterError(f"costs cannot be read as an array ({err}): {fix}.") from None
+    if raw.dtype.kind not in "iuf":
+        raise InvalidParameterError(
+            f"costs must be real numbers; got an array of dtype {raw.dtype} "
+            f"(e.g. {raw.flat[0]!r} first): {fix}."
+            if raw.size
+            else f"costs must be real numbers; got an empty array of dtype {raw.dtype}: {fix}."
+        )
+    c = raw.astype(np.float64, copy=False)
     if c.shape != (graph.n_edges,):
         raise InvalidParameterError(
             f"costs must have shape ({graph.n_edges},), one per edge; got {c.shape}."
@@ -56,6 +82,32 @@ def check_costs(graph: Graph, costs: Any) -> np.ndarray:
                 "keep the weights positive (exponentiated gradient or L-BFGS with positive=True)."
             )
     return c
+
+
+SOFT_MAX_COST = 1e12
+"""Largest hard cost-to-go the soft quantities accept: float64 resolves about 1e-4 nats there. Beyond
+it, differences of costs, and so probabilities ``exp(-cost)``, are lost to rounding."""
+
+
+def check_cost_scale(values: np.ndarray, goal: int) -> None:
+    """Refuse hard cost-to-go values (N,) too large for float64 to resolve probabilities."""
+    finite = values[np.isfinite(values)]
+    top = float(finite.max(initial=0.0))
+    if top > SOFT_MAX_COST:
+        node = int(np.flatnonzero(values == top)[0])
+        raise InvalidParameterError(
+            f"costs are too large for probabilities: the cheapest path from node {node} to the goal "
+            f"{goal} costs {top:.3g}, where float64 numbers are {np.spacing(top):.2g} apart, so "
+            f"exp(-cost) of paths cannot be told apart (the limit is {SOFT_MAX_COST:g}). Rescale "
+            "the costs (smaller weights or features)."
+        )
+
+
+def check_count(value: Any, name: str, *, minimum: int = 1) -> int:
+    """A Python or numpy int (not bool, not float, not str) of at least ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise InvalidParameterError(f"{name} must be an int >= {minimum}; got {value!r}.")
+    return int(value)
 
 
 def check_node(
@@ -103,7 +155,17 @@ def start_mass(graph: Graph, start: Any) -> np.ndarray:
         p0 = np.zeros(graph.n_nodes)
         p0[check_node(graph, start, "start")] = 1.0
         return p0
-    p0 = np.asarray(start, dtype=np.float64)
+    try:
+        raw = np.asarray(start)
+        ok = raw.dtype.kind in "iuf" and not isinstance(start, (dict, set, str, bytes))
+    except (ValueError, TypeError):
+        ok = False
+    if not ok:
+        raise InvalidParameterError(
+            "start must be a node id or a start distribution: a finite, non-negative (N,) array "
+            f"with positive total, N={graph.n_nodes}; got {type(start).__name__} {start!r:.60}."
+        )
+    p0 = raw.astype(np.float64)
     if (
         p0.shape != (graph.n_nodes,)
         or not np.all(np.isfinite(p0))

@@ -123,6 +123,8 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
         graph.reverse_adjacency(c), directed=True, indices=goal, return_predecessors=True
     )
     reach = np.isfinite(values)
+    if c.size and float(c.max()) * max(graph.n_nodes - 1, 1) >= np.finfo(np.float64).max:
+        _check_no_overflow(graph, goal, values, reach)
     next_node = np.where(reach, pred, -1).astype(np.int64)
     next_node[goal] = -1
     has_next = next_node >= 0
@@ -137,6 +139,17 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     return CostToGo(
         values, next_node, next_edge, order.astype(np.int64), depth, goal, graph.n_edges
     )
+
+
+def _check_no_overflow(graph: Graph, goal: int, values: np.ndarray, reach: np.ndarray) -> None:
+    """Raise if a node that reaches the goal got J = inf: its path's cost overflowed float64."""
+    lost = np.flatnonzero(graph.reaching(goal) & ~reach)
+    if lost.size:
+        raise InvalidParameterError(
+            f"costs overflow: node {int(lost[0])} reaches the goal {goal}, but the cost of its "
+            f"cheapest path exceeds the float64 range ({np.finfo(np.float64).max:.3g}). Rescale "
+            "the costs (smaller weights or features)."
+        )
 
 
 def tree_depth(next_node: np.ndarray, reach: np.ndarray) -> np.ndarray:

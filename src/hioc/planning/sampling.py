@@ -11,10 +11,19 @@ from typing import Any
 
 import numpy as np
 
+from hioc._progress import progress_bar
+from hioc._validation import check_memory
 from hioc.errors import ConvergenceError, InvalidParameterError, NoPathError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
-from hioc.planning.checks import check_costs, check_horizon, check_node, check_reachable
+from hioc.planning.checks import (
+    check_costs,
+    check_count,
+    check_graph,
+    check_horizon,
+    check_node,
+    check_reachable,
+)
 from hioc.planning.hard import cost_to_go
 from hioc.planning.soft import SoftCostToGo, resolve_soft
 
@@ -47,6 +56,12 @@ def soft_policy(
     if soft.horizon is None:
         v_head = soft.values
     else:
+        if remaining is not None and (
+            isinstance(remaining, bool) or not isinstance(remaining, (int, np.integer))
+        ):
+            raise InvalidParameterError(
+                f"remaining must be an int in 1..{soft.horizon} (the steps left); got {remaining!r}."
+            )
         h = soft.horizon if remaining is None else int(remaining)
         if not 1 <= h <= soft.horizon:
             raise InvalidParameterError(
@@ -75,49 +90,62 @@ def sample_paths(
     Returns a list of node arrays, each from ``start`` to ``goal``. With an infinite horizon a walk
     longer than ``max_length`` (default ``100 * N``) raises :class:`hioc.ConvergenceError`.
     """
-    c, soft = resolve_soft(graph, costs, goal, horizon, values)
+    check_graph(graph)
     start = check_node(graph, start, "start")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise InvalidParameterError(f"n must be a positive int; got {n!r}.")
+    n = check_count(n, "n")
     if not isinstance(rng, np.random.Generator):
         raise InvalidParameterError(
             f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got {rng!r}."
         )
+    if max_length is not None:
+        max_length = check_count(max_length, "max_length")
+    # Every path is an array of at least two nodes (about 130 bytes with its object), and the walk
+    # keeps 3 words per walker: refuse up front what cannot fit.
+    check_memory(
+        160.0 * n,
+        f"sampling n={n:,} paths",
+        "Ask for fewer paths, in batches if need be (each batch with its own rng stream).",
+    )
+    c, soft = resolve_soft(graph, costs, goal, horizon, values)
     p0 = np.zeros(graph.n_nodes)
     p0[start] = 1.0
     check_reachable(soft.values, soft.goal, soft.horizon, p0)
-    if max_length is not None and (
-        isinstance(max_length, bool)
-        or not isinstance(max_length, (int, np.integer))
-        or max_length < 1
-    ):
-        raise InvalidParameterError(
-            f"max_length must be a positive int or None; got {max_length!r}."
-        )
     limit = soft.horizon if soft.horizon is not None else (max_length or 100 * graph.n_nodes)
-    trails = [[start] for _ in range(n)]
     if start == soft.goal:
-        return [np.asarray(t, dtype=np.int64) for t in trails]
+        return [np.array([start], dtype=np.int64) for _ in range(n)]
+    # The walk records, step by step, which walkers moved and where; the paths are assembled once
+    # at the end (no Python loop over walkers).
+    moved: list[np.ndarray] = []
+    reached: list[np.ndarray] = []
     active = np.arange(n)
     nodes = np.full(n, start, dtype=np.int64)
     chosen = np.empty(n, dtype=np.int64)
-    for step in range(limit):
-        v_head = soft.values if soft.horizon is None else soft.by_horizon[soft.horizon - step - 1]
-        u = rng.random(active.size)
-        K.sample_step(graph.indptr, graph.heads, c, v_head, nodes, u, chosen[: active.size])
-        nxt = graph.heads[chosen[: active.size]].astype(np.int64)
-        for i, walker in enumerate(active):
-            trails[walker].append(int(nxt[i]))
-        keep = nxt != soft.goal
-        active, nodes = active[keep], nxt[keep]
-        if active.size == 0:
-            break
-    else:
-        raise ConvergenceError(
-            f"{active.size} sampled walks had not reached the goal after {limit} steps; raise "
-            "max_length or the costs, or pass a horizon."
-        )
-    return [np.asarray(t, dtype=np.int64) for t in trails]
+    with progress_bar(total=n, desc="sampling paths", enabled=n * graph.n_nodes >= 10**8) as bar:
+        for step in range(limit):
+            v_head = (
+                soft.values if soft.horizon is None else soft.by_horizon[soft.horizon - step - 1]
+            )
+            u = rng.random(active.size)
+            K.sample_step(graph.indptr, graph.heads, c, v_head, nodes, u, chosen[: active.size])
+            nxt = graph.heads[chosen[: active.size]].astype(np.int64)
+            moved.append(active)
+            reached.append(nxt)
+            keep = nxt != soft.goal
+            bar.update(int(active.size - keep.sum()))
+            active, nodes = active[keep], nxt[keep]
+            if active.size == 0:
+                break
+        else:
+            raise ConvergenceError(
+                f"{active.size} sampled walks had not reached the goal after {limit} steps; raise "
+                "max_length or the costs, or pass a horizon."
+            )
+    walker = np.concatenate(moved)
+    by_walker = np.argsort(walker, kind="stable")  # stable: each walker's steps stay in time order
+    steps = np.concatenate(reached)[by_walker]
+    lengths = np.bincount(walker, minlength=n)
+    paths = np.split(steps, np.cumsum(lengths)[:-1])
+    return [np.concatenate(([start], p)) for p in paths]
 
 
 def most_likely_path(
@@ -134,6 +162,12 @@ def most_likely_path(
     horizon = check_horizon(horizon)
     if horizon is None:
         return cost_to_go(graph, c, goal).path(start)
+    check_memory(
+        8.0 * (horizon + 1) * graph.n_nodes,
+        f"the most likely path within horizon={horizon} on {graph.n_nodes} nodes (one choice per "
+        "node and step)",
+        "Pass a shorter horizon, or horizon=None for the shortest path of any length.",
+    )
     cur = np.full(graph.n_nodes, np.inf)
     cur[goal] = 0.0
     choices = np.empty((horizon + 1, graph.n_nodes), dtype=np.int64)
@@ -170,6 +204,7 @@ def path_log_probability(
     """
     from hioc.data import Demonstration  # local: a Demonstration validates the path
 
+    check_graph(graph)
     demo = Demonstration(graph, np.asarray(nodes))
     c, soft = resolve_soft(graph, costs, demo.goal, horizon, values)
     if soft.horizon is not None and demo.edges.size > soft.horizon:

@@ -15,10 +15,19 @@ from typing import Any
 import numba
 import numpy as np
 
+from hioc._progress import progress
+from hioc._validation import check_memory
 from hioc.errors import ConvergenceError, InvalidParameterError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
-from hioc.planning.checks import check_costs, check_horizon, check_iteration, check_node
+from hioc.planning.checks import (
+    SOFT_MAX_COST,
+    check_cost_scale,
+    check_costs,
+    check_horizon,
+    check_iteration,
+    check_node,
+)
 from hioc.planning.divergence import (
     DIRECT_MAX_NODES,
     growth_lower_bound,
@@ -170,6 +179,7 @@ def soft_cost_to_go(
             if run.converged and y.min() > 1e-200:
                 return _linear_result(graph, c, goal, ordered, y, run, None)
     hard = cost_to_go(graph, c, goal)
+    check_cost_scale(hard.values, goal)
     return _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel)
 
 
@@ -392,11 +402,22 @@ def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel, j
 
 def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCostToGo:
     """Exactly ``horizon`` synchronous sweeps from ``V_0`` (no Dijkstra: nothing here needs it)."""
+    check_memory(
+        8.0 * (horizon + 1) * graph.n_nodes,
+        f"soft values for horizon={horizon} on {graph.n_nodes} nodes (one row of V per step left)",
+        "Pass a shorter horizon, or horizon=None for paths of any length.",
+    )
     by_h = np.empty((horizon + 1, graph.n_nodes))
     by_h[0] = np.inf
     by_h[0, goal] = 0.0
-    for h in range(1, horizon + 1):
+    steps = range(1, horizon + 1)
+    if horizon * graph.n_edges >= 10**9:  # minutes of work: show it on a terminal
+        steps = progress(steps, total=horizon, desc="soft values by horizon")
+    for h in steps:
         K.soft_sweep_jacobi(graph.indptr, graph.heads, c, goal, by_h[h - 1], by_h[h])
+    top = by_h[horizon][np.isfinite(by_h[horizon])].max(initial=0.0)
+    if top > SOFT_MAX_COST:
+        check_cost_scale(by_h[horizon], goal)
     return SoftCostToGo(
         by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, None, None, graph, c
     )
