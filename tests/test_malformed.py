@@ -759,69 +759,8 @@ _ENGINE = (
 _HORIZON = (*_ENGINE[1:], "MaxEntIOC.fit", "maxent_objective")
 
 KNOWN: list[Known] = [
-    # engine (src/hioc/planning), see /work/notes/TO-engine.md
-    Known(
-        _ENGINE,
-        "costs",
-        _not_numbers,
-        "engine",
-        "check_costs converts with np.asarray(costs, float): strings, dicts, sets, bytes, sparse and "
-        "ragged lists raise raw ValueError/TypeError, and numeric-string and complex arrays are "
-        "accepted (imaginary part dropped) (issue 10.5)",
-        example="x",
-    ),
-    Known(
-        ("expected_edge_visits",),
-        "start",
-        _not_numbers,
-        "engine",
-        "expected_edge_visits(start='x' | {} | 1+1j) raises raw ValueError/TypeError (issue 10.5)",
-        example="x",
-    ),
-    Known(
-        _HORIZON,
-        "horizon",
-        lambda v: _is_int(v) and v > 10**5,
-        "engine",
-        "horizon=10**9 raises a raw MemoryError (119 GiB) and 10**30 a raw ValueError; refuse "
-        "with the memory estimate (issue 10.7)",
-        example=10**9,
-    ),
-    Known(
-        ("sample_paths",),
-        "n",
-        lambda v: _is_int(v) and v > 10**6,
-        "engine",
-        "sample_paths(..., n=2**40) runs for ever instead of refusing (issue 10.7)",
-        example=2**40,
-        hangs=True,
-    ),
-    Known(
-        ("soft_policy",),
-        "remaining",
-        lambda v: v is not None and not _is_int(v),
-        "engine",
-        "soft_policy(remaining=...) converts with int(): '3' and 2.5 are accepted, 'x', nan, [] "
-        "raise raw ValueError/TypeError/OverflowError (issue 10.9)",
-        example="x",
-    ),
-    Known(
-        ("expected_edge_visits", "sample_paths", "most_likely_path", "path_log_probability"),
-        "costs",
-        lambda v: isinstance(v, np.ndarray) and np.isfinite(v).all() and np.max(v) >= 1e300,
-        "engine",
-        "costs of 1e308 per edge: NoPathError on the only path (expected_edge_visits, "
-        "sample_paths, most_likely_path) and NaN from path_log_probability (issue 10.6)",
-        example=np.full(48, 1e308),
-    ),
-    Known(
-        ("path_log_probability",),
-        "nodes",
-        _ragged,
-        "engine",
-        "path_log_probability(nodes=[[0, 1], [1]]) raises a raw ValueError (ragged list)",
-        example=[[0, 1], [1]],
-    ),
+    # engine (src/hioc/planning): the seven findings passed on were fixed by engine (23:1x) and
+    # are covered by the random tests.
     # estimators (src/hioc/estimators), see /work/notes/TO-estimators.md
     Known(
         ("maxent_objective",),

@@ -205,7 +205,15 @@ def path_log_probability(
     from hioc.data import Demonstration  # local: a Demonstration validates the path
 
     check_graph(graph)
-    demo = Demonstration(graph, np.asarray(nodes))
+    try:
+        path = np.asarray(nodes)
+    except (ValueError, TypeError):
+        path = None
+    if path is None or path.ndim != 1 or path.dtype == object:
+        raise InvalidParameterError(
+            f"nodes must be a 1-D sequence of node ids (one path); got {nodes!r:.60}."
+        )
+    demo = Demonstration(graph, path)
     c, soft = resolve_soft(graph, costs, demo.goal, horizon, values)
     if soft.horizon is not None and demo.edges.size > soft.horizon:
         return -np.inf
