@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import re
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,11 @@ ESTIMATORS = [
         lambda: hioc.MaxEntIOC(horizon=12, init=2.0, max_iter=10, progress=False),
         _grid_demos,
         id="maxent-horizon",
+    ),
+    pytest.param(
+        lambda: hioc.MaxEntIOC(executor=ThreadPoolExecutor(2), max_iter=10, progress=False),
+        _grid_demos,
+        id="maxent-executor",
     ),
     pytest.param(
         lambda: hioc.MCEIOC(progress=False, max_iter=15, l2=0.05),

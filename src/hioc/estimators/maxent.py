@@ -18,6 +18,7 @@ count of their starts), so a fit costs one pair of passes per distinct (graph, g
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from concurrent.futures import Executor
 from typing import Any, ClassVar
 
 import numpy as np
@@ -33,6 +34,7 @@ from hioc.errors import (
 from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.graph import Graph
 from hioc.optim import OptimizeResult, exponentiated_gradient, lbfgs
+from hioc.parallel import ChunkedTask, split_contiguous
 from hioc.planning import (
     expected_edge_visits,
     most_likely_path,
@@ -42,7 +44,13 @@ from hioc.planning import (
     soft_policy,
 )
 
-__all__ = ["MaxEntIOC", "group_demonstrations", "grouped_objective", "maxent_objective"]
+__all__ = [
+    "MaxEntIOC",
+    "group_demonstrations",
+    "grouped_objective",
+    "maxent_objective",
+    "parallel_objective",
+]
 
 
 def group_demonstrations(
@@ -158,6 +166,90 @@ def grouped_objective(
     return nll + 0.5 * l2 * float(w @ w), grad + l2 * w
 
 
+def parallel_objective(
+    executor: Executor,
+    groups: list[tuple[Graph, int, np.ndarray, np.ndarray]],
+    n_demos: int,
+    l2: float,
+    horizon: int | None,
+    tol: float,
+    n_chunks: int = 16,
+) -> Any:
+    """:func:`grouped_objective` evaluated on ``executor``: returns ``fun(w) -> (nll, grad)``.
+
+    The groups are split into at most ``n_chunks`` contiguous chunks of similar size (edges); a
+    chunk holds its graphs once each and per group only (graph index, goal, start mass (N,),
+    demonstrated feature sum (d,)). A chunk is shipped to a worker once per fit (see
+    :class:`hioc.parallel.ChunkedTask`); every evaluation then sends only ``w``, the horizon and
+    the tolerance, and gets back one ``(nll term, gradient term (d,))`` per group. The terms are
+    summed in the groups' order, as :func:`grouped_objective` does, so the result does not depend
+    on which worker finished first. Workers solve the soft values from scratch (no warm start
+    across evaluations, which would tie the result to the scheduling), so the result equals the
+    serial warm-started one to the solver's tolerance (~1e-10), not bit for bit.
+    """
+    sizes = [g[0].n_edges for g in groups]
+    chunks = []
+    for part in split_contiguous(sizes, n_chunks):
+        index: dict[int, int] = {}
+        graphs: list[Graph] = []
+        items = []
+        for j in part:
+            graph, goal, starts, feats = groups[j]
+            if id(graph) not in index:
+                index[id(graph)] = len(graphs)
+                graphs.append(graph)
+            items.append((index[id(graph)], goal, starts, feats))
+        chunks.append((graphs, items))
+    task = ChunkedTask(executor, _chunk_terms, chunks)
+
+    def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
+        nll = 0.0
+        grad = np.zeros_like(w)
+        for terms in task.map(w, horizon, tol):
+            if terms is None:
+                return np.inf, np.full_like(w, np.nan)
+            for nll_term, grad_term in terms:
+                nll += nll_term
+                grad += grad_term
+        nll /= n_demos
+        grad /= n_demos
+        if l2 == 0:
+            return nll, grad
+        return nll + 0.5 * l2 * float(w @ w), grad + l2 * w
+
+    fun.task = task  # type: ignore[attr-defined]
+    return fun
+
+
+def _chunk_terms(
+    chunk: tuple[list[Graph], list[tuple[int, int, np.ndarray, np.ndarray]]],
+    w: np.ndarray,
+    horizon: int | None,
+    tol: float,
+) -> list[tuple[float, np.ndarray]] | None:
+    """Worker side of :func:`parallel_objective`: each group's terms, or None outside the domain."""
+    graphs, items = chunk
+    costs = []
+    for graph in graphs:
+        try:
+            costs.append(graph.edge_costs(w))
+        except InvalidParameterError:
+            return None
+    out = []
+    for gi, goal, starts, demo_features in items:
+        graph, c = graphs[gi], costs[gi]
+        if c.size and c.min() < 0:
+            return None
+        try:
+            soft = soft_cost_to_go(graph, c, goal, horizon, tol=tol)
+            visits = expected_edge_visits(graph, c, starts, goal, horizon, values=soft, tol=tol)
+        except (DivergenceError, ConvergenceError):
+            return None
+        nll = float(demo_features @ w - starts @ np.where(starts > 0, soft.values, 0.0))
+        out.append((nll, demo_features - graph.feature_counts(visits)))
+    return out
+
+
 def _check_demos(demos: Any, owner: str) -> list[Demonstration]:
     if isinstance(demos, Demonstration):
         demos = [demos]
@@ -215,6 +307,12 @@ class MaxEntIOC(Estimator):
         Initial step of exponentiated gradient.
     progress : bool, default True
         Show a progress bar on a terminal.
+    executor : concurrent.futures.Executor or None, default None
+        Evaluate the per-(graph, goal) terms of the objective in parallel on this executor (a
+        ``ProcessPoolExecutor``, a Dask ``Client.get_executor()``, ...); see
+        :func:`parallel_objective` for what is shipped. The partial sums are reduced in a fixed
+        order; the fit equals the serial one to ~1e-10. Not saved in model files: pass it again
+        to ``load`` (``executor=None`` for none).
 
     Attributes
     ----------
@@ -250,6 +348,7 @@ class MaxEntIOC(Estimator):
         "tol": [Interval(float, 0.0, None)],
         "step": [Interval(float, 0.0, None)],
         "progress": [InstanceOf(bool)],
+        "executor": [None, InstanceOf(Executor)],
     }
 
     def __init__(
@@ -264,6 +363,7 @@ class MaxEntIOC(Estimator):
         tol: float = 1e-6,
         step: float = 0.1,
         progress: bool = True,
+        executor: Executor | None = None,
     ) -> None:
         self.l2 = l2
         self.optimizer = optimizer
@@ -274,6 +374,7 @@ class MaxEntIOC(Estimator):
         self.tol = tol
         self.step = step
         self.progress = progress
+        self.executor = executor
 
     # ---------------------------------------------------------------------------------- fitting
     def fit(
@@ -322,6 +423,9 @@ class MaxEntIOC(Estimator):
 
         def fun(w: np.ndarray) -> tuple[float, np.ndarray]:
             return grouped_objective(w, groups, n, self.l2, self.horizon, 1e-10, warm)
+
+        if self.executor is not None:
+            fun = parallel_objective(self.executor, groups, n, self.l2, self.horizon, 1e-10)
 
         if self.init is None:
             # Ones may lie where the partition function diverges (cheap edges, many loops): double
