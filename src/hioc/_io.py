@@ -112,14 +112,15 @@ def _find(path: Any) -> Path:
 
 
 # ----------------------------------------------------------------------------------------- header
-def _plain(value: Any) -> Any:
+def to_jsonable(value: Any) -> Any:
+    """``json.dumps`` fallback for numpy scalars and arrays and paths (model headers, results)."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, Path):
         return str(value)
-    raise TypeError(f"cannot store a {type(value).__name__} in a model header")
+    raise TypeError(f"cannot write a {type(value).__name__} as JSON")
 
 
 def _canonical(body: dict[str, Any]) -> str:
@@ -188,7 +189,9 @@ def save_model(
         "extra": extra or {},
     }
     try:
-        body = json.loads(json.dumps(body, default=_plain))  # plain JSON types: a stable checksum
+        body = json.loads(
+            json.dumps(body, default=to_jsonable)
+        )  # plain JSON types: a stable checksum
     except (TypeError, ValueError) as exc:
         raise InvalidParameterError(f"cannot save the model to {str(target)!r}: {exc}.") from exc
     header = dict(body, checksum=_checksum(_canonical(body), arrays))

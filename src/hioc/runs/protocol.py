@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from hioc._io import to_jsonable
 from hioc.errors import HiocError, InvalidParameterError
 
 __all__ = ["RunResult", "config_field_help", "make_config", "markdown_table", "to_jsonable"]
@@ -157,17 +158,6 @@ def config_field_help(config_cls: type) -> dict[str, str]:
         elif not line and current is not None and out[current]:
             current = None
     return out
-
-
-def to_jsonable(value: Any) -> Any:
-    """``json.dumps`` fallback for numpy scalars and arrays and paths."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"cannot serialise {type(value).__name__} to JSON")
 
 
 def markdown_table(headers: list[str], rows: list[list[Any]]) -> str:
