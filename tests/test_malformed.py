@@ -802,51 +802,7 @@ KNOWN: list[Known] = [
         "DecisionArrays.from_paths(g, [path], goals=15 | {} | sparse) raises raw TypeError/KeyError",
         example=15,
     ),
-    Known(
-        ("Trajectory",),
-        "times",
-        lambda v: _ragged(v) or (isinstance(v, np.ndarray) and v.dtype.kind == "c"),
-        "gibbs",
-        "Trajectory(times=[[0, 1], [1]]) raises a raw ValueError; complex times are accepted",
-        example=[[0.0, 0.25, 0.5, 0.75, 1.0], [1]],
-    ),
-    Known(
-        ("Trajectory",),
-        "configurations",
-        lambda v: _ragged(v) or (isinstance(v, np.ndarray) and v.dtype.kind == "c"),
-        "gibbs",
-        "Trajectory(configurations=<complex array>) is accepted (imaginary part dropped); a ragged "
-        "list raises a raw ValueError",
-        example=np.zeros((5, 2)) + 1j,
-    ),
     # mdp (src/hioc/mdp*, estimators/mce.py), see /work/notes/TO-mdp.md
-    Known(
-        ("TabularMDP.from_dense",),
-        "transitions",
-        _not_numbers,
-        "mdp",
-        "TabularMDP.from_dense('x' | {} | 1+1j | sparse | ragged) raises raw ValueError/TypeError; "
-        "string and complex arrays are accepted",
-        example="x",
-    ),
-    Known(
-        ("TabularMDP.from_dense",),
-        "initial",
-        _not_numbers,
-        "mdp",
-        "TabularMDP.from_dense(P, initial='x' | {}) raises raw ValueError/TypeError; string and "
-        "complex arrays are accepted",
-        example="x",
-    ),
-    Known(
-        ("TabularMDP.from_dense",),
-        "state_features",
-        _not_numbers,
-        "mdp",
-        "TabularMDP.from_dense(P, state_features='x' | {}) raises raw ValueError/TypeError; "
-        "string and complex arrays are accepted",
-        example="x",
-    ),
     Known(
         ("MCEIOC.fit",),
         "data",

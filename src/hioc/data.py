@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hioc._validation import as_float_array
 from hioc.errors import InvalidDemonstrationError
 from hioc.graph import Graph
 from hioc.planning import check_node
@@ -142,8 +143,8 @@ class Trajectory:
 
     def __post_init__(self) -> None:
         label = "a Trajectory" if self.name is None else f"trajectory {self.name!r}"
-        t = np.asarray(self.times)
-        if t.ndim != 1 or t.size < 1 or not np.issubdtype(t.dtype, np.number):
+        t = as_float_array(self.times, f"the times of {label}", "(T,)", InvalidDemonstrationError)
+        if t.ndim != 1 or t.size < 1:
             raise InvalidDemonstrationError(
                 f"the times of {label} must be a non-empty 1-D array of numbers; got shape "
                 f"{t.shape} and dtype {t.dtype}."
@@ -162,10 +163,15 @@ class Trajectory:
                 f"{t[i + 1]!r}, not after sample {i} at {t[i]!r}. Sort the samples and drop "
                 "repeated times."
             )
-        q = np.asarray(self.configurations)
+        q = as_float_array(
+            self.configurations,
+            f"the configurations of {label}",
+            "(T, n)",
+            InvalidDemonstrationError,
+        )
         if q.ndim == 1:
             q = q[:, None]
-        if q.ndim != 2 or q.shape[0] != t.size or not np.issubdtype(q.dtype, np.number):
+        if q.ndim != 2 or q.shape[0] != t.size:
             raise InvalidDemonstrationError(
                 f"the configurations of {label} must be a numeric array of shape (T, n) with "
                 f"T = {t.size} (one row per time); got shape {np.shape(self.configurations)}."

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from hioc._validation import as_float_array
 from hioc.errors import InvalidMDPError
 from hioc.mdp import kernels as K
 
@@ -141,7 +142,11 @@ class TabularMDP:
                 f"state {int(stuck[0])} has no available action and is not terminal ({stuck.size} "
                 "such states). Give it a transition row or mark it in terminal=."
             )
-        init = np.zeros(S) if self.initial is None else np.asarray(self.initial, dtype=np.float64)
+        init = (
+            np.zeros(S)
+            if self.initial is None
+            else as_float_array(self.initial, "initial", f"({S},)", InvalidMDPError)
+        )
         if self.initial is None:
             init[0] = 1.0
         if init.shape != (S,) or not np.all(np.isfinite(init)) or np.any(init < 0):
@@ -197,7 +202,7 @@ class TabularMDP:
         Zero entries are dropped; a row of zeros makes the action unavailable. Rows of terminal
         states are ignored. ``transition_features`` is dense too, (S, A, S, d).
         """
-        P = np.asarray(transitions, dtype=np.float64)
+        P = as_float_array(transitions, "transitions", "(S, A, S)", InvalidMDPError)
         if P.ndim != 3 or P.shape[0] != P.shape[2]:
             raise InvalidMDPError(
                 f"transitions must have shape (n_states, n_actions, n_states); got {P.shape}."
@@ -421,7 +426,7 @@ def _positive_int(name: str, value: Any) -> int:
 def _features(name: str, values: Any, rows: tuple[int, ...]) -> np.ndarray | None:
     if values is None:
         return None
-    f = np.asarray(values, dtype=np.float64)
+    f = as_float_array(values, name, str((*rows, "d")), InvalidMDPError)
     if f.ndim != len(rows) + 1 or f.shape[:-1] != rows:
         raise InvalidMDPError(f"{name} must have shape {(*rows, 'd')}; got {f.shape}.")
     bad = np.argwhere(~np.isfinite(f))
