@@ -778,15 +778,6 @@ KNOWN: list[Known] = [
     ),
     # gibbs (data.py, decision_set.py, losses), see /work/notes/TO-gibbs.md
     Known(
-        ("perceptron_loss", "expert_augmentation_loss", "soft_backup_loss"),
-        "data",
-        lambda v: not isinstance(v, hioc.DecisionSet),
-        "gibbs",
-        "perceptron_loss(None, w) (and the two other losses) raise AttributeError "
-        "(no require_chains): check the DecisionSet first",
-        example=None,
-    ),
-    Known(
         ("DecisionArrays.from_paths",),
         "paths",
         lambda v: not isinstance(v, list | tuple | dict | set | str | bytes),
@@ -803,14 +794,6 @@ KNOWN: list[Known] = [
         example=15,
     ),
     # mdp (src/hioc/mdp*, estimators/mce.py), see /work/notes/TO-mdp.md
-    Known(
-        ("MCEIOC.fit",),
-        "data",
-        _not_iterable,
-        "mdp",
-        "MCEIOC(max_iter=3).fit(5) raises a raw TypeError (not iterable)",
-        example=5,
-    ),
     Known(
         ("MDPTrajectory",),
         "states",

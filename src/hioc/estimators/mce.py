@@ -42,7 +42,11 @@ __all__ = ["MCEIOC", "mce_objective"]
 def _groups(demos: Any, owner: str) -> list[tuple[TabularMDP, list[MDPTrajectory]]]:
     if isinstance(demos, MDPTrajectory):
         demos = [demos]
-    demos = list(demos) if demos is not None else []
+    if demos is None or isinstance(demos, str | bytes) or not hasattr(demos, "__iter__"):
+        raise InvalidDemonstrationError(
+            f"{owner} takes a sequence of hioc.MDPTrajectory; got {type(demos).__name__}."
+        )
+    demos = list(demos)
     if not demos:
         raise InvalidDemonstrationError(f"{owner} needs at least one MDPTrajectory; got none.")
     groups: dict[int, tuple[TabularMDP, list[MDPTrajectory]]] = {}

@@ -124,6 +124,7 @@ def perceptron_loss(data: DecisionSet, w: Any) -> tuple[float, np.ndarray]:
     loss : float
     grad : array, shape (k + d,)
     """
+    _check_data(data, "perceptron_loss")
     data.require_chains("the perceptron objective (Eq. 6)")
     wv, wc = data.split_weights(w)
     ev = data.evaluate(wc)
@@ -151,6 +152,7 @@ def expert_augmentation_loss(data: DecisionSet, w: Any) -> tuple[float, np.ndarr
     loss : float
     grad : array, shape (k + d,)
     """
+    _check_data(data, "expert_augmentation_loss")
     data.require_chains("the expert-augmentation objective (Sec. 4.2)")
     wv, wc = data.split_weights(w)
     ev = data.evaluate(wc)
@@ -192,6 +194,7 @@ def soft_backup_loss(data: DecisionSet, w: Any) -> tuple[float, np.ndarray]:
     loss : float
     grad : array, shape (k + d,)
     """
+    _check_data(data, "soft_backup_loss")
     data.require_chains("the soft-backup objective (Algorithm 2)")
     wv, wc = data.split_weights(w)
     ev = data.evaluate(wc)
