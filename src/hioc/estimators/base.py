@@ -19,9 +19,8 @@ A minimal subclass::
         def fit(self, data, *, callback=None):
             self._validate_params()
             res = lbfgs(fun, w0, callback=self._optimizer_callback(callback, "fit"))
-            self._finish_fit({"fit": res})           # history_, n_iter_, converged_
-            self.weights_, self.loss_, self.n_features_in_ = res.x, res.loss, res.x.size
-            return self
+            self._finish_fit({"fit": res}, final=res)  # history_, n_iter_, converged_,
+            return self                                 # weights_, loss_, n_features_in_
 
         def log_likelihood(self, data):
             ...                                      # (n,) log-probability per demonstration
@@ -227,9 +226,15 @@ class Estimator(abc.ABC):
             session.announce(stage)
         return on_record
 
-    def _finish_fit(self, results: Mapping[str, OptimizeResult]) -> None:
+    def _finish_fit(
+        self, results: Mapping[str, OptimizeResult], *, final: OptimizeResult | None = None
+    ) -> None:
         """Set ``history_``, ``n_iter_`` and ``converged_`` from the results of the stages run,
-        in order (a stage the callback stopped counts as not converged)."""
+        in order (a stage the callback stopped counts as not converged).
+
+        With ``final`` (the result whose iterate is the model: single-stage estimators), also set
+        ``weights_``, ``loss_`` and ``n_features_in_`` from it.
+        """
         history = []
         for stage, res in results.items():
             for record in res.history:
@@ -240,6 +245,10 @@ class Estimator(abc.ABC):
         self.converged_ = bool(results) and all(
             r.converged and not r.stopped for r in results.values()
         )
+        if final is not None:
+            self.weights_ = final.x
+            self.loss_ = final.loss
+            self.n_features_in_ = int(final.x.size)
 
     # ----------------------------------------------------------------------------- persistence
     def _get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

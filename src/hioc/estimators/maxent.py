@@ -451,10 +451,7 @@ class MaxEntIOC(Estimator):
                 fun, w0, bounds=bounds, max_iter=self.max_iter, tol=self.tol,
                 progress=self.progress, desc="MaxEntIOC (L-BFGS)", callback=on_record,
             )  # fmt: skip
-        self._finish_fit({"fit": res})
-        self.weights_ = res.x
-        self.loss_ = res.loss
-        self.n_features_in_ = d
+        self._finish_fit({"fit": res}, final=res)
         return self
 
     # ------------------------------------------------------------------------------- prediction

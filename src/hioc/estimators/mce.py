@@ -202,10 +202,7 @@ class MCEIOC(Estimator):
             fun, w0, max_iter=self.max_iter, tol=self.tol, progress=self.progress,
             desc="MCEIOC (L-BFGS)", callback=self._optimizer_callback(callback, "fit"),
         )  # fmt: skip
-        self._finish_fit({"fit": res})
-        self.weights_ = res.x
-        self.loss_ = res.loss
-        self.n_features_in_ = d
+        self._finish_fit({"fit": res}, final=res)
         return self
 
     def log_likelihood(self, demos: Sequence[MDPTrajectory]) -> np.ndarray:
