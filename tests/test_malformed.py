@@ -762,20 +762,6 @@ KNOWN: list[Known] = [
     # engine (src/hioc/planning): the seven findings passed on were fixed by engine (23:1x) and
     # are covered by the random tests.
     # estimators (src/hioc/estimators), see /work/notes/TO-estimators.md
-    Known(
-        ("maxent_objective",),
-        "weights",
-        lambda v: (
-            isinstance(v, np.ndarray)
-            and v.dtype.kind in "iuf"
-            and v.size
-            and (v.min() < 0 or v.max() >= 1e300)
-        ),
-        "estimators",
-        "maxent_objective(weights=[-2.0, -2.0], demos) returns inf instead of refusing weights "
-        "that make the costs negative (and weights=[1e308, 1e308] returns inf too)",
-        example=np.array([-2.0, -2.0]),
-    ),
     # gibbs (data.py, decision_set.py, losses), see /work/notes/TO-gibbs.md
     Known(
         ("DecisionArrays.from_paths",),

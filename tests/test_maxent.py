@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from tests.conftest import enumerate_paths
 
 import hioc
-from hioc.estimators.maxent import maxent_objective
+from hioc.estimators.maxent import group_demonstrations, grouped_objective, maxent_objective
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -62,14 +62,18 @@ def test_objective_equals_enumerated_nll_and_gradient_matches_fd(seed, horizon):
         assert grad[j] == pytest.approx(fd, rel=1e-5, abs=1e-7)
 
 
-def test_objective_is_infinite_outside_the_domain():
+def test_objective_refuses_weights_outside_the_domain():
     graph, _ = _grid_world(0)
     demo = hioc.Demonstration(graph, [0, 1, 2])
-    nll, grad = maxent_objective(np.array([-1.0, 0.0, 0.0]), [demo])
-    assert nll == np.inf and np.all(np.isnan(grad))
+    with pytest.raises(hioc.InvalidParameterError, match="non-negative edge costs"):
+        maxent_objective(np.array([-1.0, 0.0, 0.0]), [demo])
     # Tiny positive costs on an 8-connected grid: exp(-cost) has spectral radius ~8 > 1.
-    nll, _ = maxent_objective(np.array([1e-3, 0.0, 0.0]), [demo])
-    assert nll == np.inf
+    with pytest.raises(hioc.DivergenceError, match="partition function is infinite"):
+        maxent_objective(np.array([1e-3, 0.0, 0.0]), [demo])
+    # the optimisers' view of the same points: an infinite loss to back off from, never NaN loss
+    groups = group_demonstrations([demo])
+    nll, grad = grouped_objective(np.array([-1.0, 0.0, 0.0]), groups, 1, 0.0, None, 1e-10)
+    assert nll == np.inf and np.all(np.isnan(grad))
 
 
 @pytest.mark.parametrize("optimizer", ["lbfgs", "eg"])
@@ -267,11 +271,15 @@ def test_malformed_calls_raise_typed_errors_naming_the_argument(call, error, mat
         call(model, g, demos)
 
 
-def test_weights_outside_the_domain_give_an_infinite_objective_never_nan():
+def test_weights_outside_the_domain_are_refused_never_nan():
     _, demos = _tiny()
-    for w in ([-2.0, -2.0], [1e308, 1e308], [1e-3, 0.0]):
-        nll, grad = maxent_objective(w, demos)
-        assert nll == np.inf and np.all(np.isnan(grad))
+    for w, error in (
+        ([-2.0, -2.0], hioc.InvalidParameterError),
+        ([1e308, 1e308], hioc.InvalidParameterError),
+        ([1e-3, 0.0], hioc.DivergenceError),
+    ):
+        with pytest.raises(error):
+            maxent_objective(w, demos)
     # huge but representable weights: a finite fit from there (no 0 * inf = NaN in the l2 term)
     model = hioc.MaxEntIOC(init=1e10, progress=False, max_iter=5).fit(demos)
     assert np.isfinite(model.loss_) and np.all(np.isfinite(model.weights_))

@@ -84,9 +84,11 @@ def maxent_objective(
 ) -> tuple[float, np.ndarray]:
     """Mean negative log-likelihood of ``demos`` and its gradient at ``weights``.
 
-    Returns ``(nll, grad (d,))``. ``nll`` is ``inf`` (and the gradient NaN) where the weights leave the
-    model's domain: negative edge costs, edge costs that overflow, or an infinite partition
-    function (infinite horizon). Malformed arguments raise :class:`hioc.InvalidParameterError`.
+    Returns ``(nll, grad (d,))``. Weights outside the model's domain are refused rather than given
+    an infinite value: negative or overflowing edge costs raise :class:`hioc.InvalidParameterError`,
+    an infinite partition function (infinite horizon) :class:`hioc.DivergenceError`. (The
+    optimisers see ``inf`` there instead, through :func:`grouped_objective`, and back off.)
+    Malformed arguments raise :class:`hioc.InvalidParameterError`.
     """
     owner = "maxent_objective"
     demos = _check_demos(demos, owner)
@@ -101,7 +103,22 @@ def maxent_objective(
     check_param(owner, "horizon", horizon, int, 1, None, closed="left", allow_none=True)
     check_param(owner, "tol", tol, float, 0.0, None)
     demos = _check_horizon_fits(demos, horizon)
-    return grouped_objective(w, group_demonstrations(demos), len(demos), l2, horizon, tol)
+    graphs = {id(demo.graph): demo.graph for demo in demos}
+    for graph in graphs.values():
+        costs = graph.edge_costs(w)  # refuses weights whose costs overflow, naming them
+        if costs.size and costs.min() < 0:
+            raise InvalidParameterError(
+                f"weights must give non-negative edge costs (MaxEnt IOC's path distribution needs "
+                f"them); these give a cost of {costs.min():.3g}. Use non-negative weights for "
+                "non-negative features."
+            )
+    nll, grad = grouped_objective(w, group_demonstrations(demos), len(demos), l2, horizon, tol)
+    if not np.isfinite(nll):
+        raise DivergenceError(
+            "the MaxEnt partition function is infinite (or too close to it to solve) at these "
+            "weights: raise the weights so that looping is costly, or pass horizon=T."
+        )
+    return nll, grad
 
 
 def _check_horizon_fits(demos: list[Demonstration], horizon: int | None) -> list[Demonstration]:
