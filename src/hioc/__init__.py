@@ -5,8 +5,8 @@ control) and use them to predict and generate behaviour. See the README and ``do
 """
 
 from hioc.data import Decision, Demonstration, Trajectory
-from hioc.decision_set import DecisionSet
-from hioc.decisions import DecisionArrays, decisions_from_path
+from hioc.decision_set import DecisionSet, decisions_from_path
+from hioc.decisions import DecisionArrays
 from hioc.errors import (
     ConvergenceError,
     DivergenceError,

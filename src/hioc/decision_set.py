@@ -29,7 +29,7 @@ import scipy.sparse as sp
 
 from hioc._validation import as_float_array
 from hioc.data import Decision, Demonstration
-from hioc.decisions import DecisionArrays, decisions_from_path, reaches
+from hioc.decisions import DecisionArrays, reaches
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError, NoPathError
 from hioc.graph import Graph
 from hioc.planning import PathUnion, check_costs, cost_to_go, partial_cost_to_go, path_union
@@ -38,6 +38,7 @@ from hioc.value_features import ValueFeatures
 __all__ = [
     "DecisionSet",
     "Evaluation",
+    "decisions_from_path",
     "optimal_feature_counts",
     "segment_log_partition",
 ]
@@ -56,6 +57,44 @@ def segment_log_partition(
     z = np.exp(-(energies - np.repeat(m, sizes)))
     s = np.add.reduceat(z, starts)
     return -m + np.log(s), z / np.repeat(s, sizes)
+
+
+def decisions_from_path(
+    graph: Graph, nodes: Any, goal: int | None = None, *, info: dict[str, Any] | None = None
+) -> list[Decision]:
+    """Turn a demonstrated node path into decisions whose actions are the out-edges (Eq. 1).
+
+    Out-edges whose head cannot reach the goal (a one-way dead end) are left out of the action
+    set: there ``J = inf``, so the Gibbs policy gives them probability 0 anyway. ``chosen`` indexes
+    the remaining actions. :meth:`DecisionArrays.from_paths` builds the same decisions for many
+    paths at once, as flat arrays.
+
+    Parameters
+    ----------
+    graph : Graph
+    nodes : array of int, shape (T + 1,)
+        The path; consecutive nodes must be joined by edges. It may revisit nodes.
+    goal : int, optional
+        Goal of the trip (default: the last node). A path that does not end at its goal gives
+        decisions that :func:`hioc.gibbs_nll` accepts but the trajectory surrogates refuse.
+    info : dict, optional
+        Passed to every decision.
+
+    Returns
+    -------
+    list of Decision, length T (one per step; ``history`` is the path up to each step).
+
+    Raises
+    ------
+    NoPathError
+        When the goal cannot be reached from the end of a demonstrated step (that step, and so
+        the demonstration, would have probability zero).
+    """
+    arrays = DecisionArrays.from_paths(graph, [nodes], None if goal is None else [goal])
+    decs = arrays.decisions
+    if info is None:
+        return decs
+    return [Decision(d.graph, d.goal, d.node, d.actions, d.chosen, d.history, info) for d in decs]
 
 
 @dataclass

@@ -3,7 +3,8 @@
 One row per decision, one per candidate action, one per action edge: the form that value features
 (:mod:`hioc.value_features`) and the Gibbs losses work on. Built from :class:`hioc.Decision`
 records (:mod:`hioc.data`) or, vectorised, straight from node paths
-(:meth:`DecisionArrays.from_paths`, :func:`decisions_from_path`). The record validates its arrays
+(:meth:`DecisionArrays.from_paths`; one path as a list of records:
+:func:`hioc.decisions_from_path`). The record validates its arrays
 in ``__post_init__`` and raises :class:`hioc.InvalidDemonstrationError` (or :class:`hioc.NoPathError`
 when a demonstrated step cannot reach its goal).
 """
@@ -21,46 +22,7 @@ from hioc.data import Decision, as_node_ids, check_node_id
 from hioc.errors import InvalidDemonstrationError, NoPathError
 from hioc.graph import Graph
 
-__all__ = ["DecisionArrays", "decisions_from_path", "reaches"]
-
-
-# ---------------------------------------------------------------------------------- decisions
-def decisions_from_path(
-    graph: Graph, nodes: Any, goal: int | None = None, *, info: dict[str, Any] | None = None
-) -> list[Decision]:
-    """Turn a demonstrated node path into decisions whose actions are the out-edges (Eq. 1).
-
-    Out-edges whose head cannot reach the goal (a one-way dead end) are left out of the action
-    set: there ``J = inf``, so the Gibbs policy gives them probability 0 anyway. ``chosen`` indexes
-    the remaining actions. :meth:`DecisionArrays.from_paths` builds the same decisions for many
-    paths at once, as flat arrays.
-
-    Parameters
-    ----------
-    graph : Graph
-    nodes : array of int, shape (T + 1,)
-        The path; consecutive nodes must be joined by edges. It may revisit nodes.
-    goal : int, optional
-        Goal of the trip (default: the last node). A path that does not end at its goal gives
-        decisions that :func:`hioc.gibbs_nll` accepts but the trajectory surrogates refuse.
-    info : dict, optional
-        Passed to every decision.
-
-    Returns
-    -------
-    list of Decision, length T (one per step; ``history`` is the path up to each step).
-
-    Raises
-    ------
-    NoPathError
-        When the goal cannot be reached from the end of a demonstrated step (that step, and so
-        the demonstration, would have probability zero).
-    """
-    arrays = DecisionArrays.from_paths(graph, [nodes], None if goal is None else [goal])
-    decs = arrays.decisions
-    if info is None:
-        return decs
-    return [Decision(d.graph, d.goal, d.node, d.actions, d.chosen, d.history, info) for d in decs]
+__all__ = ["DecisionArrays", "reaches"]
 
 
 # ------------------------------------------------------------------------ decisions, flat
