@@ -64,6 +64,8 @@ def test_module_follows_the_protocol(entry):
 
 @pytest.mark.parametrize("entry", ENTRIES, ids=_id)
 def test_quick_config_runs_and_writes(entry, tmp_path, quick_run):
+    for module in entry.requires:  # an optional extra (CI installs it; `hioc[test]` does not)
+        pytest.importorskip(module, reason=f"{entry.name} needs the optional {module}")
     result = quick_run(entry.command, entry.name)
     assert isinstance(result, RunResult)
     paths = result.write(tmp_path / "out")

@@ -46,6 +46,9 @@ class RunEntry:
         One line, the first line of the module's docstring.
     listed : bool
         Shown by ``hioc COMMAND --list`` (the demo has its own command, ``hioc demo``).
+    requires : tuple of str
+        Modules of optional extras the run needs (not installed by ``hioc[test]``); the test of
+        every quick run skips an entry whose extra is missing, saying which.
     """
 
     command: str
@@ -53,6 +56,7 @@ class RunEntry:
     module: str
     description: str
     listed: bool = True
+    requires: tuple[str, ...] = ()
 
     def load(self) -> types.ModuleType:
         """Import the module (only now)."""
@@ -86,6 +90,7 @@ REGISTRY: tuple[RunEntry, ...] = (
         "hioc.experiments.pedestrian",
         "Pedestrian prediction in an office (paper 000, Sec. 5.3, Fig. 4), walkers simulated by "
         "JuPedSim.",
+        requires=("jupedsim",),
     ),
     RunEntry(
         "reproduce",
