@@ -37,9 +37,9 @@ from hioc._graph_arrays import (
     frozen,
     graph_ids,
 )
+from hioc._grid import grid_arrays
 from hioc._validation import (
     as_float_array,
-    check_choice,
     check_memory,
     check_points,
     param_error,
@@ -301,66 +301,12 @@ class Graph:
             (1 or sqrt(2)), so that costs measure distance travelled; the graph then stores edge
             features. If False, it stores the cell features as node features.
         """
-        owner = "Graph.from_grid"
-        if (
-            not isinstance(shape, (tuple, list))
-            or len(shape) != 2
-            or not all(
-                isinstance(s, numbers.Integral) and not isinstance(s, (bool, np.bool_)) and s >= 1
-                for s in shape
-            )
-        ):
-            raise param_error(owner, "shape", "a (height, width) pair of positive ints", shape)
-        check_choice(owner, "connectivity", connectivity, (4, 8))
-        if not isinstance(scale_by_length, (bool, np.bool_)):
-            raise param_error(owner, "scale_by_length", "a bool", scale_by_length)
-        h, w = int(shape[0]), int(shape[1])
-        n = h * w
-        if n > _MAX_NODES:
-            raise param_error(owner, "shape", f"a grid of at most {_MAX_NODES} cells", shape)
-        # An 8-connected grid holds up to 8 edges a cell, each with an id, a head and d features.
-        check_memory(
-            n * (8 * 40.0 + 48.0), f"shape = {shape!r}: a {h} x {w} grid", "Ask for a smaller grid."
+        n, tails, heads, edge_features, node_features, positions = grid_arrays(
+            shape, cell_features, connectivity, blocked, scale_by_length, _MAX_NODES
         )
-        cells = check_points(cell_features, "cell_features", (h, w, "d"), error=InvalidGraphError)
-        if cells.shape[2] < 1:
-            raise InvalidGraphError(
-                f"cell_features must have shape ({h}, {w}, d) with d >= 1; got {cells.shape}."
-            )
-        cells = cells.reshape(n, -1)
-        free = np.ones((h, w), dtype=bool)
-        if blocked is not None:
-            mask = np.asarray(blocked) if not isinstance(blocked, (str, bytes)) else None
-            if mask is None or mask.dtype != np.bool_ or mask.shape != (h, w):
-                got = (
-                    short_repr(blocked)
-                    if mask is None
-                    else f"shape {mask.shape} and dtype {mask.dtype}"
-                )
-                raise InvalidGraphError(
-                    f"blocked must be a bool array of shape ({h}, {w}), True at obstacle cells; "
-                    f"got {got}. Convert a 0/1 mask with mask.astype(bool)."
-                )
-            free = ~mask
-        moves = [(-1, 0), (1, 0), (0, -1), (0, 1)]
-        if connectivity == 8:
-            moves += [(-1, -1), (-1, 1), (1, -1), (1, 1)]
-        rows, cols = np.mgrid[0:h, 0:w]
-        tails, heads, lengths = [], [], []
-        for dr, dc in moves:
-            r2, c2 = rows + dr, cols + dc
-            ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
-            ok[ok] &= free[rows[ok], cols[ok]] & free[r2[ok], c2[ok]]
-            tails.append((rows * w + cols)[ok])
-            heads.append((r2 * w + c2)[ok])
-            lengths.append(np.full(int(ok.sum()), np.hypot(dr, dc)))
-        tails_a = np.concatenate(tails)
-        heads_a = np.concatenate(heads)
-        positions = np.column_stack([rows.ravel(), cols.ravel()]).astype(np.float64)
-        if scale_by_length:
-            feats = cells[heads_a] * np.concatenate(lengths)[:, None]
-            return cls.from_edges(n, tails_a, heads_a, feats, positions=freeze(positions))
-        return cls.from_edges(n, tails_a, heads_a, node_features=cells, positions=freeze(positions))
+        return cls.from_edges(
+            n, tails, heads, edge_features, node_features=node_features, positions=positions
+        )
 
     @classmethod
     def from_networkx(
