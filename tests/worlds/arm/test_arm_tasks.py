@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hioc.errors import InvalidDemonstrationError, InvalidParameterError
 from hioc.worlds.arm import Box, Scene, forward_kinematics, inverse_kinematics, wam
@@ -163,3 +165,25 @@ def test_bad_trajectories_and_configurations_are_rejected(scenes):
         make_task_scene("juggle")
     with pytest.raises(InvalidParameterError, match="Unknown arm 'ur5'"):
         make_task_scene("laptop", "ur5")
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 6),
+    st.integers(1, 7),
+    st.integers(2, 12),
+    st.floats(-280, 300),
+    st.integers(0, 2**31 - 1),
+)
+def test_interpolate_is_scale_equivariant_and_finite_for_any_finite_path(
+    w, n, n_points, log10, seed
+):
+    # Resampling by arc length commutes with scaling the path by a power of two, exactly, from
+    # sub-radian paths to paths near the float range (a plain norm of the steps overflows at 1e154).
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(-1.0, 1.0, size=(w, n))
+    factor = float(np.ldexp(1.0, int(log10 * 3.32)))
+    out = interpolate(base * factor, n_points)
+    assert np.all(np.isfinite(out))
+    np.testing.assert_array_equal(out, interpolate(base, n_points) * factor)
+    np.testing.assert_array_equal(out[[0, -1]], (base * factor)[[0, -1]])

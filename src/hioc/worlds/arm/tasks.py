@@ -363,12 +363,23 @@ def interpolate(waypoints: object, n_points: int) -> np.ndarray:
     """
     check_param("interpolate", "n_points", n_points, int, 2, None, closed="left")
     w = _check_trajectory(waypoints, None, "waypoints")
-    seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    # Arc length is only needed up to a factor, so it is measured on the path divided by a power of
+    # two at least its largest magnitude: differences, squares and sums then stay finite for any
+    # finite input (they overflow near 1e154 otherwise), and since the factor is a power of two the
+    # result is bit-identical to the unscaled computation wherever that one is finite.
+    largest = float(np.max(np.abs(w)))
+    if largest == 0.0:
+        return np.zeros((n_points, w.shape[1]))
+    scale = float(np.ldexp(1.0, int(np.frexp(largest)[1])))
+    unit = w / scale
+    seg = np.linalg.norm(np.diff(unit, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] == 0:
         return np.repeat(w[:1], n_points, axis=0)
     u = np.linspace(0.0, s[-1], n_points)
-    return np.stack([np.interp(u, s, w[:, j]) for j in range(w.shape[1])], axis=1)
+    resampled = np.stack([np.interp(u, s, unit[:, j]) for j in range(w.shape[1])], axis=1)
+    resampled *= scale
+    return resampled
 
 
 def _check_trajectory(traj: object, n_joints: int | None, name: str = "trajectory") -> np.ndarray:
