@@ -1,12 +1,67 @@
-"""Shared test helpers: small random graphs and independent reference implementations."""
+"""Shared test helpers: small random graphs and independent reference implementations.
+
+Also how the suite runs in parallel (pytest-xdist, ``-n auto`` in the pyproject's addopts): one BLAS
+thread per worker, and the tests that share one quick run of an experiment kept on one worker.
+"""
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import strategies as st
 
 import hioc
+
+# --------------------------------------------------------------------------- running in parallel
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under xdist, every worker process gets one BLAS / OpenMP thread (each core runs one worker;
+    more threads only wait for each other). Set in the controller, before the workers start, so
+    they (and the processes they start) inherit it. Numba keeps its threads: the kernels fall back
+    to serial when the other cores are busy (hioc.planning.kernels.usable_threads), and the tests
+    that force the threaded builds still run them on several threads."""
+    if getattr(config.option, "numprocesses", None) and "PYTEST_XDIST_WORKER" not in os.environ:
+        for var in _BLAS_THREADS:
+            os.environ.setdefault(var, "1")
+
+
+def _xdist_group(item: pytest.Item) -> str | None:
+    """The group of tests that must run on one worker, or None (any worker).
+
+    The tests that read one experiment's quick run (the session fixture ``quick_run``) share it
+    only within one process: tests/test_runs.py's run of ``reproduce NAME`` and the tests of
+    tests/experiments/test_NAME.py go together (the run is computed once, not once a worker).
+    Another test that reads a quick run names its group itself:
+    ``@pytest.mark.xdist_group("quick-bench-NAME")``.
+    """
+    if "quick_run" not in getattr(item, "fixturenames", ()):
+        return None
+    marked = item.get_closest_marker("xdist_group")
+    if marked is not None:
+        return marked.args[0] if marked.args else marked.kwargs.get("name")
+    entry = getattr(getattr(item, "callspec", None), "params", {}).get("entry")
+    if entry is not None:
+        return f"quick-{entry.command}-{entry.name}"
+    stem = Path(str(item.fspath)).stem.removeprefix("test_").replace("_", "-")
+    return f"quick-reproduce-{stem}"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Group the tests of one quick run (``--dist loadgroup``), and start the quick runs first:
+    they are the longest tests, and a long test started last leaves the other worker idle."""
+    grouped = set()
+    for item in items:
+        group = _xdist_group(item)
+        if group is not None:
+            if item.get_closest_marker("xdist_group") is None:
+                item.add_marker(pytest.mark.xdist_group(group))
+            grouped.add(item.nodeid)
+    items.sort(key=lambda item: item.nodeid not in grouped)  # stable: collection order otherwise
 
 
 def random_graph(rng: np.random.Generator, n: int, p: float, d: int = 2) -> hioc.Graph:

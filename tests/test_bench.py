@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+import pytest
 
-from hioc.bench.planning import Config, run
+from hioc.bench.planning import Config
 
 
-def test_planning_benchmark_small(tmp_path):
-    result = run(replace(Config.quick(), n_nodes=3000, k=8), progress=False)
+@pytest.mark.xdist_group("quick-bench-planning")  # shares tests/test_runs.py's quick run
+def test_planning_benchmark_small(tmp_path, quick_run):
+    result = quick_run("bench", "planning")  # Config.quick(): 20,000 nodes, k = 10
     rows = {r["name"]: r for r in result.rows}
-    assert rows["problem"]["n_nodes"] == 3000
+    assert rows["problem"]["n_nodes"] == Config.quick().n_nodes
     assert rows["soft values to 1e-08"]["max_abs_difference"] < 1e-6
     assert rows["expected visits"]["max_abs_difference"] < 1e-8
     assert rows["one MaxEnt gradient"]["max_abs_gradient_difference"] < 1e-5

@@ -144,10 +144,9 @@ def test_torch_example_of_the_docs_runs():
     assert scope["final"] < first
 
 
-def test_bench_quick_agrees_with_its_baseline():
-    from hioc.bench.mdp import Config, run
-
-    result = run(Config.quick(), progress=False)
+@pytest.mark.xdist_group("quick-bench-mdp")  # shares tests/test_runs.py's quick run
+def test_bench_quick_agrees_with_its_baseline(quick_run):
+    result = quick_run("bench", "mdp")
     rows = [r for r in result.rows if r["part"] == "baseline"]
     assert rows and all(r["max_abs_difference"] < 1e-10 for r in rows)
     fit = next(r for r in result.rows if r["part"] == "fit")

@@ -126,7 +126,8 @@ def test_quick_run_writes_json_markdown_and_figures(quick, tmp_path):
         ]
     )
     data = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert data["config"]["n_train"] == 20 and data["config"]["n_val"] == 20
+    assert (data["config"]["n_train"], data["config"]["n_val"]) == (10, 10)  # Config.quick()
+    assert len(quick.main[0]["tracks"]) == quick.config.n_train + quick.config.n_val
     pred = data["summary"]["prediction"]
     for m in ("Gibbs", "IOHC"):
         assert 0.0 <= pred[m]["angle_tv"]["mean"] <= 1.0

@@ -68,7 +68,11 @@ def test_bad_costs_are_refused_by_name(name, kind):
 malformed = st.one_of(
     st.none(),
     st.booleans(),
-    st.integers(-(10**30), 10**30),
+    # Integers of every size but the valid, costly counts between 10^4 and 2^32: sample_paths with
+    # 10^8 walks or a horizon of 10^8 is not malformed, only minutes and gigabytes of work (one
+    # draw took 500 s and 6 GB); from 2^32 on the engine's memory checks refuse them at once.
+    st.integers(-(10**30), 10**4),
+    st.integers(2**32, 10**30),
     st.floats(allow_nan=True, allow_infinity=True),
     st.complex_numbers(),
     st.text(max_size=5),
