@@ -16,7 +16,7 @@ import pytest
 import hioc
 from hioc._io import load_model
 from hioc.checkpoint import CHECKPOINT_KIND
-from hioc.parallel import ClusterExecutor
+from hioc.parallel import ClusterExecutor, local_cluster
 from test_checkpoint import _Interrupt, _interrupt_at
 from test_estimator_contract import _road_features, _scene_graphs
 from test_parallel import _mdp_demos, many_groups
@@ -26,13 +26,24 @@ distributed = pytest.importorskip("distributed")
 
 @pytest.fixture(scope="module")
 def client():
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as c,
-    ):
+    cluster, c = local_cluster(2)  # what open_executor(workers=2) runs on
+    with cluster, c:
         yield c
+
+
+def _worker_settings():
+    import dask
+    import numba
+
+    return (
+        os.environ.get("NUMBA_NUM_THREADS"), os.environ.get("OPENBLAS_NUM_THREADS"),
+        numba.get_num_threads(), dask.config.get("distributed.worker.profile.enabled"),
+    )  # fmt: skip
+
+
+def test_the_local_cluster_runs_one_compute_thread_per_worker_and_no_profiler(client):
+    assert set(client.nthreads().values()) == {1}
+    assert set(client.run(_worker_settings).values()) == {("1", "1", 1, False)}
 
 
 def _multi_scene(**kw):

@@ -307,6 +307,63 @@ def test_a_failed_save_leaves_the_old_file_intact(fitted, tmp_path, monkeypatch,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.npz"]  # the temporary is gone
 
 
+def _save_killed_mid_write(target, hold):
+    """Fork a child that starts an atomic save of ``target`` and stops mid-write; SIGKILL it unless
+    ``hold``. Returns ``(pid, temporary)``: the child and the temporary file it left."""
+    before = set(target.parent.glob(f".{target.name}.*.tmp"))
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: write a few bytes, tell the parent, then wait to be killed
+        try:
+
+            def stall(f):
+                f.write(b"partial")
+                f.flush()
+                os.write(write, b"x")
+                time.sleep(60)
+
+            _io._atomic_write(target, stall)
+        finally:
+            os._exit(0)
+    os.read(read, 1)
+    os.close(read)
+    os.close(write)
+    if not hold:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    (tmp,) = set(target.parent.glob(f".{target.name}.*.tmp")) - before
+    return pid, tmp
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_the_next_save_removes_the_temporaries_of_killed_saves_only(fitted, tmp_path):
+    """A save killed mid-write leaves its hidden temporary; the next successful save of the same
+    target deletes it, but not the temporary of a save still running, nor another target's, nor
+    one it cannot attribute to a dead process unless it is a day old."""
+    model, _ = fitted
+    target = model.save(tmp_path / "model")
+    _, dead = _save_killed_mid_write(target, hold=False)
+    running, alive = _save_killed_mid_write(target, hold=True)
+    _, other = _save_killed_mid_write(tmp_path / "other.npz", hold=False)
+    fresh = tmp_path / f".{target.name}.abc123.tmp"  # an older hioc's name: no process id
+    aged = tmp_path / f".{target.name}.elsewhere-1.zz9.tmp"  # another host's
+    for p in (fresh, aged):
+        p.write_bytes(b"partial")
+    day_ago = time.time() - 2 * _io._STALE_AGE
+    os.utime(aged, (day_ago, day_ago))
+    try:
+        assert dead.exists() and alive.exists()
+        model.save(target)
+        assert not dead.exists() and not aged.exists()
+        assert alive.exists() and other.exists() and fresh.exists()
+        assert hioc.MaxEntIOC.load(target).weights_.tolist() == model.weights_.tolist()
+    finally:
+        os.kill(running, signal.SIGKILL)
+        os.waitpid(running, 0)
+    model.save(target)  # its writer is dead now
+    assert not alive.exists() and fresh.exists()
+
+
 def _kill_trials(target, old_bytes, save, n_trials, rng, duration):
     """Put the old model at ``target``, fork a child that runs ``save()``, SIGKILL it after a random
     delay in [0, 1.3 duration]; return what ``target`` holds after each trial: the weights' first

@@ -218,3 +218,16 @@ def test_a_multi_scene_fit_on_two_processes_equals_the_serial_fit():
         assert all(len(pickle.dumps(c)) < 20_000 for c in fun.task.chunks)
     np.testing.assert_allclose(got.weights_, ref.weights_, rtol=0, atol=1e-10)
     assert got.n_iter_ == ref.n_iter_
+
+
+def _threads():
+    import numba
+
+    return numba.get_num_threads()
+
+
+def test_the_process_pool_caps_every_worker_at_one_numba_thread():
+    from hioc.parallel import process_pool
+
+    with process_pool(2) as pool:
+        assert {f.result() for f in [pool.submit(_threads) for _ in range(4)]} == {1}

@@ -9,7 +9,9 @@ bytes), so a file that was cut short or altered is refused rather than loaded wr
 Saving is atomic: the archive is written to a temporary file beside the target, flushed and
 fsync'ed, then renamed over the target with :func:`os.replace`. A save that fails or is killed at
 any moment leaves the old file (or no file) in place, never a partial one; at worst a hidden
-``.<name>.*.tmp`` file stays beside it.
+``.<name>.<host>-<pid>.*.tmp`` file stays beside it, and the next successful save of the same
+target deletes it (once no process of that id runs on this host; a temporary of another host, or
+of an older hioc that did not name its process, once it is a day old).
 
 Loading reads the whole file, checks its structure, its header and the checksum, and raises
 :class:`hioc.errors.ModelFileError` for every file that is not an intact hioc model (empty,
@@ -25,7 +27,10 @@ import io
 import json
 import numbers
 import os
+import re
+import socket
 import tempfile
+import time
 import zipfile
 from collections.abc import Iterable
 from pathlib import Path
@@ -207,9 +212,70 @@ def save_model(
     return target
 
 
+_STALE_AGE = 86_400.0
+"""Seconds after which a temporary this host cannot judge (another host's, or one without a
+process id) counts as abandoned: no save takes a day between two writes."""
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname()) or "host"
+
+
+def _temporary_prefix(target: Path) -> str:
+    """``.<name>.<host>-<pid>.``: hidden, and naming the process that writes it."""
+    return f".{target.name}.{_host()}-{os.getpid()}."
+
+
+def _process_gone(pid: int) -> bool:
+    """True when no process ``pid`` runs on this machine (POSIX; False where it cannot tell)."""
+    if os.name != "posix" or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return True
+    except OSError:  # it exists, under another user
+        return False
+    return False
+
+
+def _remove_stale_temporaries(target: Path) -> list[Path]:
+    """Delete the temporaries of killed saves of ``target``; return them.
+
+    A ``.<name>.<host>-<pid>.*.tmp`` of this host goes when process ``pid`` is gone (a save still
+    running, here or in another process, keeps its file); any other ``.<name>.*.tmp`` (another
+    host's on a shared file system, or an older hioc's) only once unmodified for a day.
+    """
+    prefix = f".{target.name}."
+    here, removed = _host(), []
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        name = entry.name
+        if not (name.startswith(prefix) and name.endswith(".tmp")) or name == target.name:
+            continue
+        owner = re.fullmatch(r"(.+)-(\d+)\.[a-z0-9_]+", name[len(prefix) : -len(".tmp")])
+        if owner is not None and owner[1] == here:
+            pid = int(owner[2])
+            stale = pid != os.getpid() and _process_gone(pid)
+        else:
+            try:
+                stale = time.time() - entry.stat(follow_symlinks=False).st_mtime > _STALE_AGE
+            except OSError:
+                stale = False
+        if stale and entry.is_file(follow_symlinks=False):
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
+
+
 def _atomic_write(target: Path, write: Any) -> None:
-    """Write through ``write(file)`` to a temporary file beside ``target``, then rename over it."""
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    """Write through ``write(file)`` to a temporary file beside ``target``, then rename over it;
+    then delete what earlier, killed saves of ``target`` left (:func:`_remove_stale_temporaries`)."""
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=_temporary_prefix(target), suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -223,6 +289,7 @@ def _atomic_write(target: Path, write: Any) -> None:
             os.unlink(tmp)
         raise
     _fsync_directory(target.parent)
+    _remove_stale_temporaries(target)
 
 
 def _fsync_directory(directory: Path) -> None:

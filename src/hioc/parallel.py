@@ -39,15 +39,20 @@ import numpy as np
 __all__ = [
     "CACHE_FITS",
     "CHUNKS_PER_WORKER",
+    "DASK_QUIET",
     "ChunkedTask",
     "ClusterExecutor",
     "check_cluster_fields",
     "default_chunks",
     "executor_workers",
     "fit_callback",
+    "limit_threads",
+    "local_cluster",
     "open_executor",
+    "process_pool",
     "split_contiguous",
     "summed_terms",
+    "thread_environment",
 ]
 
 CACHE_FITS = 4
@@ -181,10 +186,13 @@ def executor_workers(executor: Executor) -> int | None:
     return int(n) if isinstance(n, int) else None
 
 
-CHUNKS_PER_WORKER = 2
-"""Chunks an objective is split into per worker: two lets a worker that is slowed down (a shared
-machine) hand half its share to another, and keeps the per-task cost (a few ms a task on Dask,
-more on a loaded machine) small."""
+CHUNKS_PER_WORKER = 1
+"""Chunks an objective is split into per worker. One: every task costs the caller, the scheduler
+and the worker a few ms, and on 2 cores (``hioc bench parallel``, docs/benchmarks.md) one chunk per
+worker gave 1.6-1.9x the serial throughput on a process pool where two gave 1.2-1.4x: with two,
+the executor often hands one process three of the four chunks. (A worker slowed down by other work
+on its core then holds the evaluation back; several chunks per worker would let the others take
+over part of its share, at that price.)"""
 
 
 def default_chunks(executor: Executor, n_groups: int) -> int:
@@ -330,6 +338,75 @@ class ClusterExecutor(Executor):
             self._close.pop().close()
 
 
+def thread_environment(threads: int = 1) -> dict[str, str]:
+    """Environment variables that cap a worker process's compute threads at ``threads``: numba's
+    (``NUMBA_NUM_THREADS``) and the BLAS / OpenMP pools'. A worker process per core with one thread
+    each: threads of one process that share a core with another worker only wait for each other."""
+    n = str(int(threads))
+    return {
+        "NUMBA_NUM_THREADS": n, "OMP_NUM_THREADS": n, "MKL_NUM_THREADS": n,
+        "OPENBLAS_NUM_THREADS": n,
+    }  # fmt: skip
+
+
+def limit_threads(threads: int = 1) -> None:
+    """Cap this process's numba threads and (with threadpoolctl installed) its BLAS / OpenMP
+    threads at ``threads``: what :func:`thread_environment` does for a process that has already
+    imported them (the initializer of :func:`process_pool`, a serial baseline)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(int(threads))
+
+
+DASK_QUIET = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.disk": False,
+}
+"""Dask settings of :func:`local_cluster`: no statistical profiler on the workers (it samples the
+task thread's stack every 10 ms) and a system monitor (psutil readings of CPU, memory, disk and
+network) every 5 s instead of every 0.5 s, without the disk counters. On a small machine the
+workers, the scheduler and the client share the cores the tasks run on: measured on 2 cores
+(docs/benchmarks.md, ``hioc bench parallel``), these took the largest part of the CPU time that a
+LocalCluster spends outside the tasks. Nothing here changes what is computed or how tasks are
+scheduled."""
+
+
+def local_cluster(workers: int, threads_per_worker: int = 1) -> tuple[Any, Any]:
+    """A Dask ``LocalCluster`` of ``workers`` processes and a ``Client`` of it, set up for
+    compute-bound tasks on a machine the cluster has to itself: ``threads_per_worker`` threads per
+    process, the same cap on numba / BLAS threads in the workers' environment
+    (:func:`thread_environment`), :data:`DASK_QUIET`, no dashboard. Close both when done."""
+    import dask
+    import distributed
+
+    with dask.config.set(DASK_QUIET):
+        cluster = distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=threads_per_worker, processes=True,
+            dashboard_address=None, env=thread_environment(threads_per_worker),
+        )  # fmt: skip
+        try:
+            client = distributed.Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
+    return cluster, client
+
+
+def process_pool(workers: int, threads_per_worker: int = 1) -> Executor:
+    """A ``ProcessPoolExecutor`` of ``workers`` processes, each capped at ``threads_per_worker``
+    numba / BLAS threads (:func:`limit_threads`). Lighter than a Dask cluster (no scheduler, no
+    per-worker event loop), but a process that dies breaks the pool for good."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, initializer=limit_threads, initargs=(threads_per_worker,))
+
+
 def open_executor(
     *, scheduler: str | None = None, workers: int = 0, threads_per_worker: int = 1
 ) -> ClusterExecutor | None:
@@ -342,8 +419,9 @@ def open_executor(
         Scenes read from disk must be at the same path on every worker (a shared file system).
     workers : int
         Start a Dask ``LocalCluster`` of this many worker processes (``threads_per_worker``
-        threads each) on this machine; without dask installed, a ``ProcessPoolExecutor`` of
-        ``workers`` processes instead (no restarts of dead workers).
+        threads each, :func:`local_cluster`) on this machine; without dask installed, a
+        ``ProcessPoolExecutor`` of ``workers`` processes instead (:func:`process_pool`; no
+        restarts of dead workers).
 
     Raises
     ------
@@ -368,21 +446,16 @@ def open_executor(
             raise InvalidParameterError(
                 f"--scheduler {scheduler!r} needs Dask: pip install 'hioc[distributed]'."
             ) from None
-        from concurrent.futures import ProcessPoolExecutor
-
         return ClusterExecutor(
-            ProcessPoolExecutor(workers), description=f"ProcessPoolExecutor({workers})"
+            process_pool(workers, threads_per_worker),
+            description=f"ProcessPoolExecutor({workers})",
         )
     if scheduler:
         client = distributed.Client(scheduler)
         return ClusterExecutor(
             client.get_executor(), close=[client], description=f"Dask scheduler {scheduler}"
         )
-    cluster = distributed.LocalCluster(
-        n_workers=workers, threads_per_worker=threads_per_worker, processes=True,
-        dashboard_address=None,
-    )  # fmt: skip
-    client = distributed.Client(cluster)
+    cluster, client = local_cluster(workers, threads_per_worker)
     return ClusterExecutor(
         client.get_executor(),
         close=[cluster, client],

@@ -33,7 +33,7 @@ import numpy as np
 
 from hioc._validation import check_param
 from hioc.bench.common import BenchResult, load_average, peak_rss_mb
-from hioc.parallel import ClusterExecutor
+from hioc.parallel import ClusterExecutor, default_chunks, local_cluster
 
 __all__ = ["Config", "run"]
 
@@ -122,8 +122,6 @@ def _scenes(config: Config, folder: Path) -> list:
 
 def run(config: Config, *, progress: bool = True) -> BenchResult:
     """Run it (needs dask.distributed)."""
-    import distributed
-
     from hioc.estimators.manipulation import MultiSceneMaxEntIOC
 
     result = BenchResult(
@@ -149,15 +147,10 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
             "serial", seconds=time.perf_counter() - t0, n_iter=ref.n_iter_,
             converged=ref.converged_, loss=ref.loss_,
         )  # fmt: skip
-        with (
-            distributed.LocalCluster(
-                n_workers=config.workers, threads_per_worker=1, processes=True,
-                dashboard_address=None,
-            ) as cluster,
-            distributed.Client(cluster) as client,
-        ):  # fmt: skip
+        cluster, client = local_cluster(config.workers)
+        with cluster, client:
             inner = ClusterExecutor(client.get_executor())
-            n_chunks = min(len(scenes), 2 * config.workers)
+            n_chunks = default_chunks(inner, len(scenes))  # what scene_terms splits into
             ex = _KillDuring(inner, client, at=(config.kill_at - 1) * n_chunks + 1)
             t0 = time.perf_counter()
             model = MultiSceneMaxEntIOC(executor=ex, **kw).fit(scenes)

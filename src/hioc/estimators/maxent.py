@@ -195,7 +195,8 @@ def parallel_objective(
     """:func:`grouped_objective` evaluated on ``executor``: returns ``fun(w) -> (nll, grad)``.
 
     The groups are split into at most ``n_chunks`` contiguous chunks of similar size (edges;
-    default: four per worker, :func:`hioc.parallel.default_chunks`); a
+    default: :data:`hioc.parallel.CHUNKS_PER_WORKER` per worker, :func:`hioc.parallel.
+    default_chunks`); a
     chunk holds its graphs once each and per group only (graph index, goal, start mass (N,),
     demonstrated feature sum (d,)). A chunk is shipped to a worker once per fit (see
     :class:`hioc.parallel.ChunkedTask`); every evaluation then sends only ``w``, the horizon and

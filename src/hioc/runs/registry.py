@@ -190,8 +190,9 @@ REGISTRY: tuple[RunEntry, ...] = (
         "bench",
         "parallel",
         "hioc.bench.parallel",
-        "Throughput of a many-group MaxEnt objective on a 2-worker Dask LocalCluster against one "
-        "process, and the per-evaluation overhead for small groups.",
+        "Throughput of a many-group MaxEnt objective on 2 local workers (a process pool, a Dask "
+        "LocalCluster) against one process, the ceiling of two processes at once, and the "
+        "per-evaluation overhead.",
         requires=("distributed",),
     ),
     RunEntry(
