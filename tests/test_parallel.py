@@ -231,3 +231,22 @@ def test_the_process_pool_caps_every_worker_at_one_numba_thread():
 
     with process_pool(2) as pool:
         assert {f.result() for f in [pool.submit(_threads) for _ in range(4)]} == {1}
+
+
+def test_terms_cross_packed_into_one_array_and_come_back_bit_for_bit():
+    from hioc.parallel import _pack, _unpack
+
+    rng = np.random.default_rng(3)
+    terms = [
+        (float(x), g)
+        for x, g in zip(rng.normal(size=5) * 1e300, rng.normal(size=(5, 4)), strict=True)
+    ]
+    terms[2] = (np.inf, np.array([np.nan, -0.0, 5e-324, 1.0]))
+    packed = _pack(terms)
+    assert isinstance(packed[1], np.ndarray) and packed[1].shape == (5, 5)
+    back = _unpack(pickle.loads(pickle.dumps(packed)))
+    assert [a for a, _ in back] == [a for a, _ in terms]
+    for (_, g), (_, h) in zip(back, terms, strict=True):
+        assert g.tobytes() == h.tobytes()
+    for other in (None, [], [(1.0, np.zeros(2)), (1.0, np.zeros(3))], [(1, np.zeros(2))], "x"):
+        assert _unpack(_pack(other)) is other

@@ -101,8 +101,49 @@ def _run(
         _CACHE.move_to_end(token)
         while len(_CACHE) > CACHE_FITS:
             _CACHE.popitem(last=False)
-    result = task(state, *args)
+    result = _pack(task(state, *args))
     return _worker_name(), time.perf_counter() - t0, time.thread_time() - c0, result
+
+
+_PACKED = "hioc.parallel: packed terms"
+
+
+def _pack(result: Any) -> Any:
+    """A list of ``(loss, gradient)`` terms as one ``(terms, 1 + d)`` float64 array (tagged).
+
+    One array crosses the wire in one frame, where a list of small arrays costs Dask a frame and a
+    serializer call per array (~10 ms of the round trip per evaluation for 32 terms on 2 cores).
+    The numbers are copied, not rounded: unpacked, the terms are bit for bit the same. Anything
+    else (None, other shapes or types) goes as it is.
+    """
+    if not isinstance(result, list) or not result:
+        return result
+    d = None
+    for term in result:
+        if not (isinstance(term, tuple) and len(term) == 2):
+            return result
+        loss, grad = term
+        if not (
+            isinstance(loss, float)
+            and isinstance(grad, np.ndarray)
+            and grad.dtype == np.float64
+            and grad.ndim == 1
+            and (d is None or grad.size == d)
+        ):
+            return result
+        d = grad.size
+    packed = np.empty((len(result), 1 + d))
+    for i, (loss, grad) in enumerate(result):
+        packed[i, 0] = loss
+        packed[i, 1:] = grad
+    return (_PACKED, packed)
+
+
+def _unpack(result: Any) -> Any:
+    if isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], str):
+        if result[0] == _PACKED:
+            return [(float(row[0]), row[1:].copy()) for row in result[1]]
+    return result
 
 
 class ChunkedTask:
@@ -168,7 +209,7 @@ class ChunkedTask:
         record = getattr(self.executor, "record_tasks", None)
         if record is not None:
             record(self.last_tasks)
-        return [result for *_, result in answers]
+        return [_unpack(result) for *_, result in answers]
 
 
 def executor_workers(executor: Executor) -> int | None:
