@@ -16,7 +16,7 @@ import pytest
 import hioc
 from hioc._io import load_model
 from hioc.checkpoint import CHECKPOINT_KIND
-from hioc.parallel import ClusterExecutor, local_cluster
+from hioc.parallel import CHUNKS_PER_WORKER, ClusterExecutor, local_cluster
 from test_checkpoint import _Interrupt, _interrupt_at
 from test_estimator_contract import _road_features, _scene_graphs
 from test_parallel import _mdp_demos, many_groups
@@ -151,7 +151,8 @@ def test_every_iteration_is_logged_with_the_workers_share(client, capsys):
     for e in log:
         assert set(e["workers"]) <= workers
         assert abs(sum(v["share"] for v in e["workers"].values()) - 1.0) < 1e-9
-        assert sum(v["tasks"] for v in e["workers"].values()) % 4 == 0  # 4 chunks an evaluation
+        # one task per chunk and evaluation: CHUNKS_PER_WORKER chunks per worker
+        assert sum(v["tasks"] for v in e["workers"].values()) % (CHUNKS_PER_WORKER * 2) == 0
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == len(log) and lines[1].startswith("test stage1 1: loss ")
 
