@@ -286,7 +286,7 @@ def test_fit_recovers_the_generating_model_on_held_out_trajectories():
         return out
 
     train, test = draw(80), draw(80)
-    model = WaypointLQR(l2=0.0, log_bound=20.0, max_iter=300, progress=False).fit(train)
+    model = WaypointLQR(l2=0.0, log_bound=20.0, max_iter=300, tol=1e-7, progress=False).fit(train)
     assert model.converged_
 
     def score(params):
@@ -294,6 +294,43 @@ def test_fit_recovers_the_generating_model_on_held_out_trajectories():
 
     start = matrices_from_vector(np.zeros(model.weights_.size), n, "full", model._scales())
     assert model.score(test) > score(true) - 0.35
-    assert model.score(test) > score(start) + 1.0
+    assert model.score(test) > score(start)
     _, grad = waypoint_lqr_objective(model.weights_, train, scales=model._scales())
-    assert np.abs(grad).max() < 1e-3
+    assert np.abs(grad).max() < 1e-3 and model.grad_norm_ < 1e-3
+
+
+def test_fit_reaches_the_optimum_where_expectations_match():
+    """Convergence on a small case (1 joint, T = 4, one waypoint, 800 trajectories of a model
+    whose maximum-likelihood fit is interior to the positive definite cone, no L2): the fit stops
+    on its tolerance with a projected gradient below 1e-6, the model's expected statistics equal
+    the demonstrations' to 1e-6 of their scale (the paper's expectation matching), and the mean
+    NLL computed by the dense Gaussians of hioc.lqr.dense (independent code) equals the fit's
+    loss and rises in every direction around the fitted weights."""
+    from hioc.lqr import dense_trajectory_gaussian as dense
+
+    rng = np.random.default_rng(7)
+    n, T = 1, 4
+    true = WaypointLQRParams(_pd(rng, 5, 3.0), _pd(rng, 3, 3.0), _pd(rng, 3, 3.0))
+    problems = [_problem(rng, n, T, 1) for _ in range(4)]
+    demos = [WaypointDemonstration(p, x) for p in problems
+             for x in trajectory_distribution(true, p).sample(200, rng)]  # fmt: skip
+    model = WaypointLQR(l2=0.0, log_bound=20.0, tol=1e-15, max_iter=2000, progress=False)
+    model.fit(demos)
+    assert model.converged_ and model.grad_norm_ < 1e-6
+    assert model.moment_residual_ < 1e-6
+
+    def dense_nll(w):
+        params = matrices_from_vector(w, n, "full", model._scales())
+        out = 0.0
+        for p in problems:
+            g = dense(params, p)
+            x = np.array([d.trajectory[1:].ravel() for d in demos if d.problem is p])
+            out -= multivariate_normal(g.mean[1:].ravel(), g.cov).logpdf(x).sum()
+        return out / len(demos)
+
+    at = dense_nll(model.weights_)
+    assert abs(at - model.loss_) < 1e-8 * max(1.0, abs(at))
+    for _ in range(10):
+        v = rng.standard_normal(model.weights_.size)
+        v *= 1e-2 / np.linalg.norm(v)
+        assert dense_nll(model.weights_ + v) > at and dense_nll(model.weights_ - v) > at

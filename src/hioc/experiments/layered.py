@@ -51,6 +51,7 @@ from hioc.lqr import WaypointLQR
 from hioc.runs.protocol import RunResult
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory, make_task_scene, summarize
 from hioc.worlds.arm.layered import (
+    densify,
     first_success,
     lqr_demonstration,
     lqr_trajectories,
@@ -108,7 +109,13 @@ class Config:
     max_iter : int
         L-BFGS iterations of the graph-layer fit.
     lqr_max_iter : int
-        Iterations of the LQR fit.
+        Iterations of the LQR fit (L-BFGS; it stops earlier on its tolerance).
+    lqr_l2 : float
+        L2 strength of the LQR fit (:class:`hioc.lqr.WaypointLQR`'s ``l2``, whitened units).
+    collision_step : float
+        The task criteria are checked at points no more than this many radians apart in any
+        joint (:func:`hioc.worlds.arm.layered.densify`), for every trajectory scored and every
+        candidate of the rejection; 0 checks only the trajectory's own points.
     l2 : float
         L2 regularisation of the graph-layer weights.
     demo_iter : int
@@ -131,7 +138,9 @@ class Config:
     duration: float = 1.0
     lqr_paths: str = "projection"
     max_iter: int = 200
-    lqr_max_iter: int = 200
+    lqr_max_iter: int = 500
+    lqr_l2: float = 1.0
+    collision_step: float = 0.02
     l2: float = 0.1
     demo_iter: int = 80
     folder: str = ""
@@ -155,6 +164,8 @@ class Config:
             check_param(owner, name, getattr(self, name), int, 0, None, closed="left")
         check_param(owner, "duration", self.duration, float, 0.0, None)
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
+        check_param(owner, "lqr_l2", self.lqr_l2, float, 0.0, None, closed="left")
+        check_param(owner, "collision_step", self.collision_step, float, 0.0, None, closed="left")
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
         check_choice(owner, "lqr_paths", self.lqr_paths, ("projection", "least_cost"))
         if not self.task_list:
@@ -233,9 +244,16 @@ def evaluate_scene(
     paths, the LQR samples around the least-cost path and the chosen trajectories are returned
     too (for the figures).
     """
-    reference = None if reference_q is None else evaluate_trajectory(task_scene, reference_q)
+    step = config.collision_step
+
+    def score(q: np.ndarray, reference: Any = None) -> Any:
+        return evaluate_trajectory(task_scene, densify(q, step), reference=reference)
+
+    reference = None if reference_q is None else score(reference_q)
     plan = plan_paths(weights, graph, task_scene, n_samples=config.n_paths, rng=rng)
     paths, graph_trajs, graph_metrics = _graph_candidates(plan)
+    if step > 0:  # the rejection checks the graph paths as densely as everything else
+        graph_metrics = [score(q) for q in graph_trajs]
     positions = graph.positions()
     problems = [
         waypoint_problem(task_scene, path_waypoints(positions, p), horizon=config.horizon,
@@ -255,14 +273,14 @@ def evaluate_scene(
     # With LQR: samples around each path in turn, the first that meets the task criteria. Around
     # the least-cost path every sample is scored (the acceptance rate); elsewhere up to the first.
     first = lqr_trajectories(lqr, problems[0], config.n_lqr_samples, rng, task_scene)
-    found, scored = first_success(task_scene, first, stop=False)
+    found, scored = first_success(task_scene, first, stop=False, max_step=step)
     accepted_first = float(np.mean([m.success for m in scored]))
     tried, pick_lqr = len(scored), None if found is None else first[found]
     for problem in problems[1:]:
         if pick_lqr is not None:
             break
         samples = lqr_trajectories(lqr, problem, config.n_lqr_samples, rng, task_scene)
-        found, scored = first_success(task_scene, samples)
+        found, scored = first_success(task_scene, samples, max_step=step)
         tried += len(scored)
         pick_lqr = None if found is None else samples[found]
     chosen[WITH_LQR] = chosen["LQR mean of the least-cost path"] if pick_lqr is None else pick_lqr
@@ -277,10 +295,7 @@ def evaluate_scene(
         gap_lqr = gap_line = float("nan")
     out: dict[str, Any] = {
         "waypoint_gap": {"lqr_mean": float(gap_lqr), "straight_line": float(gap_line)},
-        "metrics": {
-            name: evaluate_trajectory(task_scene, q, reference=reference)
-            for name, q in chosen.items()
-        },
+        "metrics": {name: score(q, reference) for name, q in chosen.items()},
         "graph_accepted": float(np.mean([m.success for m in graph_metrics])),
         "lqr_accepted_least_cost": accepted_first,
         "lqr_tried": tried,
@@ -320,7 +335,7 @@ def _fit_lqr(
         waypoints = path_waypoints(graphs[i].positions(), nodes)
         data.append(lqr_demonstration(scenes[i], demos[i].q, waypoints, horizon=config.horizon,
                                       dt=config.dt))  # fmt: skip
-    return WaypointLQR(max_iter=config.lqr_max_iter, progress=False).fit(data)
+    return WaypointLQR(max_iter=config.lqr_max_iter, l2=config.lqr_l2, progress=False).fit(data)
 
 
 def _trial(
@@ -411,7 +426,7 @@ def _trial(
 
 def _lqr_summary(lqr: WaypointLQR) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for name in ("n_iter_", "converged_", "loss_"):
+    for name in ("n_iter_", "converged_", "loss_", "grad_norm_", "moment_residual_"):
         value = getattr(lqr, name, None)
         if value is not None:
             out[name.rstrip("_")] = value

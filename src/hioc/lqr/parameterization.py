@@ -77,7 +77,28 @@ def _factor(v: np.ndarray, size: int, structure: str) -> np.ndarray:
 def _scales(scales, n_joints):
     if scales is None:
         return tuple(np.ones(s) for s in _sizes(n_joints))
-    return tuple(np.asarray(x, dtype=np.float64) for x in scales)
+    out = tuple(np.asarray(x, dtype=np.float64) for x in scales)
+    for c, s in zip(out, _sizes(n_joints), strict=True):
+        if c.shape not in ((s,), (s, s)):
+            raise InvalidParameterError(
+                f"units of a {s}-square matrix must be a vector ({s},) or a matrix ({s}, {s}); "
+                f"got shape {c.shape}."
+            )
+    return out
+
+
+def _outer(c: np.ndarray, core: np.ndarray) -> np.ndarray:
+    """``U^T core U``: ``diag(c) core diag(c)`` for a vector ``c``, ``c^T core c`` for a matrix."""
+    if c.ndim == 1:
+        return c[:, None] * core * c[None, :]
+    return c.T @ core @ c
+
+
+def _inner(c: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """The gradient in the core from the gradient in the matrix: ``U G U^T``."""
+    if c.ndim == 1:
+        return c[:, None] * G * c[None, :]
+    return c @ G @ c.T
 
 
 def matrices_from_vector(
@@ -85,8 +106,9 @@ def matrices_from_vector(
 ) -> WaypointLQRParams:
     """``theta, theta_w, theta_f`` from the unconstrained vector ``w``.
 
-    ``scales`` (three positive vectors of the blocks' sizes, default ones) sets the units:
-    ``M = diag(c) L L^T diag(c)``, so ``w = 0`` is ``M = diag(c^2)``.
+    ``scales`` (three units, default ones) sets the units of the blocks: a positive vector ``c``
+    gives ``M = diag(c) L L^T diag(c)`` (``w = 0`` is ``M = diag(c^2)``), an invertible matrix ``U``
+    gives ``M = U^T L L^T U`` (``w = 0`` is ``M = U^T U``; :func:`whitening_units`).
     """
     w = np.asarray(w, dtype=np.float64)
     if w.shape != (n_parameters(n_joints, structure),):
@@ -101,7 +123,7 @@ def matrices_from_vector(
     for v, s, c in blocks:
         f = _factor(v, s, structure)
         core = np.diag(f) if structure == "diagonal" else f @ f.T
-        mats.append(c[:, None] * core * c[None, :])
+        mats.append(_outer(c, core))
     return WaypointLQRParams(*mats)
 
 
@@ -113,7 +135,13 @@ def vector_from_matrices(
     parts = []
     names = ("theta", "theta_w", "theta_f")
     for name, c in zip(names, _scales(scales, params.n_joints), strict=True):
-        M = getattr(params, name) / c[:, None] / c[None, :]
+        M = getattr(params, name)
+        if c.ndim == 1:
+            M = M / c[:, None] / c[None, :]
+        else:
+            ci = np.linalg.inv(c)
+            M = ci.T @ M @ ci
+            M = 0.5 * (M + M.T)
         if structure == "diagonal":
             d = np.diag(M)
             if np.any(d <= 0):
@@ -147,7 +175,7 @@ def vector_gradient(
         strict=True,
     )  # fmt: skip
     for v, s, G, c in blocks:
-        G = c[:, None] * G * c[None, :]
+        G = _inner(c, G)
         f = _factor(v, s, structure)
         if structure == "diagonal":
             out.append(np.diag(G) * f)

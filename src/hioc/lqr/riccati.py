@@ -77,10 +77,81 @@ def _dynamics_arrays(problem: WaypointProblem) -> tuple[np.ndarray, np.ndarray, 
     return problem._cache["F"]
 
 
+def _centred(problem: WaypointProblem) -> WaypointProblem:
+    """The same problem in goal-centred joint angles (``phi - goal``; cached on the problem)."""
+    if "centred" not in problem._cache:
+        g = problem.goal
+        problem._cache["centred"] = WaypointProblem(
+            problem.start - g, np.zeros_like(g), problem.waypoints - g, problem.times,
+            problem.horizon, problem.dt,
+        )  # fmt: skip
+    return problem._cache["centred"]
+
+
+def _shift(size: int, n: int, rows: int, goal: np.ndarray, sign: float) -> np.ndarray:
+    """``I + sign [g; ..; g; 0..; 0] e_last^T`` of ``size``: adds ``sign * goal`` to the first
+    ``rows`` blocks of ``n`` entries through the constant last entry."""
+    T = np.eye(size)
+    T[: rows * n, -1] = sign * np.tile(goal, rows)
+    return T
+
+
+def _backward(theta, theta_w, theta_f, problem):
+    n, T = problem.n_joints, problem.horizon
+    d = 3 * n + 1
+    wp_index = np.full(T, -1, dtype=np.int64)
+    wp_index[problem.times] = np.arange(problem.times.size)
+    D_w, D_G = problem.deviations()
+    if problem.times.size:
+        wp_terms = D_w.transpose(0, 2, 1) @ theta_w @ D_w
+    else:
+        wp_terms = np.zeros((1, d, d))
+    P_T = D_G.T @ theta_f @ D_G
+    K, N, P, failed, pivot = kernels.backward(
+        np.ascontiguousarray(theta), P_T, wp_index, wp_terms,
+        *_dynamics_arrays(problem), n, 0.5 * n * _LOG_PI,
+    )  # fmt: skip
+    if failed >= 0:
+        raise ImproperDistributionError(
+            f"the trajectory distribution is improper: at step t={failed} the action block G_aa "
+            f"of the soft Q-function is not positive definite (Cholesky pivot {pivot:.3g}). Make "
+            "Theta's action block (theta[:n, :n]) positive definite, e.g. by adding a multiple of "
+            "the identity."
+        )
+    if not np.all(np.isfinite(P[0])):
+        raise ImproperDistributionError(
+            "the soft Riccati pass overflowed (non-finite values): the cost matrices are too large "
+            "for this horizon and time step; scale them down or use a larger dt."
+        )
+    return K, N, P
+
+
+def _centred_pass(params: WaypointLQRParams, problem: WaypointProblem):
+    """The backward pass in goal-centred coordinates: ``(centred problem, Tx, K', N, P')``.
+
+    The model is the same; only the arithmetic moves. In absolute angles the final penalty
+    ``(s_T - s_G)^T Theta_f (s_T - s_G)`` puts ``goal^T Theta_f goal`` into the constant entry of
+    every value matrix, and a firm final penalty (the demonstrations end exactly at the goal, so
+    the fit makes ``Theta_f``'s angle block large) then cancels to rounding noise in ``log Z``
+    (1e-5 at ``Theta_f ~ 1e11``). Centred at the goal, ``s_G = 0`` and nothing cancels:
+    ``x' = Tx x`` with ``x = [a; s]``, ``Theta' = Tx^-T Theta Tx^-1``; the dynamics and the
+    deviation penalties are unchanged (differences of angles).
+    """
+    n = problem.n_joints
+    centred = _centred(problem)
+    Tx_inv = _shift(4 * n + 1, n, 2, problem.goal, 1.0)
+    theta = Tx_inv.T @ params.theta @ Tx_inv
+    theta = 0.5 * (theta + theta.T)
+    K, N, P = _backward(theta, params.theta_w, params.theta_f, centred)
+    return centred, Tx_inv, K, N, P
+
+
 def soft_riccati(
     params: WaypointLQRParams, problem: WaypointProblem
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The backward pass: gains, noise factors and value matrices.
+
+    Computed in goal-centred coordinates (see :func:`_centred_pass`) and returned in absolute ones.
 
     Returns
     -------
@@ -97,33 +168,20 @@ def soft_riccati(
         Where ``G_aa`` of some step is not positive definite.
     """
     _check(params, problem)
-    n, T = problem.n_joints, problem.horizon
-    d = 3 * n + 1
-    wp_index = np.full(T, -1, dtype=np.int64)
-    wp_index[problem.times] = np.arange(problem.times.size)
-    D_w, D_G = problem.deviations()
-    if problem.times.size:
-        wp_terms = D_w.transpose(0, 2, 1) @ params.theta_w @ D_w
-    else:
-        wp_terms = np.zeros((1, d, d))
-    P_T = D_G.T @ params.theta_f @ D_G
-    K, N, P, failed, pivot = kernels.backward(
-        np.ascontiguousarray(params.theta), P_T, wp_index, wp_terms,
-        *_dynamics_arrays(problem), n, 0.5 * n * _LOG_PI,
-    )  # fmt: skip
-    if failed >= 0:
-        raise ImproperDistributionError(
-            f"the trajectory distribution is improper: at step t={failed} the action block G_aa "
-            f"of the soft Q-function is not positive definite (Cholesky pivot {pivot:.3g}). Make "
-            "Theta's action block (theta[:n, :n]) positive definite, e.g. by adding a multiple of "
-            "the identity."
-        )
-    if not np.all(np.isfinite(P[0])):
-        raise ImproperDistributionError(
-            "the soft Riccati pass overflowed (non-finite values): the cost matrices are too large "
-            "for this horizon and time step; scale them down or use a larger dt."
-        )
+    _, _, Kc, N, Pc = _centred_pass(params, problem)
+    K, P = _absolute(problem, Kc, Pc)
     return K, N, P
+
+
+def _absolute(problem: WaypointProblem, Kc: np.ndarray, Pc: np.ndarray):
+    """Gains and value matrices back in absolute coordinates: ``s' = Ts s``,
+    ``a = K' s' + goal`` so ``K = K' Ts + goal e^T``, and ``P = Ts^T P' Ts``."""
+    n = problem.n_joints
+    Ts = _shift(3 * n + 1, n, 1, problem.goal, -1.0)
+    K = Kc @ Ts
+    K[:, :, -1] += problem.goal
+    P = Ts.T @ Pc @ Ts
+    return K, 0.5 * (P + P.transpose(0, 2, 1))
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,13 +290,14 @@ class TrajectoryGaussian:
         """
         p = self.problem
         T = p.horizon
-        mu = self.state_mean[p.times]
-        second = self.state_cov[p.times] + mu[:, :, None] * mu[:, None, :]
         e_theta = self._sum_x_moments
         D_w, D_G = p.deviations()
-        e_w = (D_w @ second @ D_w.transpose(0, 2, 1)).sum(axis=0)
-        last = self.state_cov[T] + np.outer(self.state_mean[T], self.state_mean[T])
-        e_f = D_G @ last @ D_G.T
+        # E[dev dev^T] = D Cov D^T + E[dev] E[dev]^T: the mean deviation is formed first, so a
+        # state close to its target does not cancel two large second moments.
+        dev = np.einsum("kij,kj->ki", D_w, self.state_mean[p.times])
+        e_w = (D_w @ self.state_cov[p.times] @ D_w.transpose(0, 2, 1)).sum(axis=0) + dev.T @ dev
+        dev_f = D_G @ self.state_mean[T]
+        e_f = D_G @ self.state_cov[T] @ D_G.T + np.outer(dev_f, dev_f)
         return 0.5 * (e_theta + e_theta.T), 0.5 * (e_w + e_w.T), 0.5 * (e_f + e_f.T)
 
 
@@ -257,10 +316,14 @@ def trajectory_distribution(
     ImproperDistributionError
         Where ``exp(-cost)`` is not integrable (an action block not positive definite).
     """
-    K, N, P = soft_riccati(params, problem)
-    s0 = problem.initial_state()
-    mean, cov, ex = kernels.forward_moments(K, N, s0, *_dynamics_arrays(problem))
-    log_z = -float(s0 @ P[0] @ s0)
+    _check(params, problem)
+    centred, Tx_inv, Kc, N, Pc = _centred_pass(params, problem)
+    s0 = centred.initial_state()
+    mean, cov, ex = kernels.forward_moments(Kc, N, s0, *_dynamics_arrays(centred))
+    log_z = -float(s0 @ Pc[0] @ s0)
+    mean[:, : problem.n_joints] += problem.goal
+    ex = Tx_inv @ ex @ Tx_inv.T
+    K, P = _absolute(problem, Kc, Pc)
     return TrajectoryGaussian(problem, params, K, N, P, mean, cov, log_z, 0.5 * (ex + ex.T))
 
 

@@ -12,6 +12,7 @@ from hioc.lqr import WaypointLQR, assign_waypoint_times
 from hioc.worlds.arm import evaluate_trajectory, make_task_scene
 from hioc.worlds.arm.demonstrators import USERS, demonstrate
 from hioc.worlds.arm.layered import (
+    densify,
     first_success,
     lqr_demonstration,
     lqr_trajectories,
@@ -101,3 +102,29 @@ def test_first_success_is_the_first_candidate_that_meets_the_criteria():
     assert found_stop == 2 and len(scored_stop) == 3
     none, scored_none = first_success(ts, [short, short])
     assert none is None and len(scored_none) == 2
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 12), st.floats(0.005, 0.5), st.integers(0, 2**16))
+def test_densify_keeps_the_points_and_bounds_every_joint_step(n_points, max_step, seed):
+    q = np.random.default_rng(seed).normal(0.0, 0.5, (n_points, 3))
+    dense = densify(q, max_step)
+    k = (dense.shape[0] - 1) // (n_points - 1)
+    assert dense.shape[0] == (n_points - 1) * k + 1
+    np.testing.assert_allclose(dense[::k], q, atol=1e-12)  # the original points, in time
+    assert np.abs(np.diff(dense, axis=0)).max() <= max_step + 1e-12
+    np.testing.assert_array_equal(densify(q, 0.0), q)
+
+
+def test_dense_check_catches_a_collision_between_two_points():
+    """A learning scene whose barrier crosses the straight line: a 4-point trajectory that steps
+    over the colliding stretch is collision-free at its own points but not when checked densely."""
+    ts = make_learning_scene("move_can", seed=1)
+    line = ts.straight_line(60)
+    hit = np.array([evaluate_trajectory(ts, line[[i, i]]).in_collision_pct > 0 for i in range(60)])
+    assert hit.any() and not hit[0] and not hit[-1]
+    first, last = np.flatnonzero(hit)[[0, -1]]
+    q = line[[0, first - 1, last + 1, 59]]
+    assert evaluate_trajectory(ts, q).collision_free
+    found, scored = first_success(ts, [q], max_step=0.02)
+    assert found is None and not scored[0].collision_free

@@ -18,6 +18,7 @@ LQR of :mod:`hioc.lqr`:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -29,6 +30,7 @@ from hioc.lqr import WaypointDemonstration, WaypointProblem, assign_waypoint_tim
 from hioc.worlds.arm.tasks import TaskScene, TrajectoryMetrics, evaluate_trajectory
 
 __all__ = [
+    "densify",
     "first_success",
     "lqr_demonstration",
     "lqr_trajectories",
@@ -144,15 +146,40 @@ def lqr_trajectories(
     return samples
 
 
+def densify(q: Any, max_step: float) -> np.ndarray:
+    """A trajectory (T, n) with points inserted evenly in time, so that no joint moves more than
+    ``max_step`` radians between two consecutive points (the same number of sub-steps in every
+    segment, so a fraction of the points is still a fraction of the time).
+
+    The task criteria (collision, side, tilt) are checked at the points of a trajectory; between
+    two of 30 points an arm link can sweep through a thin obstacle. ``max_step <= 0`` returns
+    ``q`` unchanged.
+    """
+    arr = np.asarray(q, dtype=np.float64)
+    if max_step <= 0 or arr.ndim != 2 or arr.shape[0] < 2:
+        return arr
+    worst = float(np.abs(np.diff(arr, axis=0)).max())
+    k = max(1, math.ceil(worst / max_step))
+    if k == 1:
+        return arr
+    t_old = np.arange(arr.shape[0], dtype=np.float64)
+    t_new = np.linspace(0.0, arr.shape[0] - 1, (arr.shape[0] - 1) * k + 1)
+    return np.stack([np.interp(t_new, t_old, arr[:, j]) for j in range(arr.shape[1])], axis=1)
+
+
 def first_success(
-    task_scene: TaskScene, candidates: Iterable[np.ndarray], *, stop: bool = True
+    task_scene: TaskScene,
+    candidates: Iterable[np.ndarray],
+    *,
+    stop: bool = True,
+    max_step: float = 0.0,
 ) -> tuple[int | None, list[TrajectoryMetrics]]:
     """Rejection by the task criteria: the index of the first candidate that succeeds.
 
     Each candidate (T, n) is scored by :func:`~hioc.worlds.arm.evaluate_trajectory` with the
     task's fixed a-priori thresholds (the held-out demonstration is never looked at); success means
     collision-free and completing the task. With ``stop`` the candidates after the first success
-    are not scored.
+    are not scored. ``max_step > 0`` scores each candidate at the points of :func:`densify`.
 
     Returns
     -------
@@ -163,7 +190,7 @@ def first_success(
     scored: list[TrajectoryMetrics] = []
     found = None
     for i, q in enumerate(candidates):
-        m = evaluate_trajectory(task_scene, q)
+        m = evaluate_trajectory(task_scene, densify(q, max_step))
         scored.append(m)
         if m.success and found is None:
             found = i
