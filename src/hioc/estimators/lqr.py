@@ -251,8 +251,9 @@ def _projected(grad: np.ndarray, w: np.ndarray, bounds: list) -> np.ndarray:
 
 def moment_residual(params: WaypointLQRParams, demos: Sequence[WaypointDemonstration]) -> float:
     """Expectation matching at ``params``: the largest entry of
-    ``|mean_i S_i - mean_i E[S | problem_i]|`` over the three statistics, each entry divided by
-    the demonstrations' root-mean-square of it (entries the demonstrations never vary excluded).
+    ``|mean_i S_i - mean_i E[S | problem_i]|`` over the three statistics, entry ``(j, k)`` divided
+    by ``sqrt(mean_i S_i[j, j] mean_i S_i[k, k])`` (a relative residual; entries the
+    demonstrations never vary excluded).
 
     Zero (to rounding) exactly at an unregularised optimum with no bound active: the gradient of
     the mean NLL in the matrices is that difference (the paper's expectation matching).
@@ -269,8 +270,8 @@ def moment_residual(params: WaypointLQRParams, demos: Sequence[WaypointDemonstra
             m += count * E / total
     worst = 0.0
     for (second, floor), e, m in zip(_second_moments(demos), emp, mod, strict=True):
-        sd = np.sqrt(np.diag(second))
         keep = np.diag(second) > floor
+        sd = np.sqrt(np.abs(np.diag(e)))
         unit = np.outer(sd, sd)[np.ix_(keep, keep)]
         worst = max(worst, float(np.max(np.abs(e - m)[np.ix_(keep, keep)] / unit, initial=0.0)))
     return worst
@@ -320,9 +321,9 @@ class WaypointLQR(Estimator):
         Norm of the objective's projected gradient at the fitted weights (entries held at or
         pushing against a bound excluded): the convergence evidence.
     moment_residual_ : float
-        Expectation-matching residual at the fit: ``max |mean_i S_i - mean_i E[S | problem_i]|``
-        over the entries of the three statistics, each entry divided by the demonstrations'
-        root-mean-square of it (unitless; 0 at the unregularised optimum).
+        Expectation-matching residual at the fit (:func:`moment_residual`): the largest
+        ``|mean_i S_i - mean_i E[S | problem_i]|`` relative to the demonstrations' statistics
+        (unitless; 0 at an unregularised interior optimum, > 0 where the L2 term holds back).
     n_joints_ : int
     loss_, history_, n_iter_, converged_, n_features_in_
         As for every hioc estimator.

@@ -129,7 +129,9 @@ def markdown(result: Any) -> str:
         f"{c.n_trials} random trials (70/30 split, fits, {c.n_random} random scenes each), roadmaps "
         f"of {c.n_nodes} nodes (k = {c.k}), {c.n_paths} sampled graph paths + the least-cost one a "
         f"scene, {c.n_lqr_samples} LQR samples a path, horizon T = {c.horizon}, LQR training "
-        f"waypoints: {c.lqr_paths}. Wall time {result.seconds:.0f} s.",
+        f"waypoints: {c.lqr_paths}, LQR L2 {getattr(c, 'lqr_l2', '-')}; task criteria checked at "
+        f"points <= {getattr(c, 'collision_step', 0)} rad apart (0: the trajectory's own points). "
+        f"Wall time {result.seconds:.0f} s.",
         "",
         "## Table 1 (with LQR: LQR samples around graph paths, first to meet the task criteria)",
         "",
@@ -204,7 +206,8 @@ def markdown(result: Any) -> str:
             gf, lf, sec = tr["graph_fit"], tr["lqr_fit"], tr["seconds"]
             fits.append([task["task"], tr["trial"], tr["n_train"], tr["n_test"],
                          f"{gf['n_iter']} ({'converged' if gf['converged'] else 'not converged'})",
-                         ", ".join(f"{k} {v}" for k, v in lf.items()) or "-",
+                         ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                                   for k, v in lf.items()) or "-",
                          f"{sec['graph_fit']:.0f} / {sec['lqr_fit']:.1f} / "
                          f"{sec['evaluation']:.0f}"])  # fmt: skip
     lines.append(markdown_table(["task", "trial", "train", "test", "graph fit iterations",
