@@ -115,7 +115,8 @@ def verdicts(block: dict[str, Any]) -> list[Verdict]:
                                f"{k} {v:.2f}" for k, v in best.means.items())))  # fmt: skip
         worst = best_of(scores, lower_is_better=False)
         out.append(Verdict(f"CHOMP is worst on {heading}", worst.outcome_for(METHODS[1]),
-                           worst.rule + " (higher = worse)", f"worst: {worst.summary()}"))  # fmt: skip
+                           worst.rule + " (higher = worse)",
+                           "worst: " + worst.summary().replace(" is best", " is worst")))  # fmt: skip
         human = best_of({METHODS[5]: scores[METHODS[5]], HUMAN: block["per_scene"][HUMAN][field]})
         out.append(Verdict(f"LTO + sampled beats the human on {heading}",
                            human.outcome_for(METHODS[5]), human.rule, human.summary()))  # fmt: skip
@@ -182,21 +183,23 @@ def _local_ioc_lines(result: Any) -> list[str]:
         "",
     ]
     for r in runs:
-        kind = _kind(r["task"])
-        field = COLUMNS[kind][1][1]
-        heading = COLUMNS[kind][1][0]
+        cols = COLUMNS[_kind(r["task"])][1:]  # the task metrics (collisions shown alone)
         g = r["graph"]["test_per_scene"]
-        body = [["graph-learned weights (MaxEnt on the graph)", "-", "-", "-",
-                 _pm(g["in_collision_pct"]), _pm(g[field]), "-"]]  # fmt: skip
+        body = [["graph-learned weights (MaxEnt on the graph)", "-", "-", "-", "-",
+                 _pm(g["in_collision_pct"]), *(_pm(g[f]) for _, f in cols), "-"]]  # fmt: skip
         for v in r["versions"]:
             ps = v["test_per_scene"]
-            cmp = best_of({"graph": g[field], "local": ps[field]})
+            verdicts = "; ".join(
+                f"{h}: " + best_of({"graph": g[f], "local": ps[f]}).summary() for h, f in cols
+            )
+            final_step = [x for x in v["history"]["step"] if np.isfinite(x)][-1:] or [float("nan")]
             body.append([v["name"], f"{v['n_iter']}", "yes" if v["converged"] else "no",
-                         v["gap_curve"], _pm(ps["in_collision_pct"]), _pm(ps[field]),
-                         cmp.summary()])  # fmt: skip
+                         v["gap_curve"], f"{final_step[0]:.3g}", _pm(ps["in_collision_pct"]),
+                         *(_pm(ps[f]) for _, f in cols), verdicts])  # fmt: skip
         lines += [f"### {r['task']} ({r['n_train_scenes']} training scenes)", "", markdown_table(
-            ["version", "iterations", "converged", "feature gap", "test in coll. (%)",
-             f"test {heading}", f"graph vs local on {heading}"], body), ""]  # fmt: skip
+            ["version", "iterations", "converged", "feature gap", "last weight step",
+             "test in coll. (%)", *(f"test {h}" for h, _ in cols), "graph vs local (paired)"],
+            body), ""]  # fmt: skip
     return lines
 
 
@@ -225,11 +228,19 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
         ex = t["table1"]["example"]
         if ex is None:
             continue
-        fig = plt.figure(figsize=(14, 6.2))
+        fig = plt.figure(figsize=(15.5, 6.2))
         ax = fig.add_subplot(1, 2, 1, projection="3d")
         top = fig.add_subplot(1, 2, 2)
+        # The view: every hand path and every object; the table is cut to it (it is axis-aligned,
+        # so clipping its corners gives the visible part of the box).
+        pts = np.concatenate([np.asarray(v) for v in ex["hand_paths"].values()]
+                             + [np.asarray(b["corners"]) for b in ex["boxes"]
+                                if b["kind"] != "table"])  # fmt: skip
+        lo, hi = pts.min(axis=0) - 0.05, pts.max(axis=0) + 0.05
         for b in ex["boxes"]:
             corners = np.asarray(b["corners"])
+            if b["kind"] == "table":
+                corners = np.clip(corners, [lo[0], lo[1], -np.inf], [hi[0], hi[1], np.inf])
             alpha = 0.2 if b["kind"] == "table" else 0.6
             ax.add_collection3d(Poly3DCollection(_faces(corners), facecolor=FILL[b["kind"]],
                                                  edgecolor="k", lw=0.3, alpha=alpha))  # fmt: skip
@@ -237,20 +248,21 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
                 top.add_patch(Polygon(corners[[0, 2, 6, 4], :2], closed=True, alpha=0.7,
                                       facecolor=FILL[b["kind"]], edgecolor="k"))  # fmt: skip
                 top.annotate(b["name"], corners[:, :2].mean(axis=0), ha="center", fontsize=7)
-        for name in METHODS:
+        # Widest line first, narrowest last: paths that coincide (CHOMP and LTO from the same
+        # straight line, say) stay visible as nested bands.
+        for j, name in enumerate(METHODS):
             h = np.asarray(ex["hand_paths"][name])
             style = "--" if name == HUMAN else "-"
-            ax.plot(*h.T, style, color=COLOURS[name], lw=1.6, label=name)
-            top.plot(*h[:, :2].T, style, color=COLOURS[name], lw=1.6, label=name)
+            lw = 1.6 if name == HUMAN else 4.2 - 0.6 * j
+            ax.plot(*h.T, style, color=COLOURS[name], lw=lw, label=name)
+            top.plot(*h[:, :2].T, style, color=COLOURS[name], lw=lw, label=name)
         h = np.asarray(ex["hand_paths"][HUMAN])
         for view, pts in ((ax, h), (top, h[:, :2])):
             view.plot(*pts[0], "o", color="#8a3f9a", mec="k", ms=8)
             view.plot(*pts[-1], "s", color="#2f8a2f", mec="k", ms=8)
-        pts = np.concatenate([np.asarray(v) for v in ex["hand_paths"].values()])
-        lo, hi = pts.min(axis=0) - 0.05, pts.max(axis=0) + 0.05
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-        ax.set_zlim(0.0, max(hi[2], 0.3))
+        ax.set_zlim(min(lo[2], 0.0), max(hi[2], 0.3))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
@@ -265,7 +277,7 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
         handles, labels = top.get_legend_handles_labels()
         handles += [Patch(color=FILL[k], alpha=0.7) for k in kinds]
         labels += [f"{k} box" for k in kinds]
-        top.legend(handles, labels, fontsize=7, loc="best")
+        top.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
         fig.tight_layout()
         p = out_dir / f"paths_{t['task']}.png"
         fig.savefig(p, dpi=110)
@@ -273,19 +285,25 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
         paths.append(p)
     runs = [t["local_ioc"] for t in result.tasks if t.get("local_ioc")]
     if runs:
-        fig, axes = plt.subplots(len(runs), 2, figsize=(11, 3.6 * len(runs)), squeeze=False)
-        for (ax_l, ax_g), r in zip(axes, runs, strict=True):
+        fig, axes = plt.subplots(len(runs), 3, figsize=(16, 3.8 * len(runs)), squeeze=False)
+        for (ax_l, ax_g, ax_s), r in zip(axes, runs, strict=True):
             for v in r["versions"]:
-                it = np.arange(len(v["history"]["loss"]))
-                ax_l.plot(it, v["history"]["loss"], marker=".", label=v["name"])
-                ax_g.plot(it, v["history"]["gap"], marker=".", label=v["name"])
+                h = v["history"]
+                it = np.arange(len(h["loss"]))
+                ax_l.plot(it, h["loss"], marker=".", label=v["name"])
+                ax_g.plot(it, h["gap"], marker=".", label=v["name"])
+                step = np.asarray(h["step"], dtype=float)
+                ax_s.semilogy(it[np.isfinite(step)], step[np.isfinite(step)], marker=".",
+                              label=v["name"])  # fmt: skip
             ax_l.set_title(f"{r['task']}: loss mean theta.(F_demo - F_LTO) + l2 term", fontsize=9)
             ax_g.set_title(f"{r['task']}: feature gap ||F_demo - F_LTO||_1", fontsize=9)
-            for a in (ax_l, ax_g):
+            ax_s.set_title(f"{r['task']}: weight change ||theta_(k+1) - theta_k||", fontsize=9)
+            for a in (ax_l, ax_g, ax_s):
                 a.set_xlabel("IOC iteration")
                 a.legend(fontsize=7)
             ax_l.set_ylabel("loss")
             ax_g.set_ylabel("L1 gap")
+            ax_s.set_ylabel("L2 norm of the step (log)")
         fig.tight_layout()
         p = out_dir / "local_ioc.png"
         fig.savefig(p, dpi=110)
