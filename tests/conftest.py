@@ -159,3 +159,23 @@ def quick_run():
         return cache[command, name]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def quick_written(quick_run, tmp_path_factory):
+    """``quick_written(command, name)``: ``(result, out, paths)``, the quick run written once a
+    session by ``result.write(out)`` to a new folder ``out`` (alone in its parent folder).
+
+    tests/test_runs.py checks the writing of every quick run; the tests of one experiment that read
+    its files read the same folder (writing the figures again would only repeat the same work).
+    """
+    cache: dict[tuple[str, str], tuple] = {}
+
+    def get(command: str, name: str):
+        if (command, name) not in cache:
+            result = quick_run(command, name)
+            out = tmp_path_factory.mktemp(f"{command}-{name}") / "out"
+            cache[command, name] = (result, out, result.write(out))
+        return cache[command, name]
+
+    return get

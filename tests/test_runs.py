@@ -63,18 +63,17 @@ def test_module_follows_the_protocol(entry):
 
 
 @pytest.mark.parametrize("entry", ENTRIES, ids=_id)
-def test_quick_config_runs_and_writes(entry, tmp_path, quick_run):
+def test_quick_config_runs_and_writes(entry, quick_written):
     for module in entry.requires:  # an optional extra (CI installs it; `hioc[test]` does not)
         pytest.importorskip(module, reason=f"{entry.name} needs the optional {module}")
-    result = quick_run(entry.command, entry.name)
+    result, out, paths = quick_written(entry.command, entry.name)  # result.write(out), out new
     assert isinstance(result, RunResult)
-    paths = result.write(tmp_path / "out")
     assert paths[0].name == "results.json" and paths[1].name == "results.md"
-    assert all(p.parent == tmp_path / "out" and p.stat().st_size > 0 for p in paths)
+    assert all(p.parent == out and p.stat().st_size > 0 for p in paths)
     data = json.loads(paths[0].read_text())
     assert data["config"] == json.loads(json.dumps(dataclasses.asdict(result.config), default=str))
     # Nothing but the results in the parent folder: the staging folder is gone.
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out"]
 
 
 def test_make_config_refuses_unknown_fields():

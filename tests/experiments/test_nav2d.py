@@ -20,10 +20,10 @@ def quick_result(quick_run):
     return result
 
 
-def test_quick_run_writes_results_and_figures(quick_result, tmp_path):
+def test_quick_run_writes_results_and_figures(quick_result, quick_written):
     config = quick_result.config
     assert isinstance(quick_result, RunResult)
-    paths = quick_result.write(tmp_path)
+    _, out, paths = quick_written("reproduce", "nav2d")  # shared with tests/test_runs.py
     names = {p.name for p in paths}
     assert {
         "results.json",
@@ -37,9 +37,9 @@ def test_quick_run_writes_results_and_figures(quick_result, tmp_path):
     } <= names
     for p in paths:
         assert p.stat().st_size > 0
-    data = json.loads((tmp_path / "results.json").read_text())
+    data = json.loads((out / "results.json").read_text())
     assert [s["seed"] for s in data["seeds"]] == config.seeds and len(config.seeds) >= 3
-    md = (tmp_path / "results.md").read_text()
+    md = (out / "results.md").read_text()
     assert "Algorithm 1 as we read it" in md and "algorithm1" not in md
     for proto in nav2d.PROTOCOLS:
         verdicts = data["summary"]["protocols"][proto]["verdicts"]

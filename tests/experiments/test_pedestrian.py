@@ -113,8 +113,8 @@ def test_quick_run_summary_agrees_with_its_seeds(quick):
     assert expected[ranking["iohc_outcome"]] in md
 
 
-def test_quick_run_writes_json_markdown_and_figures(quick, tmp_path):
-    paths = quick.write(tmp_path / "out")
+def test_quick_run_writes_json_markdown_and_figures(quick, quick_written):
+    _, out, paths = quick_written("reproduce", "pedestrian")  # shared with tests/test_runs.py
     names = sorted(p.name for p in paths)
     assert names == sorted(
         [
@@ -125,7 +125,7 @@ def test_quick_run_writes_json_markdown_and_figures(quick, tmp_path):
             "prediction.png",
         ]
     )
-    data = json.loads((tmp_path / "out" / "results.json").read_text())
+    data = json.loads((out / "results.json").read_text())
     assert (data["config"]["n_train"], data["config"]["n_val"]) == (10, 10)  # Config.quick()
     assert len(quick.main[0]["tracks"]) == quick.config.n_train + quick.config.n_val
     pred = data["summary"]["prediction"]

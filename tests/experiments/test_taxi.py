@@ -102,11 +102,8 @@ def test_not_an_osm_file_is_a_clear_error(tmp_path, pyrosm):
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory, pyrosm, quick_run):
-    result = quick_run("reproduce", "taxi")  # the run tests/test_runs.py checks, shared
-    out = tmp_path_factory.mktemp("taxi")
-    paths = result.write(out)
-    return result, out, paths
+def quick(pyrosm, quick_written):
+    return quick_written("reproduce", "taxi")  # the run and files tests/test_runs.py checks
 
 
 def test_quick_run_writes_table_json_and_figure(quick):

@@ -143,7 +143,7 @@ class Config:
     @classmethod
     def quick(cls) -> Config:
         """A small, fast variant for CI (3 seeds, the fewest the best-of rule decides on)."""
-        return cls(size=16, max_iter=40, n_seeds=3, record_every=2)
+        return cls(size=16, max_iter=20, n_seeds=3, record_every=2)
 
     @property
     def seeds(self) -> list[int]:

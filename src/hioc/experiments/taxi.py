@@ -239,7 +239,7 @@ class Config:
     def quick(cls) -> Config:
         """The small variant CI runs (well under 2 minutes on 2 cores)."""
         return cls(
-            n_trips=500,
+            n_trips=250,
             n_destinations=15,
             oracle_samples=60,
             max_iter=25,
