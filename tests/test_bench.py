@@ -12,9 +12,12 @@ def test_planning_benchmark_small(tmp_path, quick_run):
     result = quick_run("bench", "planning")  # Config.quick(): 20,000 nodes, k = 10
     rows = {r["name"]: r for r in result.rows}
     assert rows["problem"]["n_nodes"] == Config.quick().n_nodes
-    assert rows["soft values to 1e-08"]["max_abs_difference"] < 1e-6
+    soft = rows["soft values to 1e-08, repeated call (layout cached)"]
+    assert soft["max_abs_difference"] < 1e-6
+    assert soft["max_abs_difference_to_dijkstra_start"] < 1e-7
     assert rows["expected visits"]["max_abs_difference"] < 1e-8
-    assert rows["one MaxEnt gradient"]["max_abs_gradient_difference"] < 1e-5
+    grad = rows["one MaxEnt gradient, repeated call (layout cached)"]
+    assert grad["max_abs_gradient_difference"] < 1e-5
     assert rows["one MaxEnt gradient, warm-started (inside a fit)"]["nll_difference_to_cold"] < 1e-6
     assert rows["divergence detected (node costs 0.5-2)"]["detected"]
     finite = next(r for r in result.rows if r["name"].startswith("finite horizon H=10: soft"))

@@ -136,7 +136,7 @@ def test_issue_9_grid_is_solved_not_called_divergent(side):
     assert row_sum_bound(graph, costs, goal, reach) <= 5 * np.exp(-2) + 1e-12
     soft = soft_cost_to_go(graph, costs, goal)
     v = soft.values
-    assert np.all(np.isfinite(v)) and np.all(v <= soft.hard.values + 1e-9)
+    assert np.all(np.isfinite(v)) and np.all(v <= hioc.cost_to_go(graph, costs, goal).values + 1e-9)
     # The soft Bellman equation holds at every node (the fixed point, to the tolerance).
     terms = -(costs + v[graph.heads])
     m = np.full(graph.n_nodes, -np.inf)

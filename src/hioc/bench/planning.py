@@ -29,7 +29,9 @@ from hioc.estimators.maxent import group_demonstrations, grouped_objective, maxe
 from hioc.graph import Graph
 from hioc.planning import cost_to_go, expected_edge_visits, soft_cost_to_go
 from hioc.planning import kernels as K
+from hioc.planning.layout import GoalLayout, forget_layouts, layout_pass
 from hioc.planning.linear import OrderedSystem
+from hioc.planning.soft import dijkstra_start
 from hioc.roadmap import sample_roadmap
 from hioc.runs.protocol import RunResult, markdown_table, to_jsonable
 
@@ -257,30 +259,53 @@ def run(config: Config, *, progress: bool = True) -> Result:
 
     t_build, c_build, ordered = timed(lambda: OrderedSystem.build(graph, costs, tree), reps)
     _emit(rows, {"name": "renumber by J + coefficients", "seconds": t_build,
-                 "cpu_seconds": c_build, "note": "one exp per edge"}, progress)  # fmt: skip
+                 "cpu_seconds": c_build, "note": "the Dijkstra start's renumbering (now the "
+                 "fallback for values beyond float range)"}, progress)  # fmt: skip
+    t_lay, c_lay, layout = timed(lambda: GoalLayout(graph, goal), reps)
+    _emit(rows, {"name": "hop-order layout (once per graph and goal)", "seconds": t_lay,
+                 "cpu_seconds": c_lay, "note": "breadth-first order from the goal and the CSR "
+                 "renumbered by it; no costs involved, cached"}, progress)  # fmt: skip
+    exp_c, upper = np.empty(layout.heads.size), np.empty(layout.order.size)
+    t_pass, c_pass, _ = timed(
+        lambda: layout_pass(layout.indptr, layout.heads, layout.edges, costs, exp_c, upper), reps
+    )
+    _emit(rows, {"name": "coefficients on the layout (every call)", "seconds": t_pass,
+                 "cpu_seconds": c_pass, "note": "exp(-c), row-sum bounds and a path-cost bound "
+                 "in one pass"}, progress)  # fmt: skip
 
     # One sweep of each kind. Bytes an edge must read: head (4) + coefficient or cost (8) + the value
     # it gathers (8); the values written per node are negligible.
-    bytes_read = ordered.heads.size * (4 + 8 + 8) + ordered.indptr.nbytes
+    bytes_read = layout.heads.size * (4 + 8 + 8) + layout.indptr.nbytes
     bound = bytes_read / bandwidth
-    y = np.ones(ordered.order.size)
-    rhs = np.zeros_like(y)
+    rhs = np.zeros(layout.order.size)
     rhs[0] = 1.0
-    t_lin, c_lin, _ = timed(
-        lambda: K.sor_sweep(ordered.indptr, ordered.heads, ordered.coef, rhs, y, 1.0, False, True),
-        max(reps, 10),
-    )
+    sweep_times = {}
+    for name, (ind, cols, coef) in {
+        "hop order": (layout.indptr, layout.heads, exp_c),
+        "order of J": (ordered.indptr, ordered.heads, ordered.coef),
+    }.items():
+        y = np.ones(ind.size - 1)
+        sweep_times[name] = timed(
+            lambda ind=ind, cols=cols, coef=coef, y=y: K.sor_sweep(
+                ind, cols, coef, rhs[: y.size], y, 1.0, False, True
+            ),
+            max(reps, 10),
+        )[:2]
+    t_lin, c_lin = sweep_times["hop order"]
     values = tree.values.copy()
     t_log, _ = best_of(lambda: K.soft_sweep_serial(graph.indptr, graph.heads, costs, tree.order, goal, values), reps)  # fmt: skip
     naive_sweep = None
     if config.naive:
         naive_sweep, _ = best_of(lambda: naive_soft_sweep(graph, costs, goal, tree.values), reps)
     _emit(rows, {
-        "name": "one soft sweep (scaled linear form)", "seconds": t_lin, "cpu_seconds": c_lin,
-        "baseline": "memory-bandwidth bound", "baseline_seconds": bound,
+        "name": "one soft sweep (scaled linear form, hop order)", "seconds": t_lin,
+        "cpu_seconds": c_lin, "baseline": "memory-bandwidth bound", "baseline_seconds": bound,
         "bound_seconds": bound, "ratio_to_bound": t_lin / bound, "naive_seconds": naive_sweep,
         "speedup": None if naive_sweep is None else naive_sweep / t_lin,
-        "note": f"{t_lin / bound:.2f}x the bound (goal: within 2x)"
+        "order_of_j_seconds": sweep_times["order of J"][0],
+        "order_of_j_cpu_seconds": sweep_times["order of J"][1],
+        "note": f"{t_lin / bound:.2f}x the bound (goal: within 2x); in the order of J "
+        f"{sweep_times['order of J'][0]:.3g} s"
         + ("" if naive_sweep is None else f"; numpy Jacobi sweep {naive_sweep:.3g} s"),
     }, progress)  # fmt: skip
     _emit(rows, {
@@ -291,14 +316,33 @@ def run(config: Config, *, progress: bool = True) -> Result:
         "note": "exp + log per edge; the fallback for huge J - V",
     }, progress)  # fmt: skip
 
+    def first_call():
+        forget_layouts(graph)
+        return soft_cost_to_go(graph, costs, goal, tol=config.tol)
+
+    t_dstart, c_dstart, dsoft = timed(
+        lambda: dijkstra_start(graph, costs, goal, config.tol, 10_000), reps
+    )
+    t_first, c_first, _ = timed(first_call, reps)
     t_soft, c_soft, soft = timed(lambda: soft_cost_to_go(graph, costs, goal, tol=config.tol), reps)
+    _emit(rows, {"name": f"soft values to {config.tol:g}, Dijkstra start in the order of J",
+                 "seconds": t_dstart, "cpu_seconds": c_dstart, "sweeps": dsoft.sweeps,
+                 "note": f"the solver before the layout (now the fallback); {dsoft.sweeps} "
+                 "sweeps"}, progress)  # fmt: skip
+    _emit(rows, {"name": f"soft values to {config.tol:g}, first call on the graph and goal",
+                 "seconds": t_first, "cpu_seconds": c_first, "baseline": "Dijkstra start",
+                 "baseline_seconds": t_dstart, "baseline_cpu_seconds": c_dstart,
+                 "note": "builds the hop-order layout"}, progress)  # fmt: skip
     row = {
-        "name": f"soft values to {config.tol:g}", "seconds": t_soft, "cpu_seconds": c_soft,
-        "sweeps": soft.sweeps, "error_bound": soft.error_bound,
-        "seconds_without_dijkstra": t_soft - t_dij,
+        "name": f"soft values to {config.tol:g}, repeated call (layout cached)",
+        "seconds": t_soft, "cpu_seconds": c_soft, "sweeps": soft.sweeps,
+        "error_bound": soft.error_bound, "baseline": "Dijkstra start",
+        "baseline_seconds": t_dstart, "baseline_cpu_seconds": c_dstart,
+        "max_abs_difference_to_dijkstra_start": float(np.max(np.abs(
+            soft.values[np.isfinite(soft.values)] - dsoft.values[np.isfinite(dsoft.values)]))),
         "sweeps_at_bound_seconds": soft.sweeps * bound,
-        "note": f"{soft.sweeps} sweeps, incl. Dijkstra (goal: 0.3 s); the sweeps alone at the "
-        f"bandwidth bound: {soft.sweeps * bound:.3g} s",
+        "note": f"{soft.sweeps} sweeps (goal: 0.3 s); the sweeps alone at the bandwidth bound: "
+        f"{soft.sweeps * bound:.3g} s",
     }  # fmt: skip
     if config.naive:
         t_nsoft, (nvals, nsweeps) = best_of(
@@ -306,9 +350,8 @@ def run(config: Config, *, progress: bool = True) -> Result:
         )
         finite = np.isfinite(nvals)
         row.update(naive_seconds=t_nsoft, naive_sweeps=nsweeps, speedup=t_nsoft / t_soft,
-                   baseline="numpy Jacobi sweeps", baseline_seconds=t_nsoft,
                    max_abs_difference=float(np.max(np.abs(nvals[finite] - soft.values[finite]))))  # fmt: skip
-        row["note"] += f"; {t_nsoft / t_soft:.1f}x faster than numpy ({nsweeps} sweeps)"
+        row["note"] += f"; {t_nsoft / t_soft:.1f}x faster than numpy Jacobi ({nsweeps} sweeps)"
     _emit(rows, row, progress)
 
     t_vis, c_vis, visits = timed(
@@ -327,11 +370,21 @@ def run(config: Config, *, progress: bool = True) -> Result:
     _emit(rows, row, progress)
 
     demo = Demonstration(graph, tree.path(start))
+
+    def first_gradient():
+        forget_layouts(graph)
+        return maxent_objective(weights, [demo], tol=config.tol)
+
+    t_gfirst, c_gfirst, _ = timed(first_gradient, reps)
+    _emit(rows, {"name": "one MaxEnt gradient, first call on the graph and goal",
+                 "seconds": t_gfirst, "cpu_seconds": c_gfirst,
+                 "note": "builds the layout and its transpose"}, progress)  # fmt: skip
     t_grad, c_grad, (nll, grad) = timed(
         lambda: maxent_objective(weights, [demo], tol=config.tol), reps
     )
-    row = {"name": "one MaxEnt gradient", "seconds": t_grad, "cpu_seconds": c_grad, "nll": nll,
-           "note": "Dijkstra + soft values + visits + feature counts (goal: 0.7 s)"}  # fmt: skip
+    row = {"name": "one MaxEnt gradient, repeated call (layout cached)", "seconds": t_grad,
+           "cpu_seconds": c_grad, "nll": nll,
+           "note": "soft values + visits + feature counts (goal: 0.7 s)"}  # fmt: skip
     if config.naive:
         t_ngrad, (nnll, ngrad) = best_of(
             lambda: naive_gradient(graph, costs, weights, demo, config.tol), 1
@@ -358,9 +411,9 @@ def run(config: Config, *, progress: bool = True) -> Result:
     t_warm, c_warm, (wnll, _) = timed(warm_step, reps)
     cold_nll = maxent_objective(1.05 * weights, [demo], tol=config.tol)[0]
     _emit(rows, {"name": "one MaxEnt gradient, warm-started (inside a fit)", "seconds": t_warm,
-                 "cpu_seconds": c_warm, "baseline": "cold gradient", "baseline_seconds": t_grad,
+                 "cpu_seconds": c_warm, "baseline": "repeated call", "baseline_seconds": t_grad,
                  "nll_difference_to_cold": float(abs(wnll - cold_nll)),
-                 "note": "previous soft values as the start; no Dijkstra"}, progress)  # fmt: skip
+                 "note": "grouped_objective with the previous soft values"}, progress)  # fmt: skip
 
     # Divergence is detected, not returned as a wrong number: node costs in [0.5, 2] as in DESIGN.md.
     cheap = graph.edge_costs(np.array([0.5, 1.5 / (config.cost_high - config.cost_low)]))

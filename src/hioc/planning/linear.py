@@ -20,6 +20,7 @@ import numpy as np
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.hard import CostToGo
+from hioc.planning.layout import GoalLayout
 
 __all__ = [
     "OVERFLOW",
@@ -39,7 +40,9 @@ class OrderedSystem:
     ``order`` (R,) the original ids by increasing potential (the goal first), ``indptr`` (R+1,),
     ``heads`` (E_R,) as ranks, ``edges`` (E_R,) the original edge ids, ``phi`` (R,) the potential
     (J for a cold start, earlier soft values for a warm one), ``coef`` (E_R,) the scaled weights
-    ``a_e = exp(phi(s) - c_e - phi(t))``; ``y`` (R,) = ``exp(phi - V)`` once solved.
+    ``a_e = exp(phi(s) - c_e - phi(t))``; ``y`` (R,) = ``exp(phi - V)`` once solved. ``layout`` is
+    the :class:`hioc.planning.layout.GoalLayout` the structure comes from (None for the order of
+    ``J``); it keeps the transpose for every cost vector.
     """
 
     order: np.ndarray
@@ -50,12 +53,14 @@ class OrderedSystem:
     coef: np.ndarray
     y: np.ndarray | None = None
     omega: float | None = None
-    tree: CostToGo | None = field(default=None, repr=False)
+    layout: GoalLayout | None = field(default=None, repr=False)
     _transpose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def transpose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """In-edges of the renumbered graph: ``(indptr (R+1,), tails (E_R,), perm (E_R,))``."""
+        if self.layout is not None:
+            return self.layout.transpose
         if self._transpose is None:
             n = self.order.size
             t_indptr = np.zeros(n + 1, dtype=np.int64)
@@ -86,7 +91,7 @@ class OrderedSystem:
         K.ordered_fill(
             graph.indptr, graph.heads, costs, order, rank, hard.values, indptr, heads, edges, coef
         )
-        return cls(order, indptr, heads, edges, hard.values[order], coef, tree=hard)
+        return cls(order, indptr, heads, edges, hard.values[order], coef)
 
     def reweighted(self, costs: np.ndarray, phi: np.ndarray) -> OrderedSystem:
         """The same renumbered structure with new costs and potential ``phi`` (R,), in rank order."""
@@ -94,7 +99,7 @@ class OrderedSystem:
         K.ordered_coef(self.indptr, self.heads, self.edges, costs, phi, coef)
         return OrderedSystem(
             self.order, self.indptr, self.heads, self.edges, phi, coef,
-            omega=self.omega, tree=self.tree, _transpose=self._transpose,
+            omega=self.omega, layout=self.layout, _transpose=self._transpose,
         )  # fmt: skip
 
 

@@ -37,9 +37,10 @@ from hioc.planning.divergence import (
     unit_bounds,
 )
 from hioc.planning.hard import CostToGo, cost_to_go
-from hioc.planning.linear import OrderedSystem, Sweeps, iterate, solve_linear
+from hioc.planning.layout import goal_layout, layout_pass, relax_upper
+from hioc.planning.linear import OVERFLOW, OrderedSystem, Sweeps, iterate, solve_linear
 
-__all__ = ["SoftCostToGo", "resolve_soft", "soft_cost_to_go", "step_blocks"]
+__all__ = ["SoftCostToGo", "dijkstra_start", "resolve_soft", "soft_cost_to_go", "step_blocks"]
 
 
 # ---------------------------------------------------------------------------------------- soft values
@@ -66,10 +67,11 @@ class SoftCostToGo:
         observed contraction rate of the last sweeps; below the requested ``tol`` on return (infinite
         horizon, cold or warm start). 0 for a finite horizon, which is computed exactly.
     hard : CostToGo or None
-        The Dijkstra solution used as the start; None when warm-started from earlier soft values.
+        The Dijkstra solution used as the start where the solver fell back to it (values beyond
+        the float range of the hop-order solve); None otherwise.
     system : OrderedSystem or None
         The renumbered linear system that was solved (infinite horizon, linear solve), kept for the
-        forward pass and for warm starts.
+        forward pass and for warm starts; its ``layout`` is the goal's cached hop-order layout.
     graph : Graph
         The graph solved on; ``costs`` (E,) the costs solved for. Functions that accept precomputed
         ``values=`` check both, so values are never reused for another graph or other costs.
@@ -118,15 +120,19 @@ def soft_cost_to_go(
     Solves the soft Bellman equation ``V(s) = softmin_{e=(s,t)} (c_e + V(t))``, ``V(goal) = 0``, in log
     space (Ziebart et al. 2008, Algorithm 1 in log form; paper 002 Eq. 4).
 
-    * ``horizon=None``: warm-started from the Dijkstra cost-to-go ``J >= V``. Writing
-      ``Z(s) = exp(-J(s)) y(s)`` turns the equation into the linear system
-      ``y(s) = sum_e exp(J(s) - c_e - J(t)) y(t)``, ``y(goal) = 1``, whose coefficients lie in (0, 1]
-      (no overflow, one ``exp`` per edge in all). It is solved by Gauss-Seidel sweeps over the nodes
-      renumbered by increasing ``J`` (downhill information crosses the graph in one sweep; memory is
-      read in order), over-relaxed once the observed contraction rate allows. Stops when the
-      estimated distance to the fixed point is below ``tol``. If the partition function is infinite
-      the sweeps stop contracting and :class:`hioc.DivergenceError` is raised. Where ``J - V``
-      exceeds the float range, log-space soft Bellman sweeps take over (``parallel`` threads).
+    * ``horizon=None``: with a potential ``phi``, ``Z(s) = exp(-phi(s)) y(s)`` turns the equation
+      into the linear system ``y(s) = sum_e exp(phi(s) - c_e - phi(t)) y(t)``, ``y(goal) = 1`` (one
+      ``exp`` per edge in all). It is solved by Gauss-Seidel sweeps over the nodes that reach the
+      goal, renumbered in breadth-first (hop) order from the goal (:mod:`hioc.planning.layout`;
+      computed once per graph and goal and cached, since it involves no costs), over-relaxed once
+      the observed contraction rate allows. ``phi = 0`` (``y = Z``) where the values span well inside
+      float range, else an upper bound of ``J`` from one min-plus pass; the sweeps start from below.
+      Stops when the estimated distance to the fixed point is below ``tol``. If the partition
+      function is infinite, :class:`hioc.DivergenceError` is raised on proof (row sums, a
+      Collatz-Wielandt bound from the iterate, or a direct sparse solve). Where the values leave
+      float range it falls back to the Dijkstra start (potential ``J``, nodes by increasing ``J``)
+      and, where ``J - V`` exceeds the float range, to log-space soft Bellman sweeps (``parallel``
+      threads).
     * ``horizon=T``: exactly ``T`` synchronous sweeps from ``V_0 = 0`` at the goal, ``inf`` elsewhere,
       counting paths of at most ``T`` edges. Always finite; no tolerance involved.
 
@@ -146,12 +152,8 @@ def soft_cost_to_go(
         The other passes pick their threaded or serial build by input size.
     warm_start : SoftCostToGo, optional
         Soft values of the same Graph object and goal under other costs (infinite horizon), for
-        example the previous step of a fit. They replace the Dijkstra start: the renumbered graph is
-        reused, the earlier values serve as the potential, and the sweeps start from below (the old
-        shortest-path tree's paths priced at the new costs), so neither a shortest-path search nor a
-        renumbering is needed; the number of sweeps is about the same. The result is the same fixed
-        point; ``hard`` is then None. If the warm solve fails to converge it falls back to the cold
-        start, whose divergence test decides.
+        example the previous step of a fit: its layout is reused without a cache look-up. The result
+        is the same fixed point; ``hard`` is None unless the solve fell back to the Dijkstra start.
 
     Returns
     -------
@@ -164,23 +166,94 @@ def soft_cost_to_go(
     if horizon is not None:
         return _soft_finite(graph, c, goal, horizon)
     if _usable_warm_start(warm_start, graph, goal):
-        prior = warm_start.system
-        ordered = prior.reweighted(c, warm_start.values[prior.order])
-        # Start from below, as the cold start does: the old shortest-path tree's paths, priced at
-        # the new costs, cost at least J >= V, so y0 = exp(phi - C_tree) <= y = exp(phi - V).
-        # (From above, stale values of the nodes farther out would dominate every sum and the
-        # error would shrink by only one edge weight per sweep.)
-        with np.errstate(under="ignore"):
-            y0 = np.exp(ordered.phi - prior.tree.accumulate(c)[ordered.order])
-        if y0.min() > 1e-200:
-            y, run = solve_linear(ordered, tol, max_sweeps, y0)
-            # Anything but a clean convergence with y = exp(phi - V) well inside float range both
-            # ways: the cold start decides (it alone judges divergence).
-            if run.converged and y.min() > 1e-200:
-                return _linear_result(graph, c, goal, ordered, y, run, None)
+        layout = warm_start.system.layout
+    else:
+        layout = goal_layout(graph, goal)
+    result = _solve_on_layout(graph, c, goal, layout, tol, max_sweeps)
+    if result is not None:
+        return result
+    # The path weights span more than float range (or a value left it during the sweeps): start
+    # from the Dijkstra cost-to-go J, in the order of J, with the log-space fallback.
+    return dijkstra_start(graph, c, goal, tol, max_sweeps, parallel)
+
+
+def dijkstra_start(graph: Graph, c: np.ndarray, goal: int, tol: float, max_sweeps: int,
+                   parallel: bool = True) -> SoftCostToGo:  # fmt: skip
+    """The infinite-horizon solve from the Dijkstra cost-to-go ``J``, in the order of ``J``.
+
+    Inputs validated. :func:`soft_cost_to_go` falls back to it where the hop-order solve cannot
+    work in float range; it handles every case (with the log-space sweeps for ``J - V`` beyond
+    float range) and was the only solver before the layouts.
+    """
     hard = cost_to_go(graph, c, goal)
     check_cost_scale(hard.values, goal)
     return _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel)
+
+
+LINEAR_RANGE = 600.0
+"""Largest ``max upper + max cost`` (nats) for which the hop-order solve uses no potential
+(``y = Z``): every coefficient ``exp(-c)``, every ``Z`` and every product ``exp(-c) Z`` then stays a
+normal float (above e^-708), so nothing underflows or turns subnormal."""
+
+
+POTENTIAL_PASSES = 8
+"""Extra min-plus passes at most that tighten the path-cost potential towards ``J`` (each about the
+cost of a sweep; on grids the hop order settles ``J`` in a few)."""
+
+
+def _solve_on_layout(graph, c, goal, layout, tol, max_sweeps) -> SoftCostToGo | None:
+    """The infinite-horizon solve on the goal's hop-order layout (no Dijkstra, no renumbering).
+
+    One pass over the edges gives the weights ``exp(-c)``, the row-sum certificate and an upper
+    bound ``U >= J >= V`` (the cost of one path from every node). Where the values span well inside
+    float range the unknown is ``y = Z = exp(-V)`` itself, started from ``exp(-U) <= Z`` (from
+    below); otherwise ``U`` serves as the potential (``y = exp(U - V) >= 1`` from ``y = 1``).
+    Returns None where the cold start must decide: costs or values out of range for this form.
+    Raises DivergenceError on proof of divergence and ConvergenceError past ``max_sweeps``, as the
+    cold start does.
+    """
+    n = layout.order.size
+    weights = np.empty(layout.heads.size)
+    upper = np.empty(n)
+    row_max, row_min, cost_max = layout_pass(
+        layout.indptr, layout.heads, layout.edges, c, weights, upper
+    )
+    top = float(upper.max(initial=0.0))
+    if not top <= SOFT_MAX_COST:
+        return None  # the cold start measures J and explains
+    if top + cost_max < LINEAR_RANGE:
+        phi = np.zeros(n)
+        coef = weights
+        y = np.exp(-upper)
+    else:
+        # The potential: U tightened towards J (coefficients exp(U(s) - c - U(t)) <= e^(U - J)(s)).
+        for _ in range(POTENTIAL_PASSES):
+            if relax_upper(layout.indptr, layout.heads, layout.edges, c, upper) == 0.0:
+                break
+        phi = upper
+        coef = np.empty_like(weights)
+        with np.errstate(over="ignore"):
+            K.ordered_coef(layout.indptr, layout.heads, layout.edges, c, phi, coef)
+        if not coef.max(initial=0.0) <= OVERFLOW:  # U still far above J somewhere
+            return None
+        y = np.ones(n)
+    ordered = OrderedSystem(layout.order, layout.indptr, layout.heads, layout.edges, phi, coef,
+                            layout=layout)  # fmt: skip
+    judge = _Judge(graph, c, goal, ordered, row_max < 1.0)
+    # Every row's out-weights sum to at least one: rho >= 1 (x = 1 on all of R). Subtler divergence
+    # is found from the sweeps' iterate when they stall (the cold start also prunes x = 1 first).
+    if n > 1:
+        judge.raise_if_divergent(row_min, n - 1, 0)
+    y, run = solve_linear(ordered, tol, max_sweeps, y, stall=judge.stall_linear(y))
+    if run.status == "stopped":
+        y, run.error = judge.solve_directly(ordered, y, tol, run, max_sweeps)
+    elif run.status == "budget":
+        _raise_stalled(tol, max_sweeps, run)
+    elif not run.converged:
+        return None  # y left float range: the cold start's log-space sweeps take over
+    if not y.min(initial=1.0) > 1e-300:
+        return None
+    return _linear_result(graph, c, goal, ordered, y, run, None)
 
 
 def _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel) -> SoftCostToGo:
@@ -376,9 +449,8 @@ def _usable_warm_start(warm: SoftCostToGo | None, graph: Graph, goal: int) -> bo
         warm.goal == goal
         and warm.horizon is None
         and ordered is not None
-        and ordered.y is not None
-        and warm.values.size == graph.n_nodes
-        and ordered.edges.size <= graph.n_edges
+        and ordered.layout is not None
+        and ordered.layout.goal == goal
     )
 
 

@@ -17,6 +17,7 @@ from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.checks import check_iteration, check_reachable, start_mass
 from hioc.planning.divergence import DIRECT_MAX_NODES, solve_direct
+from hioc.planning.layout import inverse_row_totals, scatter_flows, transposed_policy
 from hioc.planning.linear import OrderedSystem, contraction_rate, sor
 from hioc.planning.soft import SoftCostToGo, resolve_soft, step_blocks
 
@@ -99,14 +100,14 @@ def _visits_ordered(
     The policy ``P`` is transposed once (in-edges of every node), so each sweep pulls mass from the
     predecessors; in decreasing J order, mass that flows towards the goal moves on in the same sweep.
     """
-    pi = np.empty_like(ordered.coef)
-    K.ordered_policy(ordered.indptr, ordered.heads, ordered.coef, ordered.y, pi)
+    y = ordered.y
+    inv_totals = np.empty_like(y)
+    inverse_row_totals(ordered.indptr, ordered.heads, ordered.coef, y, inv_totals)
     t_indptr, t_tails, t_perm = ordered.transpose
-    t_pi = pi[t_perm]
+    t_pi = np.empty_like(ordered.coef)
+    transposed_policy(t_indptr, t_tails, t_perm, ordered.coef, y, inv_totals, t_pi)
     rhs = p0[ordered.order]
     mass = rhs.sum()
-    # The backward solve's relaxation usually suits the forward system too; if it does not, plain
-    # Gauss-Seidel always converges here (the policy is absorbing at the goal).
     # The backward solve's relaxation usually suits the forward system too; if it does not, plain
     # Gauss-Seidel always converges here (the policy is absorbing at the goal). Sweeps too slow for
     # the budget (near divergence) hand over to a direct sparse solve.
@@ -126,7 +127,8 @@ def _visits_ordered(
             _raise_visits_stalled(max_sweeps, abs(mass - occupancy[0]), mass, run.rate)
         occupancy = direct
     out = np.zeros(graph.n_edges)
-    K.scatter_visits(ordered.indptr, ordered.edges, pi, occupancy, out)
+    scatter_flows(ordered.indptr, ordered.heads, ordered.edges, ordered.coef, y, inv_totals,
+                  occupancy, out)  # fmt: skip
     return out
 
 

@@ -1,0 +1,84 @@
+"""The hop-order layout: a renumbering of exactly the graph's edges, built once per graph and goal,
+and every solver path on it (y = Z, the path-cost potential, the Dijkstra fallback) giving the values
+of dense linear algebra."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import shortest_path
+
+import hioc
+from hioc.planning import expected_edge_visits, soft_cost_to_go
+from hioc.planning.layout import GoalLayout, forget_layouts, goal_layout
+from hioc.planning.soft import dijkstra_start
+
+
+def _random_graph(n: int, p: float, seed: int) -> hioc.Graph:
+    rng = np.random.default_rng(seed)
+    mask = rng.random((n, n)) < p
+    np.fill_diagonal(mask, False)
+    tails, heads = np.nonzero(mask)
+    return hioc.Graph.from_edges(n, tails, heads, rng.uniform(0.5, 1.5, (tails.size, 2)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_layout_is_a_hop_order_renumbering_of_the_edges_that_reach_the_goal(seed):
+    graph = _random_graph(40, 0.06, seed)
+    goal = 3
+    layout = GoalLayout(graph, goal)
+    order = layout.order
+    reach = graph.reaching(goal)
+    assert order[0] == goal and sorted(order) == list(np.flatnonzero(reach))
+    hops = shortest_path(graph.reverse_adjacency(), indices=goal, unweighted=True)
+    assert np.all(np.diff(hops[order]) >= 0)  # by hop distance to the goal
+    rank = np.full(graph.n_nodes, -1)
+    rank[order] = np.arange(order.size)
+    rows = np.repeat(np.arange(order.size), np.diff(layout.indptr))
+    # every kept entry is an edge (order[row] -> order[head]); together exactly the edges between
+    # nodes that reach the goal, the goal's own out-edges excluded
+    np.testing.assert_array_equal(graph.tails[layout.edges], order[rows])
+    np.testing.assert_array_equal(graph.heads[layout.edges], order[layout.heads])
+    wanted = np.flatnonzero(reach[graph.tails] & reach[graph.heads] & (graph.tails != goal))
+    np.testing.assert_array_equal(np.sort(layout.edges), wanted)
+    # every node but the goal has an out-edge to a node ranked before it (its discoverer)
+    first = np.minimum.reduceat(layout.heads, layout.indptr[1:-1]) if order.size > 1 else []
+    assert np.all(np.asarray(first) < np.arange(1, order.size))
+    t_indptr, t_tails, t_perm = layout.transpose
+    np.testing.assert_array_equal(
+        np.diff(t_indptr), np.bincount(layout.heads, minlength=order.size)
+    )
+    np.testing.assert_array_equal(rows[t_perm], t_tails)
+    assert np.all(np.diff(layout.heads[t_perm]) >= 0)
+
+
+def test_layout_is_cached_per_graph_and_goal_and_dropped_with_it():
+    graph = _random_graph(30, 0.1, 4)
+    a = goal_layout(graph, 2)
+    assert goal_layout(graph, 2) is a and goal_layout(graph, 5) is not a
+    soft = soft_cost_to_go(graph, graph.edge_costs([1.0, 1.0]), 2)
+    assert soft.system.layout is a and soft.hard is None  # no Dijkstra
+    forget_layouts(graph)
+    assert goal_layout(graph, 2) is not a
+
+
+@pytest.mark.parametrize("scale", [1.0, 60.0, 3000.0])
+def test_every_solver_path_gives_the_dijkstra_start_values(scale):
+    """Scale 1: values below 600 nats, solved for y = Z; 60 and 3000: values up to ~1e3 and ~6e4
+    nats, solved with the path-cost potential. All agree with the Dijkstra start (the solver before
+    the layouts, in the order of J) and so do their visits."""
+    rng = np.random.default_rng(0)
+    graph = hioc.Graph.from_grid((25, 25), rng.uniform(1, 3, (25, 25, 1)), connectivity=8)
+    costs = graph.edge_costs([scale * 2.0])
+    goal = 312
+    soft = soft_cost_to_go(graph, costs, goal, tol=1e-11)
+    ref = dijkstra_start(graph, costs, goal, 1e-11, 10_000)
+    finite = np.isfinite(ref.values)
+    np.testing.assert_array_equal(np.isfinite(soft.values), finite)
+    np.testing.assert_allclose(soft.values[finite], ref.values[finite], rtol=1e-12, atol=1e-9)
+    assert soft.hard is None
+    np.testing.assert_allclose(
+        expected_edge_visits(graph, costs, 0, goal, values=soft),
+        expected_edge_visits(graph, costs, 0, goal, values=ref),
+        atol=1e-9,
+    )
