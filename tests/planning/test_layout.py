@@ -1,8 +1,10 @@
-"""The hop-order layout: a renumbering of exactly the graph's edges, built once per graph and goal,
-and every solver path on it (y = Z, the path-cost potential, the Dijkstra fallback) giving the values
-of dense linear algebra."""
+"""The hop-order layout: a renumbering of exactly the graph's edges, built once per graph and goal;
+every solver path on it (y = Z, the path-cost potential) gives the Dijkstra start's values; the
+finite horizon in linear form gives the log-space recursion's."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from scipy.sparse.csgraph import shortest_path
 
 import hioc
 from hioc.planning import expected_edge_visits, soft_cost_to_go
+from hioc.planning import kernels as K
 from hioc.planning.layout import GoalLayout, forget_layouts, goal_layout
 from hioc.planning.soft import dijkstra_start
 
@@ -82,3 +85,30 @@ def test_every_solver_path_gives_the_dijkstra_start_values(scale):
         expected_edge_visits(graph, costs, 0, goal, values=ref),
         atol=1e-9,
     )
+
+
+def test_finite_horizon_linear_form_equals_the_log_space_steps():
+    """Z_h = W Z_{h-1} (multiply-adds) against the log-space recursion, values and visits, on a grid
+    where far nodes first become reachable at h ~ 20; a cost above 600 nats keeps the log space."""
+    rng = np.random.default_rng(1)
+    graph = hioc.Graph.from_grid((12, 12), rng.uniform(1, 6, (12, 12, 1)), connectivity=4)
+    goal, horizon = 0, 30
+    for scale, linear in [(1.0, True), (150.0, False)]:
+        costs = graph.edge_costs([scale])
+        soft = soft_cost_to_go(graph, costs, goal, horizon=horizon)
+        assert (soft.linear_weights is not None) == linear
+        by_h = np.empty((horizon + 1, graph.n_nodes))
+        by_h[0] = np.inf
+        by_h[0, goal] = 0.0
+        K.soft_sweeps_jacobi.serial(graph.indptr, graph.heads, costs, goal, by_h, 1, horizon + 1)
+        finite = np.isfinite(by_h)
+        np.testing.assert_array_equal(np.isfinite(soft.by_horizon), finite)
+        np.testing.assert_allclose(soft.by_horizon[finite], by_h[finite], rtol=1e-13, atol=1e-12)
+        log_space = dataclasses.replace(soft, by_horizon=by_h, linear_weights=None)
+        start = np.full(graph.n_nodes, 1.0)
+        np.testing.assert_allclose(
+            expected_edge_visits(graph, costs, start, goal, values=soft),
+            expected_edge_visits(graph, costs, start, goal, values=log_space),
+            rtol=1e-11,
+            atol=1e-300,
+        )

@@ -16,23 +16,16 @@ inputs or one thread (waking threads costs more than the work there, and far mor
 
 from __future__ import annotations
 
-import os
 import types
 
 import numba
 import numpy as np
 from numba import njit, prange
 
+from hioc.planning.kernels import usable_threads
+
 PARALLEL_MIN_NNZ = 300_000
 """Problems with fewer non-zero transitions than this run the serial kernels."""
-
-
-def _idle_cores() -> bool:
-    """Whether the 1-minute load average leaves at least one core free."""
-    try:
-        return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1.0
-    except OSError:  # not available on this platform
-        return True
 
 
 class _Dual:
@@ -47,19 +40,32 @@ class _Dual:
         self.__name__ = fn.__name__
 
     def pick(self, nnz: int, parallel: bool | str = True):
-        """The threaded build when it pays, else the serial one.
+        """The threaded build when it may pay, else the serial one.
 
-        It pays for large problems with several threads and idle cores: on a machine whose load
-        average already fills its cores, threads wait for each other at every time step and the
-        serial kernel is faster (measured: 2x slower threaded at load 8 on 2 cores).
-        ``parallel="always"`` takes the threaded build whenever numba has several threads.
+        Large problems get a callable that decides at every call, as the graph engine's kernels do
+        (:func:`hioc.planning.kernels.usable_threads`: threads only on cores that no other task is
+        running on, from ``/proc/loadavg``'s running count): a threaded step waits for its slowest
+        thread, and a thread sharing its core with a busy process makes every step wait (measured:
+        2x slower threaded at load 8 on 2 cores). ``parallel="always"`` takes the threaded build
+        on all of numba's threads whenever it has several.
         """
         threads = numba.get_num_threads() > 1
         if parallel == "always" and threads:
             return self.parallel
-        if parallel and nnz >= PARALLEL_MIN_NNZ and threads and _idle_cores():
-            return self.parallel
+        if parallel and nnz >= PARALLEL_MIN_NNZ and threads:
+            return self._on_usable_threads
         return self.serial
+
+    def _on_usable_threads(self, *args):
+        threads = usable_threads()
+        if threads <= 1:
+            return self.serial(*args)
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            return self.parallel(*args)
+        finally:
+            numba.set_num_threads(before)
 
 
 @njit(cache=True, inline="always")

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.csgraph import dijkstra
 
 from hioc.errors import InvalidParameterError, NoPathError
@@ -126,7 +127,7 @@ def cost_to_go(graph: Graph, costs: Any, goal: int) -> CostToGo:
     depth = np.empty(n, dtype=np.int64)
     settle = np.empty(n, dtype=np.int64)
     rev_indptr, rev_edges, rev_tails = graph.reverse
-    n_reach = K.dijkstra_to_goal(
+    n_reach = dijkstra_to_goal(
         rev_indptr,
         rev_edges,
         rev_tails,
@@ -360,3 +361,86 @@ def path_union(graph: Graph, goal: int, next_node: np.ndarray, query: np.ndarray
     edge = np.full(nodes.size, -1, dtype=np.int64)
     edge[~is_goal] = graph.edge_ids(nodes[~is_goal], succ[~is_goal])
     return PathUnion(nodes, parent, edge)
+
+
+# ---------------------------------------------------------------------------- the compiled search
+@njit(cache=True)
+def dijkstra_to_goal(rev_indptr, rev_edges, rev_tails, rev_costs, goal, dist, next_node, next_edge,
+                     depth, order):  # fmt: skip
+    """Dijkstra from ``goal`` over the in-edges (an indexed binary heap, decrease-key in place).
+
+    ``rev_costs`` are the edge costs in reverse-CSR order (``costs[rev_edges]``: streamed, where
+    ``costs[rev_edges[j]]`` would miss the cache on every edge).
+
+    Fills ``dist`` (N,) with the cost to the goal (``inf`` where unreachable), ``next_node`` and
+    ``next_edge`` (N,) with the successor and the edge to it on a cheapest path (-1 at the goal and
+    where unreachable), ``depth`` (N,) with the number of edges of that path (-1 where unreachable)
+    and ``order`` (N,) with the nodes in the order they settle (non-decreasing ``dist``). Each
+    tentative cost is ``dist[v] + c_e`` and replaces the old one only when strictly smaller, so
+    ``dist`` is the exact floating-point fixed point whatever the heap's tie order. Returns the
+    number of settled nodes.
+    """
+    n = dist.size
+    for v in range(n):
+        dist[v] = np.inf
+        next_node[v] = -1
+        next_edge[v] = -1
+        depth[v] = -1
+    pos = np.full(n, -1, dtype=np.int64)  # heap position, -1: not in the heap
+    heap = np.empty(n, dtype=np.int64)
+    size = 1
+    heap[0] = goal
+    pos[goal] = 0
+    dist[goal] = 0.0
+    depth[goal] = 0
+    settled = 0
+    while size > 0:
+        v = heap[0]
+        pos[v] = -2  # settled
+        order[settled] = v
+        settled += 1
+        size -= 1
+        if size > 0:  # move the last leaf to the root and sift it down
+            last = heap[size]
+            key = dist[last]
+            i = 0
+            while True:
+                child = 2 * i + 1
+                if child >= size:
+                    break
+                if child + 1 < size and dist[heap[child + 1]] < dist[heap[child]]:
+                    child += 1
+                if dist[heap[child]] < key:
+                    heap[i] = heap[child]
+                    pos[heap[i]] = i
+                    i = child
+                else:
+                    break
+            heap[i] = last
+            pos[last] = i
+        dv = dist[v]
+        for j in range(rev_indptr[v], rev_indptr[v + 1]):
+            u = rev_tails[j]
+            if pos[u] == -2:
+                continue
+            nd = dv + rev_costs[j]
+            if nd < dist[u]:
+                dist[u] = nd
+                next_node[u] = v
+                next_edge[u] = rev_edges[j]
+                depth[u] = depth[v] + 1
+                i = pos[u]
+                if i == -1:  # a new leaf
+                    i = size
+                    size += 1
+                while i > 0:  # sift up
+                    parent = (i - 1) >> 1
+                    w = heap[parent]
+                    if dist[w] <= nd:
+                        break
+                    heap[i] = w
+                    pos[w] = i
+                    i = parent
+                heap[i] = u
+                pos[u] = i
+    return settled

@@ -83,21 +83,32 @@ def _threaded(fn):
 
 
 @njit(cache=True, inline="always")
-def _softmin_out(indptr, heads, costs, values, s):
-    """softmin over the out-edges e = (s, t) of c_e + values[t] (numba-inlined helper)."""
-    lo = indptr[s]
-    hi = indptr[s + 1]
+def _row_min(indptr, heads, costs, values, s):
+    """min over the out-edges e = (s, t) of c_e + values[t] (``inf`` for none)."""
     m = _INF
-    for e in range(lo, hi):
+    for e in range(indptr[s], indptr[s + 1]):
         x = costs[e] + values[heads[e]]
         if x < m:
             m = x
+    return m
+
+
+@njit(cache=True, inline="always")
+def _row_weight(indptr, heads, costs, values, s, m):
+    """sum over the out-edges e = (s, t) of exp(m - (c_e + values[t])), for the row minimum m."""
+    acc = 0.0
+    for e in range(indptr[s], indptr[s + 1]):
+        acc += np.exp(m - (costs[e] + values[heads[e]]))
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _softmin_out(indptr, heads, costs, values, s):
+    """softmin over the out-edges e = (s, t) of c_e + values[t] (numba-inlined helper)."""
+    m = _row_min(indptr, heads, costs, values, s)
     if m == _INF:
         return _INF
-    acc = 0.0
-    for e in range(lo, hi):
-        acc += np.exp(m - (costs[e] + values[heads[e]]))
-    return m - np.log(acc)
+    return m - np.log(_row_weight(indptr, heads, costs, values, s, m))
 
 
 @njit(cache=True)
@@ -210,11 +221,7 @@ def edge_policy(indptr, heads, costs, goal, v_head, out):
     for s in prange(n):
         lo = indptr[s]
         hi = indptr[s + 1]
-        m = _INF
-        for e in range(lo, hi):
-            x = costs[e] + v_head[heads[e]]
-            if x < m:
-                m = x
+        m = _row_min(indptr, heads, costs, v_head, s)
         if s == goal or m == _INF:
             for e in range(lo, hi):
                 out[e] = 0.0
@@ -289,15 +296,8 @@ def sample_step(indptr, heads, costs, v_head, nodes, uniforms, out_edges):
         s = nodes[i]
         lo = indptr[s]
         hi = indptr[s + 1]
-        m = _INF
-        for e in range(lo, hi):
-            x = costs[e] + v_head[heads[e]]
-            if x < m:
-                m = x
-        total = 0.0
-        for e in range(lo, hi):
-            total += np.exp(m - (costs[e] + v_head[heads[e]]))
-        r = uniforms[i] * total
+        m = _row_min(indptr, heads, costs, v_head, s)
+        r = uniforms[i] * _row_weight(indptr, heads, costs, v_head, s, m)
         acc = 0.0
         chosen = -1
         for e in range(lo, hi):
@@ -500,84 +500,79 @@ def growth_rounds(indptr, heads, costs, goal, log_x, rounds, keep):
     return first, 0.0, 0
 
 
-# ------------------------------------------------------------------------------------- Dijkstra
-@njit(cache=True)
-def dijkstra_to_goal(rev_indptr, rev_edges, rev_tails, rev_costs, goal, dist, next_node, next_edge,
-                     depth, order):  # fmt: skip
-    """Dijkstra from ``goal`` over the in-edges (an indexed binary heap, decrease-key in place).
+# ------------------------------------------------------------- the finite horizon in linear form
+# Z_h(s) = sum over paths of at most h edges from s to the goal of exp(-C(path)) = exp(-V_h(s))
+# satisfies Z_h(s) = sum_{e=(s,t)} w_e Z_{h-1}(t) with w_e = exp(-c_e), Z_h(goal) = 1: multiply-adds
+# only, where the log-space recursion takes an exp per edge and a log per node at every step. Used
+# where every finite Z_h stays a normal float (see hioc.planning.soft).
 
-    ``rev_costs`` are the edge costs in reverse-CSR order (``costs[rev_edges]``: streamed, where
-    ``costs[rev_edges[j]]`` would miss the cache on every edge).
 
-    Fills ``dist`` (N,) with the cost to the goal (``inf`` where unreachable), ``next_node`` and
-    ``next_edge`` (N,) with the successor and the edge to it on a cheapest path (-1 at the goal and
-    where unreachable), ``depth`` (N,) with the number of edges of that path (-1 where unreachable)
-    and ``order`` (N,) with the nodes in the order they settle (non-decreasing ``dist``). Each
-    tentative cost is ``dist[v] + c_e`` and replaces the old one only when strictly smaller, so
-    ``dist`` is the exact floating-point fixed point whatever the heap's tie order. Returns the
-    number of settled nodes.
+@_threaded
+def linear_steps(indptr, heads, weights, goal, z, first, last):
+    """``z[h] = W z[h - 1]`` (goal: 1) for ``h = first .. last - 1``: the backward recursion."""
+    n = indptr.size - 1
+    for h in range(first, last):
+        src = z[h - 1]
+        dst = z[h]
+        for s in prange(n):
+            if s == goal:
+                dst[s] = 1.0
+            else:
+                acc = 0.0
+                for e in range(indptr[s], indptr[s + 1]):
+                    acc += weights[e] * src[heads[e]]
+                dst[s] = acc
+
+
+@_threaded
+def linear_visit_steps(rev_indptr, rev_edges, rev_tails, weights, goal, by_h, first, last, buf, k,
+                       zbuf, edge_visits):  # fmt: skip
+    """Steps ``h = first, first - 1, ..., last + 1`` of the forward pass in linear form.
+
+    As :func:`visit_steps`, with the policy ``pi_h(e) = w_e Z_{h-1}(v) / Z_h(u)``, ``Z = exp(-V)``:
+    every step takes an ``exp`` per node (``zbuf`` (3, N): ``D_h / Z_h``, ``Z_h`` and ``Z_{h-1}``)
+    instead of one per edge, and two multiplies per edge.
     """
-    n = dist.size
-    for v in range(n):
-        dist[v] = np.inf
-        next_node[v] = -1
-        next_edge[v] = -1
-        depth[v] = -1
-    pos = np.full(n, -1, dtype=np.int64)  # heap position, -1: not in the heap
-    heap = np.empty(n, dtype=np.int64)
-    size = 1
-    heap[0] = goal
-    pos[goal] = 0
-    dist[goal] = 0.0
-    depth[goal] = 0
-    settled = 0
-    while size > 0:
-        v = heap[0]
-        pos[v] = -2  # settled
-        order[settled] = v
-        settled += 1
-        size -= 1
-        if size > 0:  # move the last leaf to the root and sift it down
-            last = heap[size]
-            key = dist[last]
-            i = 0
-            while True:
-                child = 2 * i + 1
-                if child >= size:
-                    break
-                if child + 1 < size and dist[heap[child + 1]] < dist[heap[child]]:
-                    child += 1
-                if dist[heap[child]] < key:
-                    heap[i] = heap[child]
-                    pos[heap[i]] = i
-                    i = child
-                else:
-                    break
-            heap[i] = last
-            pos[last] = i
-        dv = dist[v]
-        for j in range(rev_indptr[v], rev_indptr[v + 1]):
-            u = rev_tails[j]
-            if pos[u] == -2:
-                continue
-            nd = dv + rev_costs[j]
-            if nd < dist[u]:
-                dist[u] = nd
-                next_node[u] = v
-                next_edge[u] = rev_edges[j]
-                depth[u] = depth[v] + 1
-                i = pos[u]
-                if i == -1:  # a new leaf
-                    i = size
-                    size += 1
-                while i > 0:  # sift up
-                    parent = (i - 1) >> 1
-                    w = heap[parent]
-                    if dist[w] <= nd:
-                        break
-                    heap[i] = w
-                    pos[w] = i
-                    i = parent
-                heap[i] = u
-                pos[u] = i
-    return settled
+    n = rev_indptr.size - 1
+    ratio = zbuf[0]
+    z_tail = zbuf[1]
+    z_head = zbuf[2]
+    v_first = by_h[first]
+    for u in prange(n):
+        z_tail[u] = np.exp(-v_first[u])
+    for h in range(first, last, -1):
+        v_head = by_h[h - 1]
+        occ = buf[k % 2]
+        nxt = buf[(k + 1) % 2]
+        for u in prange(n):
+            du = occ[u]
+            ratio[u] = 0.0 if (du == 0.0 or u == goal) else du / z_tail[u]
+            z_head[u] = np.exp(-v_head[u])
+        for v in prange(n):
+            acc = 0.0
+            zv = z_head[v]
+            if zv != 0.0:
+                for j in range(rev_indptr[v], rev_indptr[v + 1]):
+                    q = ratio[rev_tails[j]]
+                    if q != 0.0:
+                        e = rev_edges[j]
+                        p = q * weights[e] * zv
+                        edge_visits[e] += p
+                        acc += p
+            nxt[v] = 0.0 if v == goal else acc
+        z_tail, z_head = z_head, z_tail  # this step's Z_{h-1} is the next step's Z_h
+        k += 1
+
+
+@njit(cache=True)
+def values_from_z(z):
+    """``z <- -log z`` in place (``inf`` where ``z = 0``); returns the largest ``z`` seen."""
+    hi = 0.0
+    for i in range(z.shape[0]):
+        row = z[i]
+        for j in range(row.size):
+            x = row[j]
+            if x > hi:
+                hi = x
+            row[j] = -np.log(x) if x > 0.0 else np.inf
+    return hi

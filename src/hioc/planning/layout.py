@@ -153,6 +153,30 @@ def bfs_order(rev_indptr, rev_tails, goal, order, rank):
 
 
 @njit(cache=True)
+def hop_depth(rev_indptr, rev_tails, goal, n, limit):
+    """The largest hop distance to ``goal`` of a node that reaches it, by a breadth-first search
+    that stops (returning ``limit + 1``) at the first node farther than ``limit``."""
+    dist = np.full(n, -1, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    queue[0] = goal
+    dist[goal] = 0
+    head = 0
+    tail = 1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        for j in range(rev_indptr[v], rev_indptr[v + 1]):
+            u = rev_tails[j]
+            if dist[u] < 0:
+                dist[u] = dist[v] + 1
+                if dist[u] > limit:
+                    return limit + 1
+                queue[tail] = u
+                tail += 1
+    return dist[queue[tail - 1]]
+
+
+@njit(cache=True)
 def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
     """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty."""
     for i in range(1, order.size):

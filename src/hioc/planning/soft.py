@@ -37,7 +37,7 @@ from hioc.planning.divergence import (
     unit_bounds,
 )
 from hioc.planning.hard import CostToGo, cost_to_go
-from hioc.planning.layout import goal_layout, layout_pass, relax_upper
+from hioc.planning.layout import goal_layout, hop_depth, layout_pass, relax_upper
 from hioc.planning.linear import OVERFLOW, OrderedSystem, Sweeps, iterate, solve_linear
 
 __all__ = ["SoftCostToGo", "dijkstra_start", "resolve_soft", "soft_cost_to_go", "step_blocks"]
@@ -75,6 +75,9 @@ class SoftCostToGo:
     graph : Graph
         The graph solved on; ``costs`` (E,) the costs solved for. Functions that accept precomputed
         ``values=`` check both, so values are never reused for another graph or other costs.
+    linear_weights : array of float, shape (E,), or None
+        ``exp(-costs)`` where a finite horizon was solved in linear form (every ``Z_h = exp(-V_h)``
+        a normal float); the forward pass then runs in linear form too.
     """
 
     values: np.ndarray
@@ -88,6 +91,7 @@ class SoftCostToGo:
     system: OrderedSystem | None = field(default=None, repr=False)
     graph: Graph | None = field(default=None, repr=False)
     costs: np.ndarray | None = field(default=None, repr=False)
+    linear_weights: np.ndarray | None = field(default=None, repr=False)
 
     def at(self, remaining: int) -> np.ndarray:
         """``V_h`` for ``remaining`` steps left (the full values for an infinite horizon)."""
@@ -491,20 +495,41 @@ def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCo
         f"soft values for horizon={horizon} on {graph.n_nodes} nodes (one row of V per step left)",
         "Pass a shorter horizon, or horizon=None for paths of any length.",
     )
-    by_h = np.empty((horizon + 1, graph.n_nodes))
-    by_h[0] = np.inf
-    by_h[0, goal] = 0.0
     blocks = step_blocks(horizon, graph.n_edges)
     if horizon * graph.n_edges >= 10**9:  # minutes of work: show it on a terminal
         blocks = progress(blocks, total=len(blocks), desc="soft values by horizon")
-    for first, last in blocks:
-        K.soft_sweeps_jacobi(graph.indptr, graph.heads, c, goal, by_h, first, last)
+    weights = None
+    top_cost = float(c.max(initial=0.0))
+    if top_cost <= LINEAR_RANGE:
+        rev_indptr, _, rev_tails = graph.reverse
+        depth = int(hop_depth(rev_indptr, rev_tails, goal, graph.n_nodes, horizon))
+        if depth <= horizon and depth * top_cost <= LINEAR_RANGE:
+            # Every node that reaches the goal does so within the horizon (most Z_h are non-zero:
+            # where few are, the log-space steps skip them and are faster), and every finite V_h is
+            # at most the cost of a path of `depth` edges, so V_h <= 600: Z_h = exp(-V_h), the
+            # weights exp(-c) and their products stay normal floats, and Z_h = W Z_{h-1}
+            # (multiply-adds only) is exact to rounding. Unless Z overflows (huge numbers of
+            # cheap paths), the log-space steps below are not needed.
+            weights = np.exp(-c)
+            by_h = np.zeros((horizon + 1, graph.n_nodes))
+            by_h[0, goal] = 1.0
+            for first, last in blocks:
+                K.linear_steps(graph.indptr, graph.heads, weights, goal, by_h, first, last)
+            if not K.values_from_z(by_h) < 1e250:
+                weights = None
+    if weights is None:
+        by_h = np.empty((horizon + 1, graph.n_nodes))
+        by_h[0] = np.inf
+        by_h[0, goal] = 0.0
+        for first, last in blocks:
+            K.soft_sweeps_jacobi(graph.indptr, graph.heads, c, goal, by_h, first, last)
     top = by_h[horizon][np.isfinite(by_h[horizon])].max(initial=0.0)
     if top > SOFT_MAX_COST:
         check_cost_scale(by_h[horizon], goal)
     return SoftCostToGo(
-        by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, None, None, graph, c
-    )
+        by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, None, None, graph, c,
+        weights,
+    )  # fmt: skip
 
 
 STEP_BLOCK = 1 << 22

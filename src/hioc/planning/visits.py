@@ -59,13 +59,20 @@ def expected_edge_visits(
         buf[0, soft.goal] = 0.0
         visits = np.zeros(graph.n_edges)
         done = 0
+        zbuf = np.empty((3, graph.n_nodes)) if soft.linear_weights is not None else None
         for first, last in step_blocks(soft.horizon, graph.n_edges):
             steps = last - first  # the same runs, walked from the far end
             top = soft.horizon - done
-            K.visit_steps(
-                rev_indptr, rev_edges, rev_tails, c, soft.goal, soft.by_horizon, top, top - steps,
-                buf, done, visits,
-            )  # fmt: skip
+            if zbuf is not None:  # the values came from the linear form: exp per node, not edge
+                K.linear_visit_steps(
+                    rev_indptr, rev_edges, rev_tails, soft.linear_weights, soft.goal,
+                    soft.by_horizon, top, top - steps, buf, done, zbuf, visits,
+                )  # fmt: skip
+            else:
+                K.visit_steps(
+                    rev_indptr, rev_edges, rev_tails, c, soft.goal, soft.by_horizon, top,
+                    top - steps, buf, done, visits,
+                )  # fmt: skip
             done += steps
         return visits
     if soft.system is not None and soft.system.y is not None:
