@@ -256,6 +256,10 @@ def build_scene_graphs(
     return graphs
 
 
+CONSTANT_L2_EXTRA = (0.0, 0.001, 0.01)
+"""L2 strengths the constant-feature model may choose besides ``Config.l2_grid``."""
+
+
 def heldout_likelihood(
     train: list[SceneGraph],
     test: list[SceneGraph],
@@ -271,8 +275,11 @@ def heldout_likelihood(
     :func:`hioc.estimators.selection.select_l2`); the test scenes are seen once, at the end:
 
     * the constant-feature model: the constant weight alone, its L2 strength from
-      ``config.l2_grid`` (an L2 on that one weight keeps the path distribution from collapsing
-      onto the fewest-hop paths, where its maximum-likelihood weight runs off to infinity);
+      ``config.l2_grid`` together with :data:`CONSTANT_L2_EXTRA` (0, 0.001, 0.01): its
+      maximum-likelihood fit (l2 = 0) is among the choices, since the cross-validation put it at
+      the smallest strength of the usual grid on every task (an L2 on that one weight can keep the
+      path distribution from collapsing onto the fewest-hop paths, where the maximum-likelihood
+      weight runs off to infinity; the cross-validation decides);
     * the learned model: all features, its L2 strength from ``config.l2_grid`` and, as a second
       choice, whether the L2 spares the constant weight (``unpenalized=[D - 1]``: shrink towards the
       constant-feature model) or penalises it like the rest (shrink towards zero cost).
@@ -285,7 +292,8 @@ def heldout_likelihood(
     both models and of their paired difference (one value a test demonstration), how many test
     demonstrations the learned model explains better, the verdict of
     :func:`hioc.verdicts.best_of` (paired, higher is better), the chosen settings and the
-    cross-validation tables, plus ``fit``, ``constant_weight`` and the fitted ``_model``.
+    cross-validation tables, plus ``fit``, ``constant_weight`` and the fitted ``_model`` and
+    ``_const``.
     """
     d = train[0].n_features
     kw = {"max_iter": config.max_iter, "random_state": config.seed, "progress": progress}
@@ -298,7 +306,8 @@ def heldout_likelihood(
             "penalise every weight": select_l2(train, grid, **folds, **kw),
             "spare the constant": select_l2(train, grid, **folds, unpenalized=[d - 1], **kw),
         }
-        const_table = select_l2(train, grid, **folds, active=[d - 1], **kw)
+        const_grid = sorted(set(grid) | set(CONSTANT_L2_EXTRA))
+        const_table = select_l2(train, const_grid, **folds, active=[d - 1], **kw)
         form = max(tables, key=lambda name: float(np.max(tables[name].mean_loglik)))
         l2, spare, l2_const = (
             tables[form].best_l2,
@@ -345,6 +354,7 @@ def heldout_likelihood(
             "const_converged": const.converged_,
         },
         "_model": model,
+        "_const": const,
     }
 
 
@@ -365,6 +375,7 @@ def run_task(
     held = heldout_likelihood([graphs[i] for i in train], [graphs[i] for i in test], config,
                               progress=progress, executor=executor)  # fmt: skip
     model = held.pop("_model")
+    held.pop("_const")
     workers = getattr(executor, "iterations", [])[seen:]
 
     # Task metrics on the test scenes.

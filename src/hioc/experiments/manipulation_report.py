@@ -72,7 +72,8 @@ def _l2_cell(h: dict, c: Any) -> str:
 def _l2_text(c: Any) -> str:
     grid = getattr(c, "l2_grid", "")
     if grid:
-        return f"l2 from {{{grid}}} by {c.cv_folds}-fold cross-validation over the training scenes"
+        return (f"l2 from {{{grid}}} (the constant-only model also 0, 0.001, 0.01) by "
+                f"{c.cv_folds}-fold cross-validation over the training scenes")  # fmt: skip
     return f"l2 = {c.l2}"
 
 

@@ -108,6 +108,13 @@ REGISTRY: tuple[RunEntry, ...] = (
     ),
     RunEntry(
         "reproduce",
+        "manipulation-heldout",
+        "hioc.experiments.manipulation_heldout",
+        "Held-out likelihood of arm demonstrations: the learned cost against the constant-feature "
+        "model.",
+    ),
+    RunEntry(
+        "reproduce",
         "layered",
         "hioc.experiments.layered",
         "Paper 001's Table 1: graph paths + waypoint inverse LQR on withheld and random arm scenes.",
