@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from hioc.estimators.manipulation import (
     scene_objective,
 )
 from hioc.estimators.selection import select_l2
+from hioc.planning.layout import GoalLayout, goal_layout
 from hioc.worlds.arm import DEFAULT_GROUPS, ArmFeatures, Box, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import (
     USERS,
@@ -234,6 +237,36 @@ def test_loaded_scene_has_the_graphs_own_reverse(laptop_scenes):
     for a, b in zip(cached, fresh, strict=True):
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a, b)
+
+
+def test_loaded_scene_has_the_goals_own_layout_and_the_same_objective(laptop_scenes, tmp_path):
+    # The sweep layout read from the scene folder equals the one built from the graph, and the
+    # scene objective with it is bit-identical to the objective of a folder without the cache.
+    _, _, scene = laptop_scenes[0]
+    graph, _ = scene.load()
+    cached = goal_layout(graph, scene.goal_node)
+    assert isinstance(cached.heads, np.memmap)  # read from the folder, not built again
+    ones = np.ones((scene.n_nodes, 1))
+    bare = hioc.Graph(np.asarray(graph.indptr), np.asarray(graph.heads), node_features=ones)
+    fresh = GoalLayout(bare, scene.goal_node).arrays()
+    for name, arr in cached.arrays().items():
+        assert arr.dtype == fresh[name].dtype, name
+        np.testing.assert_array_equal(arr, fresh[name], err_msg=name)
+    old = tmp_path / "old"
+    shutil.copytree(scene.folder, old)
+    for f in old.glob("layout_*.npy"):
+        f.unlink()
+    w = np.random.default_rng(3).uniform(0.1, 1.0, scene.n_features)
+    v_old, g_old, _ = scene_objective(w, SceneGraph.open(old))
+    v_new, g_new, _ = scene_objective(w, scene)
+    assert v_old == v_new
+    np.testing.assert_array_equal(g_old, g_new)
+    SceneGraph.open(old).cache_reverse()  # an old folder gains the cache
+    assert sorted(f.name for f in old.glob("layout_*.npy")) == sorted(
+        f.name for f in scene.folder.glob("layout_*.npy")
+    )
+    with pytest.raises(InvalidParameterError, match="do not form the layout of goal"):
+        GoalLayout.from_arrays(bare, scene.start_node, cached.arrays())
 
 
 # ----------------------------------------------------------------------------------- bad input

@@ -45,6 +45,7 @@ from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.graph import Graph
 from hioc.optim import lbfgs
 from hioc.planning import expected_edge_visits, soft_cost_to_go
+from hioc.planning.layout import GoalLayout, goal_layout, remember_layout
 
 __all__ = [
     "MultiSceneMaxEntIOC",
@@ -70,7 +71,9 @@ class SceneGraph:
         Holds ``indptr.npy`` (N + 1,) int64, ``heads.npy`` (E,) int32, ``bins.npy`` (N, G) uint8,
         ``offsets.npy`` (G + 1,) int64 (first column of every group), the in-edge CSR of the graph
         (``rev_indptr``, ``rev_edges``, ``rev_tails``: ``Graph.reverse``, cached so that a reload
-        does not sort the edges again) and ``meta.json``.
+        does not sort the edges again), the goal's sweep layout (``layout_*.npy``:
+        :class:`hioc.planning.layout.GoalLayout`, cached so that a reload does not search and
+        renumber the graph again) and ``meta.json``.
     n_nodes, n_edges, n_features : int
     start_node, goal_node : int
     paths : tuple of array of int
@@ -159,6 +162,7 @@ class SceneGraph:
         np.save(folder / "bins.npy", bins)
         np.save(folder / "offsets.npy", offsets)
         _save_reverse(folder, graph)
+        _save_layout(folder, graph, int(goal_node))
         if graph.positions is not None:
             np.save(folder / "positions.npy", np.asarray(graph.positions))
         meta = {"start_node": int(start_node), "goal_node": int(goal_node), "name": name,
@@ -197,16 +201,24 @@ class SceneGraph:
         offsets = np.load(self.folder / "offsets.npy")
         graph = Graph(indptr, heads, node_features=np.ones((self.n_nodes, 1)))
         _load_reverse(self.folder, graph)
+        _load_layout(self.folder, graph, self.goal_node)
         return graph, bins.astype(np.int64) + offsets[:-1]
 
     def cache_reverse(self) -> None:
-        """Write the in-edge CSR cache into a scene folder written before the cache existed."""
-        if not all((self.folder / f"{name}.npy").exists() for name in _REVERSE):
+        """Write the in-edge CSR and goal layout caches into a scene folder written before they
+        existed (nothing to do for a folder that has them)."""
+        has_reverse = all((self.folder / f"{name}.npy").exists() for name in _REVERSE)
+        has_layout = all((self.folder / f"layout_{n}.npy").exists() for n in GoalLayout.ARRAYS)
+        if not (has_reverse and has_layout):
             indptr = np.load(self.folder / "indptr.npy", mmap_mode="r")
             heads = np.load(self.folder / "heads.npy", mmap_mode="r")
-            _save_reverse(
-                self.folder, Graph(indptr, heads, node_features=np.ones((self.n_nodes, 1)))
-            )
+            graph = Graph(indptr, heads, node_features=np.ones((self.n_nodes, 1)))
+            if has_reverse:
+                _load_reverse(self.folder, graph)
+            else:
+                _save_reverse(self.folder, graph)
+            if not has_layout:
+                _save_layout(self.folder, graph, self.goal_node)
 
     def positions(self) -> np.ndarray:
         """Node configurations (N, n), memory-mapped (the graph's positions when written)."""
@@ -251,6 +263,26 @@ def _load_reverse(folder: Path, graph: Graph) -> None:
         arrays = tuple(np.load(f, mmap_mode="r") for f in files)
         if arrays[0].shape == (graph.n_nodes + 1,) and arrays[1].shape == (graph.n_edges,):
             graph.__dict__["reverse"] = arrays
+
+
+def _save_layout(folder: Path, graph: Graph, goal: int) -> None:
+    """Cache the goal's sweep layout (:class:`GoalLayout`, transpose included) beside the graph.
+
+    The soft solves build it from the graph's structure and the goal alone, once per ``Graph``
+    object; a streamed scene is a new ``Graph`` at every evaluation, so without this file every
+    evaluation would search and renumber the 210,000-node graph again (0.2-0.3 CPU s a scene).
+    """
+    for name, arr in goal_layout(graph, goal).arrays().items():
+        np.save(folder / f"layout_{name}.npy", arr)
+
+
+def _load_layout(folder: Path, graph: Graph, goal: int) -> None:
+    """Hand the cached goal layout (memory-mapped) to the solver's cache for ``graph``, if the
+    folder has it (scene folders written before the cache existed build it on first use)."""
+    files = {name: folder / f"layout_{name}.npy" for name in GoalLayout.ARRAYS}
+    if all(f.exists() for f in files.values()):
+        arrays = {name: np.load(f, mmap_mode="r") for name, f in files.items()}
+        remember_layout(graph, GoalLayout.from_arrays(graph, goal, arrays))
 
 
 def scene_objective(

@@ -23,6 +23,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from hioc.errors import InvalidParameterError
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 
@@ -31,6 +32,7 @@ __all__ = [
     "forget_layouts",
     "goal_layout",
     "layout_pass",
+    "remember_layout",
 ]  # and the forward pass's kernels
 
 CACHED_GOALS = 4
@@ -79,6 +81,60 @@ class GoalLayout:
         for a in (self.order, self.indptr, self.heads, self.edges):
             a.flags.writeable = False
 
+    ARRAYS = ("order", "indptr", "heads", "edges", "t_indptr", "t_tails", "t_perm")
+    """Names of the arrays of :meth:`arrays` / :meth:`from_arrays` (the last three: the transpose)."""
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array of the layout, its transpose included, by the names of :data:`ARRAYS`.
+
+        With :meth:`from_arrays` this lets a caller keep a layout on disk beside its graph (a scene
+        reloaded at every evaluation of a streamed fit then skips the search and the renumbering).
+        """
+        own = (self.order, self.indptr, self.heads, self.edges, *self.transpose)
+        return dict(zip(self.ARRAYS, own, strict=True))
+
+    @classmethod
+    def from_arrays(cls, graph: Graph, goal: int, arrays: dict[str, np.ndarray]) -> GoalLayout:
+        """The layout of ``graph`` and ``goal`` from arrays that :meth:`arrays` gave for them.
+
+        Only shapes and the goal's place are checked (O(1)): the arrays must come from
+        :meth:`arrays` of the same graph and goal (memory-mapped files are fine).
+
+        Raises
+        ------
+        InvalidParameterError
+            Arrays missing or of shapes that cannot belong to ``graph`` and ``goal``.
+        """
+        missing = [name for name in cls.ARRAYS if name not in arrays]
+        a = {name: arrays[name] for name in cls.ARRAYS if name in arrays}
+        n_reach = a["order"].shape[0] if "order" in a else 0
+        n_e = a["heads"].shape[0] if "heads" in a else -1
+        if (
+            missing
+            or not 1 <= n_reach <= graph.n_nodes
+            or int(a["order"][0]) != int(goal)
+            or a["indptr"].shape != (n_reach + 1,)
+            or a["t_indptr"].shape != (n_reach + 1,)
+            or int(a["indptr"][-1]) != n_e
+            or n_e > graph.n_edges
+            or any(a[name].shape != (n_e,) for name in ("edges", "t_tails", "t_perm"))
+        ):
+            raise InvalidParameterError(
+                f"GoalLayout.from_arrays: the arrays (missing: {missing or 'none'}) do not form "
+                f"the layout of goal {goal} on a graph of {graph.n_nodes} nodes and "
+                f"{graph.n_edges} edges; build it with goal_layout(graph, goal) instead."
+            )
+        layout = cls.__new__(cls)
+        layout.goal = int(goal)
+        layout.order, layout.indptr, layout.heads, layout.edges = (
+            a["order"],
+            a["indptr"],
+            a["heads"],
+            a["edges"],
+        )
+        layout.__dict__["transpose"] = (a["t_indptr"], a["t_tails"], a["t_perm"])
+        return layout
+
     @cached_property
     def transpose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """In-edges of the renumbered graph: ``(indptr (R+1,), tails (E_R,), perm (E_R,))``.
@@ -116,13 +172,19 @@ def goal_layout(graph: Graph, goal: int) -> GoalLayout:
             per_graph[goal] = layout  # most recently used last
             return layout
     layout = GoalLayout(graph, goal)
+    remember_layout(graph, layout)
+    return layout
+
+
+def remember_layout(graph: Graph, layout: GoalLayout) -> None:
+    """Put ``layout`` (of ``graph`` and ``layout.goal``, e.g. from :meth:`GoalLayout.from_arrays`)
+    into the cache, as the most recently used goal of ``graph``."""
     with _LOCK:
         per_graph = _CACHE.setdefault(graph, {})
-        per_graph.pop(goal, None)
-        per_graph[goal] = layout
+        per_graph.pop(layout.goal, None)
+        per_graph[layout.goal] = layout
         while len(per_graph) > CACHED_GOALS:
             per_graph.pop(next(iter(per_graph)))
-    return layout
 
 
 def forget_layouts(graph: Graph) -> None:
