@@ -22,7 +22,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from hioc.planning.kernels import usable_threads
+from hioc.planning.kernels import on_usable_threads
 
 PARALLEL_MIN_NNZ = 300_000
 """Problems with fewer non-zero transitions than this run the serial kernels."""
@@ -57,15 +57,7 @@ class _Dual:
         return self.serial
 
     def _on_usable_threads(self, *args):
-        threads = usable_threads()
-        if threads <= 1:
-            return self.serial(*args)
-        before = numba.get_num_threads()
-        numba.set_num_threads(threads)
-        try:
-            return self.parallel(*args)
-        finally:
-            numba.set_num_threads(before)
+        return on_usable_threads(self.parallel, self.serial, *args)
 
 
 @njit(cache=True, inline="always")

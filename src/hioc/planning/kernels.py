@@ -48,6 +48,20 @@ def usable_threads() -> int:
     return max(1, min(numba.get_num_threads(), idle))
 
 
+def on_usable_threads(parallel, serial, *args):
+    """``parallel(*args)`` on the threads :func:`usable_threads` grants now (numba's thread count
+    restored after), or ``serial(*args)`` where it grants one thread."""
+    threads = usable_threads()
+    if threads <= 1:
+        return serial(*args)
+    before = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        return parallel(*args)
+    finally:
+        numba.set_num_threads(before)
+
+
 class _Threaded:
     """A kernel compiled twice, threaded (``prange`` over threads) and serial, picked per call.
 
@@ -67,14 +81,7 @@ class _Threaded:
     def __call__(self, *args):
         size = max((a.size for a in args if isinstance(a, np.ndarray) and a.ndim == 1), default=0)
         if size >= PARALLEL_MIN_SIZE:
-            threads = usable_threads()
-            if threads > 1:
-                before = numba.get_num_threads()
-                numba.set_num_threads(threads)
-                try:
-                    return self.parallel(*args)
-                finally:
-                    numba.set_num_threads(before)
+            return on_usable_threads(self.parallel, self.serial, *args)
         return self.serial(*args)
 
 
