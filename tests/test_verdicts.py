@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import statistics
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -15,6 +18,7 @@ from hioc.verdicts import (
     describe_curve,
     end_trend,
     levels_off,
+    mean_se,
     rises_from_minimum,
 )
 
@@ -202,3 +206,16 @@ def test_count_outcome():
     assert count_outcome([True, False, True]) == "on 2 of 3 seeds"
     with pytest.raises(InvalidParameterError):
         count_outcome([])
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=30))
+def test_mean_se_is_the_mean_and_the_standard_error_of_the_mean(xs):
+    m, se = mean_se(xs)
+    assert m == pytest.approx(statistics.fmean(xs), rel=1e-9, abs=1e-6)
+    assert se == pytest.approx(statistics.stdev(xs) / math.sqrt(len(xs)), rel=1e-7, abs=1e-6)
+    # Non-finite entries count unless dropped; one value has no standard error; none has neither.
+    assert math.isnan(mean_se([*xs, math.nan])[0])
+    assert mean_se([*xs, math.inf, math.nan], finite_only=True) == (m, se)
+    assert mean_se(xs[:1])[0] == xs[0] and math.isnan(mean_se(xs[:1])[1])
+    assert all(math.isnan(v) for v in mean_se([math.nan], finite_only=True))

@@ -47,8 +47,24 @@ __all__ = [
     "describe_curve",
     "end_trend",
     "levels_off",
+    "mean_se",
     "rises_from_minimum",
 ]
+
+
+def mean_se(values: Any, *, finite_only: bool = False) -> tuple[float, float]:
+    """Mean and standard error of the mean (``std(ddof=1) / sqrt(n)``) of ``values``.
+
+    ``finite_only`` drops NaN and inf first (a failed trial or an undefined metric). The standard
+    error of one value is NaN, as are both numbers for no values.
+    """
+    x = np.asarray(values, dtype=float).ravel()
+    if finite_only:
+        x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan")
+    se = float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
+    return float(x.mean()), se
 
 
 @dataclass(frozen=True)

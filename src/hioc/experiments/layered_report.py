@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from hioc.runs.protocol import markdown_table
-from hioc.verdicts import Verdict, best_of
+from hioc.verdicts import Verdict, best_of, mean_se
 
 __all__ = ["PAPER_ABLATION", "PAPER_TABLE1", "figures", "markdown", "rows", "verdicts"]
 
@@ -39,13 +39,6 @@ def _per_trial(task: dict[str, Any], kind: str, method: str, key: str) -> np.nda
     return np.array([tr[kind]["summary"][method][key] for tr in task["trials"] if kind in tr])
 
 
-def _mean_se(x: np.ndarray) -> tuple[float, float]:
-    if x.size == 0:
-        return float("nan"), float("nan")
-    se = float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
-    return float(x.mean()), se
-
-
 def _pm(mean: float, se: float, digits: int = 0) -> str:
     if not math.isfinite(mean):
         return "-"
@@ -70,7 +63,7 @@ def rows(result: Any) -> list[dict[str, Any]]:
                                        "scenes_per_trial": present[method]["n"]}  # fmt: skip
                 for key in (*RATES, "in_collision_pct", "normal_deviation_deg",
                             "wrong_side_pct"):  # fmt: skip
-                    mean, se = _mean_se(_per_trial(task, kind, method, key))
+                    mean, se = mean_se(_per_trial(task, kind, method, key))
                     row[key], row[f"{key}_se"] = mean, se
                 paper = PAPER_TABLE1.get(task["task"], {}).get(kind)
                 if paper is not None and method == _methods()[4]:
@@ -147,7 +140,7 @@ def markdown(result: Any) -> str:
             cells = [TASK_NAMES.get(task["task"], task["task"]), kind]
             paper = PAPER_TABLE1.get(task["task"], {}).get(kind, (None,) * 3)
             for key, p in zip(RATES, paper, strict=True):
-                cells.append(_pm(*_mean_se(_per_trial(task, kind, methods[4], key))))
+                cells.append(_pm(*mean_se(_per_trial(task, kind, methods[4], key))))
                 cells.append("-" if p is None else str(p))
             table.append(cells)
     lines.append(markdown_table(["task", "set", "collision-free", "paper", "completes task",
@@ -161,9 +154,9 @@ def markdown(result: Any) -> str:
                 continue
             b = _per_trial(task, kind, methods[2], "success_pct")
             paper = PAPER_ABLATION.get(task["task"], {}) if kind == "test" else {}
-            abl.append([TASK_NAMES.get(task["task"], task["task"]), kind, _pm(*_mean_se(a)),
-                        paper.get("with LQR", "-"), _pm(*_mean_se(b)),
-                        paper.get("without LQR", "-"), _pm(*_mean_se(a - b))])  # fmt: skip
+            abl.append([TASK_NAMES.get(task["task"], task["task"]), kind, _pm(*mean_se(a)),
+                        paper.get("with LQR", "-"), _pm(*mean_se(b)),
+                        paper.get("without LQR", "-"), _pm(*mean_se(a - b))])  # fmt: skip
     lines.append(markdown_table(["task", "set", "with LQR", "paper", "without LQR", "paper",
                                  "difference"], abl))  # fmt: skip
     lines += ["", "## Verdicts", ""]
@@ -181,7 +174,7 @@ def markdown(result: Any) -> str:
             body = []
             for m in (*methods, "human"):
                 if m in present:
-                    body.append([m, *(_pm(*_mean_se(_per_trial(task, kind, m, key)))
+                    body.append([m, *(_pm(*mean_se(_per_trial(task, kind, m, key)))
                                       for key in (*RATES, "in_collision_pct"))])  # fmt: skip
             lines += [f"### {TASK_NAMES.get(task['task'], task['task'])}, {SETS[kind]}", ""]
             lines.append(markdown_table(["method", "collision-free", "completes task",
@@ -306,7 +299,7 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
         x = np.arange(len(result.tasks))
         for off, m, label, colour in ((-0.2, methods[4], "with LQR", "tab:blue"),
                                       (0.2, methods[2], "without LQR", "tab:orange")):  # fmt: skip
-            stats = [_mean_se(_per_trial(t, kind, m, "success_pct")) for t in result.tasks]
+            stats = [mean_se(_per_trial(t, kind, m, "success_pct")) for t in result.tasks]
             mean = [s[0] for s in stats]
             err = [0.0 if not math.isfinite(s[1]) else s[1] for s in stats]
             ax.bar(x + off, mean, width=0.38, yerr=err, color=colour, capsize=3,

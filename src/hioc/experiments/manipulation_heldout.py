@@ -49,6 +49,7 @@ from hioc.experiments.manipulation_learning import (
 )
 from hioc.planning import sample_paths, soft_cost_to_go
 from hioc.runs.protocol import RunResult, markdown_table
+from hioc.verdicts import mean_se
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import USERS
 from hioc.worlds.arm.tasks import interpolate
@@ -147,12 +148,7 @@ class Config:
 
 
 def _mean_se(x: Any) -> list[float]:
-    x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return [float("nan"), float("nan")]
-    se = float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
-    return [float(x.mean()), se]
+    return list(mean_se(x, finite_only=True))  # a JSON pair
 
 
 def _task_metric(task: str, ts: TaskScene, q: np.ndarray) -> float:

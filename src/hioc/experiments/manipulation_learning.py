@@ -41,7 +41,7 @@ from hioc.experiments.manipulation_local_ioc import local_ioc_task
 from hioc.experiments.manipulation_table1 import Table1Collector, Table1Settings
 from hioc.parallel import check_cluster_fields, fit_callback, open_executor
 from hioc.runs.protocol import RunResult
-from hioc.verdicts import best_of
+from hioc.verdicts import best_of, mean_se
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory, summarize
 from hioc.worlds.arm.demonstrators import (
     USERS,
@@ -200,11 +200,6 @@ class Config:
                               lto_iterations=self.lto_iter, chomp_iterations=self.chomp_iter)  # fmt: skip
 
 
-def _mean_se(x: Any) -> tuple[float, float]:
-    x = np.asarray(x, dtype=float)
-    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
-
-
 def make_demonstrations(
     task: str,
     n_scenes: int,
@@ -331,9 +326,9 @@ def heldout_likelihood(
         else ("undetermined (too few test scenes)" if not ranking.tied else "tie")
     )  # fmt: skip
     return {
-        "model": _mean_se(ll_model),
-        "constant": _mean_se(ll_const),
-        "difference": _mean_se(diff),
+        "model": mean_se(ll_model),
+        "constant": mean_se(ll_const),
+        "difference": mean_se(diff),
         "model_wins": int(np.sum(diff > 0)),
         "per_scene": diff.tolist(),
         "l2": l2,
@@ -426,10 +421,10 @@ def run_task(
         "fit": held.pop("fit"),
         "heldout": held,
         "metrics": {k: summarize(v) for k, v in rows.items()},
-        "accepted_samples": _mean_se(accepted) if accepted else None,
+        "accepted_samples": mean_se(accepted) if accepted else None,
         "cost_per_point": {
-            "demonstration": _mean_se(cost_demo),
-            "straight line": _mean_se(cost_line),
+            "demonstration": mean_se(cost_demo),
+            "straight line": mean_se(cost_line),
             "demo_cheaper": int(np.sum(np.array(cost_demo) < np.array(cost_line))),
         },
         "cost_profile": profile,

@@ -17,7 +17,7 @@ import numpy as np
 
 from hioc.experiments.manipulation_table1 import HUMAN, METHODS
 from hioc.runs.protocol import markdown_table
-from hioc.verdicts import Verdict, best_of
+from hioc.verdicts import Verdict, best_of, mean_se
 
 __all__ = ["PAPER", "blocks", "figures", "markdown", "rows"]
 
@@ -68,16 +68,8 @@ def blocks(result: Any) -> list[dict[str, Any]]:
     return out
 
 
-def _mean_se(values: list[float]) -> tuple[float, float]:
-    x = np.asarray(values, dtype=float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return float("nan"), float("nan")
-    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
-
-
 def _pm(values: list[float]) -> str:
-    m, s = _mean_se(values)
+    m, s = mean_se(values, finite_only=True)
     if not math.isfinite(m):
         return "-"
     return f"{m:.1f}" if not math.isfinite(s) else f"{m:.1f} ± {s:.1f}"
@@ -91,7 +83,7 @@ def rows(result: Any) -> list[dict[str, Any]]:
             vals = b["per_scene"][m]
             row: dict[str, Any] = {"task": b["name"], "method": m, "n": len(vals["success"])}
             for f in ALL_FIELDS:
-                mean, se = _mean_se(vals[f])
+                mean, se = mean_se(vals[f], finite_only=True)
                 key = "success_pct" if f == "success" else f
                 row[key] = 100.0 * mean if f == "success" else mean
                 row[f"{key}_se"] = 100.0 * se if f == "success" else se
