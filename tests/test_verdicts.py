@@ -19,6 +19,7 @@ from hioc.verdicts import (
     end_trend,
     levels_off,
     mean_se,
+    plus_minus,
     rises_from_minimum,
 )
 
@@ -219,3 +220,9 @@ def test_mean_se_is_the_mean_and_the_standard_error_of_the_mean(xs):
     assert mean_se([*xs, math.inf, math.nan], finite_only=True) == (m, se)
     assert mean_se(xs[:1])[0] == xs[0] and math.isnan(mean_se(xs[:1])[1])
     assert all(math.isnan(v) for v in mean_se([math.nan], finite_only=True))
+
+
+def test_plus_minus_formats_a_table_cell():
+    assert plus_minus(12.345, 0.678, 1) == "12.3 ± 0.7"
+    assert plus_minus(12.345, float("nan"), 2) == "12.35"  # no standard error: the mean alone
+    assert plus_minus(float("nan"), 1.0) == "-"

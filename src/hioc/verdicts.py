@@ -48,6 +48,7 @@ __all__ = [
     "end_trend",
     "levels_off",
     "mean_se",
+    "plus_minus",
     "rises_from_minimum",
 ]
 
@@ -65,6 +66,16 @@ def mean_se(values: Any, *, finite_only: bool = False) -> tuple[float, float]:
         return float("nan"), float("nan")
     se = float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
     return float(x.mean()), se
+
+
+def plus_minus(mean: float, se: float, digits: int = 1) -> str:
+    """``"mean ± se"`` at ``digits`` decimals for a table: ``"-"`` without a mean, the mean alone
+    without a standard error."""
+    if not np.isfinite(mean):
+        return "-"
+    if not np.isfinite(se):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {se:.{digits}f}"
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from hioc.runs.protocol import markdown_table
-from hioc.verdicts import Verdict, best_of, mean_se
+from hioc.verdicts import Verdict, best_of, mean_se, plus_minus
 
 __all__ = ["PAPER_ABLATION", "PAPER_TABLE1", "figures", "markdown", "rows", "verdicts"]
 
@@ -40,11 +40,7 @@ def _per_trial(task: dict[str, Any], kind: str, method: str, key: str) -> np.nda
 
 
 def _pm(mean: float, se: float, digits: int = 0) -> str:
-    if not math.isfinite(mean):
-        return "-"
-    if not math.isfinite(se):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {se:.{digits}f}"
+    return plus_minus(mean, se, digits)
 
 
 def rows(result: Any) -> list[dict[str, Any]]:

@@ -40,16 +40,17 @@ from typing import Any
 import numpy as np
 
 from hioc._validation import check_param
-from hioc.errors import InvalidParameterError
 from hioc.estimators.manipulation import SceneGraph, multi_scene_objective
 from hioc.experiments.manipulation_learning import (
     build_scene_graphs,
+    check_l2_grid,
+    check_tasks,
     heldout_likelihood,
     make_demonstrations,
 )
 from hioc.planning import sample_paths, soft_cost_to_go
 from hioc.runs.protocol import RunResult, markdown_table
-from hioc.verdicts import mean_se
+from hioc.verdicts import mean_se, plus_minus
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import USERS
 from hioc.worlds.arm.tasks import interpolate
@@ -120,31 +121,18 @@ class Config:
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
         check_param(owner, "cv_folds", self.cv_folds, int, 2, None, closed="left")
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
-        try:
-            grid = self.l2_values
-        except ValueError:
-            grid = None
-        if grid is None or any(not np.isfinite(v) or v < 0 for v in grid):
-            raise InvalidParameterError(
-                f"The 'l2_grid' field of {owner} must be comma-separated non-negative numbers or "
-                f"empty; got {self.l2_grid!r}."
-            )
-        for t in self.task_list:
-            if t not in TASKS:
-                raise InvalidParameterError(
-                    f"The 'tasks' field of {owner} names {t!r}; choose from {', '.join(TASKS)} "
-                    "(comma-separated)."
-                )
+        check_l2_grid(owner, self.l2_grid)
+        check_tasks(owner, self.tasks)
 
     @property
     def l2_values(self) -> list[float]:
         """The L2 strengths of ``l2_grid``."""
-        return [float(v) for v in self.l2_grid.split(",") if v.strip()]
+        return check_l2_grid("manipulation_heldout.Config", self.l2_grid)
 
     @property
     def task_list(self) -> list[str]:
         """The task names."""
-        return [t.strip() for t in self.tasks.split(",") if t.strip()]
+        return check_tasks("manipulation_heldout.Config", self.tasks)
 
 
 def _mean_se(x: Any) -> list[float]:
@@ -285,10 +273,7 @@ class HeldoutResult(RunResult):
 
 
 def _pm(v: list[float], digits: int = 2) -> str:
-    mean, se = v
-    if not np.isfinite(mean):
-        return "-"
-    return f"{mean:.{digits}f}" if not np.isfinite(se) else f"{mean:.{digits}f} ± {se:.{digits}f}"
+    return plus_minus(*v, digits)
 
 
 def markdown(result: HeldoutResult) -> str:

@@ -57,11 +57,51 @@ __all__ = [
     "Config",
     "ManipulationResult",
     "build_scene_graphs",
+    "check_l2_grid",
+    "check_tasks",
     "heldout_likelihood",
     "make_demonstrations",
     "run",
     "run_task",
 ]
+
+
+def check_l2_grid(owner: str, text: str) -> list[float]:
+    """The L2 strengths of a Config's comma-separated ``l2_grid`` field (empty: none).
+
+    Raises
+    ------
+    InvalidParameterError
+        Anything but comma-separated non-negative finite numbers.
+    """
+    try:
+        grid = [float(v) for v in text.split(",") if v.strip()]
+    except (ValueError, AttributeError):
+        grid = None
+    if grid is None or any(not np.isfinite(v) or v < 0 for v in grid):
+        raise InvalidParameterError(
+            f"The 'l2_grid' field of {owner} must be comma-separated non-negative numbers or "
+            f"empty; got {text!r}."
+        )
+    return grid
+
+
+def check_tasks(owner: str, text: str) -> list[str]:
+    """The task names of a Config's comma-separated ``tasks`` field.
+
+    Raises
+    ------
+    InvalidParameterError
+        A name that is not one of :data:`hioc.worlds.arm.TASKS`.
+    """
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    for t in names:
+        if t not in TASKS:
+            raise InvalidParameterError(
+                f"The 'tasks' field of {owner} names {t!r}; choose from {', '.join(TASKS)} "
+                "(comma-separated)."
+            )
+    return names
 
 
 @dataclass(frozen=True)
@@ -160,38 +200,26 @@ class Config:
         check_param(owner, "n_samples", self.n_samples, int, 0, None, closed="left")
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
         check_param(owner, "cv_folds", self.cv_folds, int, 2, None, closed="left")
-        try:
-            grid = self.l2_values
-        except ValueError:
-            grid = None
-        if grid is None or any(not np.isfinite(v) or v < 0 for v in grid):
-            raise InvalidParameterError(
-                f"The 'l2_grid' field of manipulation.Config must be comma-separated non-negative "
-                f"numbers or empty; got {self.l2_grid!r}."
-            )
+        check_l2_grid(owner, self.l2_grid)
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
         check_cluster_fields(owner, self.scheduler, self.workers)
-        for t in self.task_list + self.local_ioc_list:
-            if t not in TASKS:
-                raise InvalidParameterError(
-                    f"The 'tasks' field of manipulation.Config names {t!r}; choose from "
-                    f"{', '.join(TASKS)} (comma-separated)."
-                )
+        check_tasks(owner, self.tasks)
+        check_tasks(owner, self.local_ioc_tasks)
 
     @property
     def l2_values(self) -> list[float]:
         """The L2 strengths of ``l2_grid``."""
-        return [float(v) for v in self.l2_grid.split(",") if v.strip()]
+        return check_l2_grid("manipulation.Config", self.l2_grid)
 
     @property
     def task_list(self) -> list[str]:
         """The task names."""
-        return [t.strip() for t in self.tasks.split(",") if t.strip()]
+        return check_tasks("manipulation.Config", self.tasks)
 
     @property
     def local_ioc_list(self) -> list[str]:
         """The tasks of locally-optimal IOC."""
-        return [t.strip() for t in self.local_ioc_tasks.split(",") if t.strip()]
+        return check_tasks("manipulation.Config", self.local_ioc_tasks)
 
     @property
     def table1_settings(self) -> Table1Settings:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hioc.runs.protocol import markdown_table
+from hioc.verdicts import plus_minus
 from hioc.worlds.arm.features import DEFAULT_GROUPS
 
 __all__ = ["PAPER_TABLE1", "figures", "group_table", "markdown"]
@@ -25,11 +25,7 @@ PAPER_TABLE1 = {
 
 
 def _pm(mean: float, se: float, digits: int = 1) -> str:
-    if not math.isfinite(mean):
-        return "-"
-    if not math.isfinite(se):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {se:.{digits}f}"
+    return plus_minus(mean, se, digits)
 
 
 def group_table(weights: Any) -> list[list[Any]]:

@@ -9,7 +9,6 @@ playing the part of seeds (paired: every method ran on the same scenes).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from hioc.experiments.manipulation_table1 import HUMAN, METHODS
 from hioc.runs.protocol import markdown_table
-from hioc.verdicts import Verdict, best_of, mean_se
+from hioc.verdicts import Verdict, best_of, mean_se, plus_minus
 
 __all__ = ["PAPER", "blocks", "figures", "markdown", "rows"]
 
@@ -69,10 +68,7 @@ def blocks(result: Any) -> list[dict[str, Any]]:
 
 
 def _pm(values: list[float]) -> str:
-    m, s = mean_se(values, finite_only=True)
-    if not math.isfinite(m):
-        return "-"
-    return f"{m:.1f}" if not math.isfinite(s) else f"{m:.1f} ± {s:.1f}"
+    return plus_minus(*mean_se(values, finite_only=True), 1)
 
 
 def rows(result: Any) -> list[dict[str, Any]]:
