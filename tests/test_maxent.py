@@ -62,6 +62,42 @@ def test_objective_equals_enumerated_nll_and_gradient_matches_fd(seed, horizon):
         assert grad[j] == pytest.approx(fd, rel=1e-5, abs=1e-7)
 
 
+@SETTINGS
+@given(st.integers(0, 10_000), st.sampled_from(["edge", "node", "sparse node"]))
+def test_grouping_sums_the_same_features_as_the_visit_counts(seed, kind):
+    """group_demonstrations' per-(graph, goal) feature sums (from the paths' edges alone) equal the
+    graph's feature counts of the demonstrations' edge visit counts, and the starts are counted."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(seed)
+    base, _ = _grid_world(seed, size=5)
+    if kind == "edge":
+        graph = base
+    else:
+        nf = rng.uniform(0.0, 2.0, (base.n_nodes, 3)) * (rng.random((base.n_nodes, 3)) < 0.5)
+        graph = base.with_features(node_features=sp.csr_matrix(nf) if kind == "sparse node" else nf)
+    costs = base.edge_costs(np.array([2.0, 1.0, 1.0]))  # paths to group (same structure)
+    goals = rng.choice(graph.n_nodes, 2, replace=False)
+    demos = []
+    for goal in goals:
+        for _ in range(2):  # two starts a goal, three paths each (repeated edges and starts)
+            start = int((goal + 1 + rng.integers(graph.n_nodes - 1)) % graph.n_nodes)
+            paths = hioc.sample_paths(graph, costs, start, int(goal), 3, rng)
+            demos += [hioc.Demonstration(graph, p) for p in paths]
+    groups = group_demonstrations(demos)
+    assert [g[1] for g in groups] == [int(g) for g in goals]
+    for graph_of, goal, starts, feats in groups:
+        assert graph_of is graph
+        members = [d for d in demos if d.goal == goal]
+        visits = np.zeros(graph.n_edges)
+        for d in members:
+            np.add.at(visits, d.edges, 1.0)
+        np.testing.assert_allclose(feats, graph.feature_counts(visits), rtol=1e-13, atol=1e-13)
+        np.testing.assert_array_equal(
+            starts, np.bincount([d.start for d in members], minlength=graph.n_nodes)
+        )
+
+
 def test_objective_refuses_weights_outside_the_domain():
     graph, _ = _grid_world(0)
     demo = hioc.Demonstration(graph, [0, 1, 2])

@@ -5,9 +5,12 @@ finite horizon in linear form gives the log-space recursion's."""
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.sparse.csgraph import shortest_path
 
 import hioc
@@ -53,6 +56,53 @@ def test_layout_is_a_hop_order_renumbering_of_the_edges_that_reach_the_goal(seed
     )
     np.testing.assert_array_equal(rows[t_perm], t_tails)
     assert np.all(np.diff(layout.heads[t_perm]) >= 0)
+
+
+def _bfs_reference(graph: hioc.Graph, goal: int) -> list[int]:
+    """Breadth-first discovery order from ``goal`` over the in-edges, in plain Python."""
+    rev_indptr, _, rev_tails = graph.reverse
+    order, seen, queue = [goal], {goal}, deque([goal])
+    while queue:
+        v = queue.popleft()
+        for u in rev_tails[rev_indptr[v] : rev_indptr[v + 1]].tolist():
+            if u not in seen:
+                seen.add(u)
+                order.append(u)
+                queue.append(u)
+    return order
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 60),
+    p=st.sampled_from([0.02, 0.06, 0.2, 0.5]),
+    seed=st.integers(0, 2**32 - 1),
+    goal_frac=st.floats(0.0, 0.999),
+)
+def test_layout_is_the_breadth_first_discovery_order_and_keeps_every_edge_into_it(
+    n, p, seed, goal_frac
+):
+    """Sparse graphs (part of the nodes reach the goal) and dense ones (all do: the layout then
+    takes its row lengths from the out-degrees): the order is the discovery order of a plain
+    breadth-first search, and row i holds node order[i]'s edges to reaching nodes, in edge order."""
+    graph = _random_graph(n, p, seed)
+    goal = int(goal_frac * n)
+    layout = GoalLayout(graph, goal)
+    order = _bfs_reference(graph, goal)
+    np.testing.assert_array_equal(layout.order, order)
+    rank = np.full(n, -1)
+    rank[order] = np.arange(len(order))
+    edges = [
+        e
+        for s in order[1:]
+        for e in range(graph.indptr[s], graph.indptr[s + 1])
+        if rank[graph.heads[e]] >= 0
+    ]
+    np.testing.assert_array_equal(layout.edges, edges)
+    np.testing.assert_array_equal(layout.heads, rank[graph.heads[edges]])
+    sizes = [0] + [int(np.sum(rank[graph.heads[graph.indptr[s] : graph.indptr[s + 1]]] >= 0))
+                   for s in order[1:]]  # fmt: skip
+    np.testing.assert_array_equal(np.diff(layout.indptr), sizes)
 
 
 def test_layout_is_cached_per_graph_and_goal_and_dropped_with_it():

@@ -58,7 +58,9 @@ def group_demonstrations(
 ) -> list[tuple[Graph, int, np.ndarray, np.ndarray]]:
     """Group demonstrations by (graph, goal): ``(graph, goal, start_mass (N,), feature_sum (d,))``.
 
-    Demonstrations of one group share one backward and one forward pass of the objective.
+    Demonstrations of one group share one backward and one forward pass of the objective. The
+    feature sums take time in the demonstrations' length, not the graph's size (no (E,) visit
+    vector), so regrouping at every :func:`maxent_objective` call costs next to nothing.
     """
     groups: dict[tuple[int, int], list[Demonstration]] = {}
     for demo in demos:
@@ -67,11 +69,26 @@ def group_demonstrations(
     for members in groups.values():
         graph = members[0].graph
         starts = np.bincount([d.start for d in members], minlength=graph.n_nodes).astype(np.float64)
-        visits = np.zeros(graph.n_edges)
-        for d in members:
-            np.add.at(visits, d.edges, 1.0)
-        out.append((graph, members[0].goal, starts, graph.feature_counts(visits)))
+        edges = np.concatenate([d.edges for d in members])
+        out.append((graph, members[0].goal, starts, _path_features(graph, edges)))
     return out
+
+
+def _path_features(graph: Graph, edges: np.ndarray) -> np.ndarray:
+    """``sum_e f_e`` over the edge ids ``edges`` (repeats counted), shape (d,): equal to
+    ``graph.feature_counts`` of their visit counts, in O(len(edges)) instead of O(E)."""
+    ids, times = np.unique(edges, return_counts=True)
+    if graph.feature_kind == "edge":
+        rows = graph.edge_features[ids]
+    else:  # an edge carries the features of its head; dense or scipy-sparse rows
+        rows = graph.node_features[graph.heads[ids]]
+    counts = np.asarray(times.astype(np.float64) @ rows, dtype=np.float64).ravel()
+    if not np.all(np.isfinite(counts)):
+        raise InvalidParameterError(
+            f"the feature counts of these demonstrations ({edges.size} edges) overflow; give "
+            "features of a sensible size."
+        )
+    return counts
 
 
 def maxent_objective(
@@ -104,15 +121,17 @@ def maxent_objective(
     check_param(owner, "tol", tol, float, 0.0, None)
     demos = _check_horizon_fits(demos, horizon)
     graphs = {id(demo.graph): demo.graph for demo in demos}
-    for graph in graphs.values():
-        costs = graph.edge_costs(w)  # refuses weights whose costs overflow, naming them
+    all_costs = {}
+    for key, graph in graphs.items():
+        costs = all_costs[key] = graph.edge_costs(w)  # refuses overflowing costs, naming them
         if costs.size and costs.min() < 0:
             raise InvalidParameterError(
                 f"weights must give non-negative edge costs (MaxEnt IOC's path distribution needs "
                 f"them); these give a cost of {costs.min():.3g}. Use non-negative weights for "
                 "non-negative features."
             )
-    nll, grad = grouped_objective(w, group_demonstrations(demos), len(demos), l2, horizon, tol)
+    groups = group_demonstrations(demos)
+    nll, grad = grouped_objective(w, groups, len(demos), l2, horizon, tol, known_costs=all_costs)
     if not np.isfinite(nll):
         raise DivergenceError(
             "the MaxEnt partition function is infinite (or too close to it to solve) at these "
@@ -142,16 +161,19 @@ def grouped_objective(
     horizon: int | None,
     tol: float,
     warm: dict[tuple[int, int], Any] | None = None,
+    *,
+    known_costs: dict[int, np.ndarray] | None = None,
 ) -> tuple[float, np.ndarray]:
     """The objective over :func:`group_demonstrations`' groups of ``n_demos`` demonstrations.
 
     ``warm`` (a dict) keeps each group's last soft values to warm-start the next evaluation
-    (:func:`hioc.soft_cost_to_go`'s ``warm_start``). Returns ``(nll, grad (d,))`` as
-    :func:`maxent_objective`.
+    (:func:`hioc.soft_cost_to_go`'s ``warm_start``). ``known_costs`` may hold the edge costs at
+    ``w`` already computed, by ``id(graph)`` (:func:`maxent_objective` computes them to check them).
+    Returns ``(nll, grad (d,))`` as :func:`maxent_objective`.
     """
     nll = 0.0
     grad = np.zeros_like(w)
-    cost_cache: dict[int, np.ndarray] = {}
+    cost_cache: dict[int, np.ndarray] = dict(known_costs or {})
     for graph, goal, starts, demo_features in groups:
         costs = cost_cache.get(id(graph))
         if costs is None:

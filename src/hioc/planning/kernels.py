@@ -13,7 +13,11 @@ import types
 
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import njit, prange
+from numba import types as nb_types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 _INF = np.inf
 
@@ -87,6 +91,49 @@ class _Threaded:
 
 def _threaded(fn):
     return _Threaded(fn)
+
+
+@intrinsic
+def prefetch(typingctx, array, index):
+    """Ask the CPU to bring ``array[index]`` into its caches now, without waiting (a hint, LLVM's
+    ``llvm.prefetch``; a no-op where the CPU has no such instruction). For loops whose next
+    addresses are known a few iterations ahead but are scattered (rows of a CSR read in another
+    order than they are stored): the loads then overlap instead of waiting one after another.
+    ``index`` must lie within ``array`` (callers check it)."""
+    if not isinstance(array, nb_types.Array) or not isinstance(index, nb_types.Integer):
+        return None
+    sig = nb_types.void(array, index)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(
+            context, builder, signature.args[0], ary, [args[1]], wraparound=False
+        )
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # read, keep in all cache levels, data cache
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+PREFETCH_ROWS = 8
+"""How many rows ahead the row-gathering kernels prefetch (8-16 measured best on the 4.2M-edge
+roadmap; 2 already halves the search's time)."""
+
+
+@njit(cache=True, inline="always")
+def prefetch_span(array, start, stop):
+    """:func:`prefetch` every cache line (64 bytes) of ``array[start:stop]`` (clipped to the array)."""
+    stop = min(stop, array.size)
+    if start >= stop:
+        return
+    step = max(1, 64 // array.itemsize)
+    for k in range(start, stop, step):
+        prefetch(array, k)
+    prefetch(array, stop - 1)
 
 
 @njit(cache=True, inline="always")

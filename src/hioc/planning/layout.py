@@ -68,8 +68,12 @@ class GoalLayout:
         n_reach = bfs_order(rev_indptr, rev_tails, goal, order, rank)
         self.goal = int(goal)
         self.order = order[:n_reach].copy()
-        counts = np.empty(n_reach, dtype=np.int64)
-        K.ordered_row_counts(graph.indptr, graph.heads, self.order, rank, counts)
+        if n_reach == graph.n_nodes:  # every head reaches the goal: every out-edge is kept
+            counts = graph.out_degree[self.order]
+            counts[0] = 0  # the goal's row is empty
+        else:
+            counts = np.empty(n_reach, dtype=np.int64)
+            K.ordered_row_counts(graph.indptr, graph.heads, self.order, rank, counts)
         self.indptr = np.zeros(n_reach + 1, dtype=np.int64)
         np.cumsum(counts, out=self.indptr[1:])
         n_e = int(self.indptr[-1])
@@ -202,7 +206,11 @@ def bfs_order(rev_indptr, rev_tails, goal, order, rank):
     rank[goal] = 0
     head = 0
     tail = 1
+    ahead = K.PREFETCH_ROWS
     while head < tail:
+        if head + ahead < tail:  # the in-edge row searched `ahead` nodes from now
+            w = order[head + ahead]
+            K.prefetch_span(rev_tails, rev_indptr[w], rev_indptr[w + 1])
         v = order[head]
         head += 1
         for j in range(rev_indptr[v], rev_indptr[v + 1]):
@@ -241,7 +249,11 @@ def hop_depth(rev_indptr, rev_tails, goal, n, limit):
 @njit(cache=True)
 def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
     """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty."""
+    ahead = K.PREFETCH_ROWS
     for i in range(1, order.size):
+        if i + ahead < order.size:  # rows are read in hop order, scattered over the graph
+            w = order[i + ahead]
+            K.prefetch_span(heads, indptr[w], indptr[w + 1])
         s = order[i]
         pos = new_indptr[i]
         for e in range(indptr[s], indptr[s + 1]):
@@ -250,6 +262,14 @@ def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
                 new_heads[pos] = r
                 new_edges[pos] = e
                 pos += 1
+
+
+@njit(cache=True, inline="always")
+def _prefetch_costs(indptr, edges, costs, i):
+    """Prefetch the costs of row ``i`` of the renumbered graph (if any): they lie in the original
+    edge order, between the row's first and last original edge ids."""
+    if i < indptr.size - 1 and indptr[i] < indptr[i + 1]:
+        K.prefetch_span(costs, edges[indptr[i]], edges[indptr[i + 1] - 1] + 1)
 
 
 @njit(cache=True)
@@ -270,6 +290,7 @@ def layout_pass(indptr, heads, edges, costs, weights, upper):
     row_min = np.inf
     cost_max = 0.0
     for i in range(1, n):
+        _prefetch_costs(indptr, edges, costs, i + K.PREFETCH_ROWS)
         m = np.inf
         acc = 0.0
         for j in range(indptr[i], indptr[i + 1]):
@@ -298,6 +319,7 @@ def relax_upper(indptr, heads, edges, costs, upper):
     order (``upper`` stays the cost of a path, so ``>= J``); returns the largest decrease."""
     delta = 0.0
     for i in range(1, indptr.size - 1):
+        _prefetch_costs(indptr, edges, costs, i + K.PREFETCH_ROWS)
         m = upper[i]
         for j in range(indptr[i], indptr[i + 1]):
             x = costs[edges[j]] + upper[heads[j]]
@@ -326,16 +348,24 @@ def inverse_row_totals(indptr, heads, coef, y, out):
 def transposed_policy(t_indptr, t_tails, t_perm, coef, y, inv_totals, t_pi):
     """The soft policy ``pi_e = coef_e y(v) / total(u)`` of every edge e = (u, v) in transposed
     (in-edge) order: ``t_pi[k]`` for the transpose's k-th entry (see :attr:`GoalLayout.transpose`)."""
+    ahead = 32 * K.PREFETCH_ROWS // 8  # entries ahead: coef is gathered all over the edges
+    last = t_perm.size - ahead
     for v in range(t_indptr.size - 1):
         yv = y[v]
         for k in range(t_indptr[v], t_indptr[v + 1]):
+            if k < last:
+                K.prefetch(coef, t_perm[k + ahead])
             t_pi[k] = coef[t_perm[k]] * yv * inv_totals[t_tails[k]]
 
 
 @njit(cache=True)
 def scatter_flows(indptr, heads, edges, coef, y, inv_totals, occupancy, out):
     """``out[original edge] = occupancy(u) pi_e`` for every edge e = (u, v) of the renumbered graph."""
-    for i in range(1, indptr.size - 1):
+    n = indptr.size - 1
+    for i in range(1, n):
+        ahead = i + K.PREFETCH_ROWS  # the row's flows land in the original edge order
+        if ahead < n and indptr[ahead] < indptr[ahead + 1]:
+            K.prefetch_span(out, edges[indptr[ahead]], edges[indptr[ahead + 1] - 1] + 1)
         d = occupancy[i] * inv_totals[i]
         for j in range(indptr[i], indptr[i + 1]):
             out[edges[j]] = d * coef[j] * y[heads[j]]
