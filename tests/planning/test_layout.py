@@ -154,6 +154,9 @@ def test_finite_horizon_linear_form_equals_the_log_space_steps():
         finite = np.isfinite(by_h)
         np.testing.assert_array_equal(np.isfinite(soft.by_horizon), finite)
         np.testing.assert_allclose(soft.by_horizon[finite], by_h[finite], rtol=1e-13, atol=1e-12)
+        assert (soft.linear_z is not None) == linear
+        if linear:
+            np.testing.assert_allclose(soft.linear_z, np.exp(-soft.by_horizon), rtol=1e-13)
         log_space = dataclasses.replace(soft, by_horizon=by_h, linear_weights=None)
         start = np.full(graph.n_nodes, 1.0)
         np.testing.assert_allclose(
@@ -162,3 +165,50 @@ def test_finite_horizon_linear_form_equals_the_log_space_steps():
             rtol=1e-11,
             atol=1e-300,
         )
+
+
+def _log_space_steps(graph, costs, goal, horizon):
+    by_h = np.empty((horizon + 1, graph.n_nodes))
+    by_h[0] = np.inf
+    by_h[0, goal] = 0.0
+    K.soft_sweeps_jacobi.serial(graph.indptr, graph.heads, costs, goal, by_h, 1, horizon + 1)
+    return by_h
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    side=st.integers(2, 9),
+    extra=st.sampled_from([0.0, 0.05, 0.3]),
+    horizon=st.integers(1, 40),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_every_finite_horizon_forward_pass_gives_the_log_space_visits(side, extra, horizon, seed):
+    """Grids (near-constant degree: padded rows), with random extra edges (uneven degree: CSR);
+    horizons below and above the padded rows' minimum: the linear form's values equal the
+    log-space recursion, and its three forward passes (on the kept Z rows, with an exp per node and
+    step, in log space) give the same visits."""
+    rng = np.random.default_rng(seed)
+    n = side * side
+    grid = hioc.Graph.from_grid((side, side), np.ones((side, side, 1)), connectivity=4)
+    mask = rng.random((n, n)) < extra
+    mask[grid.tails, grid.heads] = True
+    np.fill_diagonal(mask, False)
+    tails, heads = np.nonzero(mask)
+    graph = hioc.Graph.from_edges(n, tails, heads, rng.uniform(1.0, 4.0, (tails.size, 1)))
+    costs = graph.edge_costs([1.0])
+    goal = int(rng.integers(n))
+    start = rng.uniform(0.0, 1.0, n) * (rng.random(n) < 0.5)
+    start[int(rng.integers(n))] += 1.0
+    soft = soft_cost_to_go(graph, costs, goal, horizon=horizon)
+    by_h = _log_space_steps(graph, costs, goal, horizon)
+    finite = np.isfinite(by_h)
+    np.testing.assert_array_equal(np.isfinite(soft.by_horizon), finite)
+    np.testing.assert_allclose(soft.by_horizon[finite], by_h[finite], rtol=1e-13, atol=1e-12)
+    start[~finite[horizon]] = 0.0  # mass only where the goal is reachable within the horizon
+    start[goal] = 0.0
+    start[int(graph.tails[np.flatnonzero(graph.heads == goal)[0]])] += 1.0  # a goal's neighbour
+    variants = [soft, dataclasses.replace(soft, linear_z=None),
+                dataclasses.replace(soft, by_horizon=by_h, linear_weights=None, linear_z=None)]  # fmt: skip
+    visits = [expected_edge_visits(graph, costs, start, goal, values=v) for v in variants]
+    for other in visits[1:]:
+        np.testing.assert_allclose(visits[0], other, rtol=1e-11, atol=1e-300)

@@ -78,6 +78,9 @@ class SoftCostToGo:
     linear_weights : array of float, shape (E,), or None
         ``exp(-costs)`` where a finite horizon was solved in linear form (every ``Z_h = exp(-V_h)``
         a normal float); the forward pass then runs in linear form too.
+    linear_z : array of float, shape (horizon + 1, N), or None
+        The ``Z_h = exp(-V_h)`` rows of the linear form where they are small enough to keep
+        (:data:`hioc.planning.kernels.KEEP_Z_BYTES`): the forward pass then takes no ``exp``.
     """
 
     values: np.ndarray
@@ -92,6 +95,7 @@ class SoftCostToGo:
     graph: Graph | None = field(default=None, repr=False)
     costs: np.ndarray | None = field(default=None, repr=False)
     linear_weights: np.ndarray | None = field(default=None, repr=False)
+    linear_z: np.ndarray | None = field(default=None, repr=False)
 
     def at(self, remaining: int) -> np.ndarray:
         """``V_h`` for ``remaining`` steps left (the full values for an infinite horizon)."""
@@ -498,7 +502,7 @@ def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCo
     blocks = step_blocks(horizon, graph.n_edges)
     if horizon * graph.n_edges >= 10**9:  # minutes of work: show it on a terminal
         blocks = progress(blocks, total=len(blocks), desc="soft values by horizon")
-    weights = None
+    weights = z = None
     top_cost = float(c.max(initial=0.0))
     if top_cost <= LINEAR_RANGE:
         rev_indptr, _, rev_tails = graph.reverse
@@ -515,8 +519,9 @@ def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCo
             by_h[0, goal] = 1.0
             for first, last in blocks:
                 K.linear_steps(graph.indptr, graph.heads, weights, goal, by_h, first, last)
+            z = by_h.copy() if by_h.nbytes <= K.KEEP_Z_BYTES else None
             if not K.values_from_z(by_h) < 1e250:
-                weights = None
+                weights = z = None
     if weights is None:
         by_h = np.empty((horizon + 1, graph.n_nodes))
         by_h[0] = np.inf
@@ -528,7 +533,7 @@ def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCo
         check_cost_scale(by_h[horizon], goal)
     return SoftCostToGo(
         by_h[horizon].copy(), goal, horizon, by_h, horizon, 0.0, 0.0, None, None, graph, c,
-        weights,
+        weights, z,
     )  # fmt: skip
 
 

@@ -53,6 +53,8 @@ def expected_edge_visits(
     check_reachable(soft.values, soft.goal, soft.horizon, p0)
     mass = p0.sum()
     rev_indptr, rev_edges, rev_tails = graph.reverse
+    if soft.horizon is not None and soft.linear_z is not None and soft.linear_weights is not None:
+        return _visits_linear_z(graph, soft, p0)
     if soft.horizon is not None:
         buf = np.zeros((2, graph.n_nodes))
         buf[0] = p0
@@ -97,6 +99,38 @@ def expected_edge_visits(
         if occ is not None:
             return occ[graph.tails] * pi
     _raise_visits_stalled(max_sweeps, mass - occ[soft.goal], mass, contraction_rate(deltas, 10))
+
+
+def _visits_linear_z(graph: Graph, soft: SoftCostToGo, p0: np.ndarray) -> np.ndarray:
+    """The finite-horizon forward pass on the linear form's ``Z_h`` rows: multiply-adds only (see
+    :func:`hioc.planning.kernels.linear_ratio_steps`), over the in-edges, in blocks of steps."""
+    rev_indptr, rev_edges, rev_tails = graph.reverse
+    z = soft.linear_z
+    buf = np.zeros((2, graph.n_nodes))
+    np.divide(p0, z[soft.horizon], out=buf[0], where=z[soft.horizon] > 0.0)
+    buf[0, soft.goal] = 0.0
+    rev_weights = soft.linear_weights[rev_edges]
+    rev_visits = np.zeros(graph.n_edges)
+    blocks = step_blocks(soft.horizon, graph.n_edges)
+    padded = None
+    if blocks[0][1] - blocks[0][0] >= K.PADDED_MIN_STEPS:  # near-constant in-degree: padded rows
+        tails, weights = K.padded_rows(rev_indptr, rev_tails, rev_weights, soft.goal)
+        padded = np.zeros(tails.shape) if tails.size else None
+    done = 0
+    for first, last in blocks:
+        top = soft.horizon - done  # the same runs, walked from the far end
+        if padded is not None:
+            K.padded_ratio_steps.sized(tails.size, tails, weights, soft.goal, z, top,
+                                       top - (last - first), buf, done, padded)  # fmt: skip
+        else:
+            K.linear_ratio_steps(rev_indptr, rev_tails, rev_weights, soft.goal, z, top,
+                                 top - (last - first), buf, done, rev_visits)  # fmt: skip
+        done += last - first
+    if padded is not None:
+        K.unpad_rows(rev_indptr, padded, rev_visits)
+    visits = np.empty(graph.n_edges)
+    visits[rev_edges] = rev_visits
+    return visits
 
 
 def _visits_ordered(
