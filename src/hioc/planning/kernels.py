@@ -13,11 +13,7 @@ import types
 
 import numba
 import numpy as np
-from llvmlite import ir
 from numba import njit, prange
-from numba import types as nb_types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
 _INF = np.inf
 
@@ -95,49 +91,6 @@ class _Threaded:
 
 def _threaded(fn):
     return _Threaded(fn)
-
-
-@intrinsic
-def prefetch(typingctx, array, index):
-    """Ask the CPU to bring ``array[index]`` into its caches now, without waiting (a hint, LLVM's
-    ``llvm.prefetch``; a no-op where the CPU has no such instruction). For loops whose next
-    addresses are known a few iterations ahead but are scattered (rows of a CSR read in another
-    order than they are stored): the loads then overlap instead of waiting one after another.
-    ``index`` must lie within ``array`` (callers check it)."""
-    if not isinstance(array, nb_types.Array) or not isinstance(index, nb_types.Integer):
-        return None
-    sig = nb_types.void(array, index)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(
-            context, builder, signature.args[0], ary, [args[1]], wraparound=False
-        )
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        # read, keep in all cache levels, data cache
-        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
-PREFETCH_ROWS = 8
-"""How many rows ahead the row-gathering kernels prefetch (8-16 measured best on the 4.2M-edge
-roadmap; 2 already halves the search's time)."""
-
-
-@njit(cache=True, inline="always")
-def prefetch_span(array, start, stop):
-    """:func:`prefetch` every cache line (64 bytes) of ``array[start:stop]`` (clipped to the array)."""
-    stop = min(stop, array.size)
-    if start >= stop:
-        return
-    step = max(1, 64 // array.itemsize)
-    for k in range(start, stop, step):
-        prefetch(array, k)
-    prefetch(array, stop - 1)
 
 
 @njit(cache=True, inline="always")
@@ -558,198 +511,23 @@ def growth_rounds(indptr, heads, costs, goal, log_x, rounds, keep):
     return first, 0.0, 0
 
 
-# ------------------------------------------------------------- the finite horizon in linear form
-# Z_h(s) = sum over paths of at most h edges from s to the goal of exp(-C(path)) = exp(-V_h(s))
-# satisfies Z_h(s) = sum_{e=(s,t)} w_e Z_{h-1}(t) with w_e = exp(-c_e), Z_h(goal) = 1: multiply-adds
-# only, where the log-space recursion takes an exp per edge and a log per node at every step. Used
-# where every finite Z_h stays a normal float (see hioc.planning.soft).
+_MOVED = {
+    "hioc.planning.horizon_kernels": (
+        "KEEP_Z_BYTES", "PADDED_MAX_FILL", "PADDED_MIN_STEPS", "csr_linear_steps",
+        "linear_ratio_steps", "linear_steps", "linear_visit_steps", "padded_linear_steps",
+        "padded_ratio_steps", "padded_rows", "unpad_rows", "values_from_z",
+    ),
+    "hioc.planning.fastmath": ("PREFETCH_ROWS", "prefetch", "prefetch_span"),
+}  # fmt: skip
 
 
-PADDED_MIN_STEPS = 8
-"""Steps a finite-horizon kernel call must run to pay for copying its graph into padded rows."""
+def __getattr__(name):
+    """The finite horizon's linear-form kernels and the prefetch helpers live in their own modules
+    (:mod:`hioc.planning.horizon_kernels`, :mod:`hioc.planning.fastmath`); ``kernels.NAME`` still
+    finds them (imported on first use: horizon_kernels itself imports this module)."""
+    import importlib
 
-PADDED_MAX_FILL = 1.25
-"""Padded rows are used while ``N x (longest row) <= PADDED_MAX_FILL x E`` (near-constant degree)."""
-
-
-@njit(cache=True)
-def padded_rows(indptr, cols, values, fill_col):
-    """The CSR ``(indptr, cols, values)`` as padded rows (ELLPACK): ``(cols (N, K), values (N, K))``
-    with ``K`` the longest row, each row's entries in order and then ``fill_col`` with value 0; or
-    two empty arrays where that would take more than :data:`PADDED_MAX_FILL` times the entries.
-
-    A loop over a row of fixed length ``K`` runs faster than one over rows of varying length (on
-    issue 9's five-action grid, 4.8 edges a node, the finite-horizon steps take 30% less time)."""
-    n = indptr.size - 1
-    width = 0
-    for i in range(n):
-        width = max(width, indptr[i + 1] - indptr[i])
-    if width == 0 or n * width > PADDED_MAX_FILL * cols.size:
-        return np.empty((0, 0), dtype=cols.dtype), np.empty((0, 0))
-    out_cols = np.full((n, width), fill_col, dtype=cols.dtype)
-    out_values = np.zeros((n, width))
-    for i in range(n):
-        for j in range(indptr[i], indptr[i + 1]):
-            out_cols[i, j - indptr[i]] = cols[j]
-            out_values[i, j - indptr[i]] = values[j]
-    return out_cols, out_values
-
-
-@njit(cache=True)
-def unpad_rows(indptr, padded, out):
-    """``out[j] += padded[i, j - indptr[i]]`` for every entry j of row i: back to the CSR's order."""
-    for i in range(indptr.size - 1):
-        for j in range(indptr[i], indptr[i + 1]):
-            out[j] += padded[i, j - indptr[i]]
-
-
-def linear_steps(indptr, heads, weights, goal, z, first, last):
-    """``z[h] = W z[h - 1]`` (goal: 1) for ``h = first .. last - 1``: the backward recursion.
-
-    On padded rows (:func:`padded_rows`, padding: the goal with weight 0, so every sum is the same
-    to the bit) where the graph's degree is near-constant and the call runs enough steps."""
-    if last - first >= PADDED_MIN_STEPS:
-        cols, vals = padded_rows(indptr, heads, weights, goal)
-        if cols.size:
-            padded_linear_steps.sized(cols.size, cols, vals, goal, z, first, last)
-            return
-    csr_linear_steps(indptr, heads, weights, goal, z, first, last)
-
-
-@_threaded
-def padded_linear_steps(cols, vals, goal, z, first, last):
-    """:func:`linear_steps` on padded rows ``cols, vals`` (N, K)."""
-    n, width = cols.shape
-    for h in range(first, last):
-        src = z[h - 1]
-        dst = z[h]
-        for s in prange(n):
-            acc = 0.0
-            for q in range(width):
-                acc += vals[s, q] * src[cols[s, q]]
-            dst[s] = 1.0 if s == goal else acc
-
-
-@_threaded
-def csr_linear_steps(indptr, heads, weights, goal, z, first, last):
-    """:func:`linear_steps` on the CSR."""
-    n = indptr.size - 1
-    for h in range(first, last):
-        src = z[h - 1]
-        dst = z[h]
-        for s in prange(n):
-            if s == goal:
-                dst[s] = 1.0
-            else:
-                acc = 0.0
-                for e in range(indptr[s], indptr[s + 1]):
-                    acc += weights[e] * src[heads[e]]
-                dst[s] = acc
-
-
-@_threaded
-def linear_visit_steps(rev_indptr, rev_edges, rev_tails, weights, goal, by_h, first, last, buf, k,
-                       zbuf, edge_visits):  # fmt: skip
-    """Steps ``h = first, first - 1, ..., last + 1`` of the forward pass in linear form.
-
-    As :func:`visit_steps`, with the policy ``pi_h(e) = w_e Z_{h-1}(v) / Z_h(u)``, ``Z = exp(-V)``:
-    every step takes an ``exp`` per node (``zbuf`` (3, N): ``D_h / Z_h``, ``Z_h`` and ``Z_{h-1}``)
-    instead of one per edge, and two multiplies per edge.
-    """
-    n = rev_indptr.size - 1
-    ratio = zbuf[0]
-    z_tail = zbuf[1]
-    z_head = zbuf[2]
-    v_first = by_h[first]
-    for u in prange(n):
-        z_tail[u] = np.exp(-v_first[u])
-    for h in range(first, last, -1):
-        v_head = by_h[h - 1]
-        occ = buf[k % 2]
-        nxt = buf[(k + 1) % 2]
-        for u in prange(n):
-            du = occ[u]
-            ratio[u] = 0.0 if (du == 0.0 or u == goal) else du / z_tail[u]
-            z_head[u] = np.exp(-v_head[u])
-        for v in prange(n):
-            acc = 0.0
-            zv = z_head[v]
-            if zv != 0.0:
-                for j in range(rev_indptr[v], rev_indptr[v + 1]):
-                    q = ratio[rev_tails[j]]
-                    if q != 0.0:
-                        e = rev_edges[j]
-                        p = q * weights[e] * zv
-                        edge_visits[e] += p
-                        acc += p
-            nxt[v] = 0.0 if v == goal else acc
-        z_tail, z_head = z_head, z_tail  # this step's Z_{h-1} is the next step's Z_h
-        k += 1
-
-
-KEEP_Z_BYTES = 1 << 26
-"""The finite horizon in linear form keeps its ``Z_h`` rows (beside ``V_h``) up to this size (64 MB),
-so the forward pass needs no ``exp`` at all (:func:`linear_ratio_steps`); larger problems take an
-``exp`` per node and step instead (:func:`linear_visit_steps`) rather than twice the memory."""
-
-
-@_threaded
-def padded_ratio_steps(tails, weights, goal, z, first, last, buf, k, visits):
-    """:func:`linear_ratio_steps` on padded in-edge rows ``tails, weights, visits`` (N, K)
-    (:func:`padded_rows` with the goal as padding: its ratio is 0)."""
-    n, width = tails.shape
-    for h in range(first, last, -1):
-        ratio = buf[k % 2]
-        nxt = buf[(k + 1) % 2]
-        z_head = z[h - 1]
-        for v in prange(n):
-            zv = z_head[v]
-            acc = 0.0
-            for q in range(width):
-                a = weights[v, q] * ratio[tails[v, q]]
-                acc += a
-                visits[v, q] += a * zv
-            nxt[v] = acc if zv != 0.0 and v != goal else 0.0
-        k += 1
-
-
-@_threaded
-def linear_ratio_steps(rev_indptr, rev_tails, rev_weights, goal, z, first, last, buf, k,
-                       rev_visits):  # fmt: skip
-    """Steps ``h = first, first - 1, ..., last + 1`` of the forward pass in linear form, on ``Z``.
-
-    With ``R_h = D_h / Z_h`` (occupancy over partition function; 0 where ``Z_h = 0``, where no mass
-    can be) the policy ``pi_h(e) = w_e Z_{h-1}(v) / Z_h(u)`` of ``e = (u, v)`` gives the flow
-    ``D_h(u) pi_h(e) = R_h(u) w_e Z_{h-1}(v)`` and ``R_{h-1}(v) = sum_{e into v} w_e R_h(u)``: a
-    weighted sum over in-edges, no ``exp`` and no division. ``buf[k % 2]`` holds ``R_first`` (goal:
-    0), ``z`` (H + 1, N) the ``Z_h`` rows, ``rev_weights`` and ``rev_visits`` (E,) are in in-edge
-    order (``rev_weights = w[rev_edges]``; the flows are added to ``rev_visits``).
-    """
-    n = rev_indptr.size - 1
-    for h in range(first, last, -1):
-        ratio = buf[k % 2]
-        nxt = buf[(k + 1) % 2]
-        z_head = z[h - 1]
-        for v in prange(n):
-            zv = z_head[v]
-            acc = 0.0
-            for j in range(rev_indptr[v], rev_indptr[v + 1]):
-                a = rev_weights[j] * ratio[rev_tails[j]]
-                acc += a
-                rev_visits[j] += a * zv
-            nxt[v] = acc if zv != 0.0 and v != goal else 0.0
-        k += 1
-
-
-@njit(cache=True)
-def values_from_z(z):
-    """``z <- -log z`` in place (``inf`` where ``z = 0``); returns the largest ``z`` seen."""
-    hi = 0.0
-    for i in range(z.shape[0]):
-        row = z[i]
-        for j in range(row.size):
-            x = row[j]
-            if x > hi:
-                hi = x
-            row[j] = -np.log(x) if x > 0.0 else np.inf
-    return hi
+    for module, names in _MOVED.items():
+        if name in names:
+            return getattr(importlib.import_module(module), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -25,6 +25,7 @@ from numba import njit
 
 from hioc.errors import InvalidParameterError
 from hioc.graph import Graph
+from hioc.planning import fastmath as F
 from hioc.planning import kernels as K
 
 __all__ = [
@@ -206,11 +207,11 @@ def bfs_order(rev_indptr, rev_tails, goal, order, rank):
     rank[goal] = 0
     head = 0
     tail = 1
-    ahead = K.PREFETCH_ROWS
+    ahead = F.PREFETCH_ROWS
     while head < tail:
         if head + ahead < tail:  # the in-edge row searched `ahead` nodes from now
             w = order[head + ahead]
-            K.prefetch_span(rev_tails, rev_indptr[w], rev_indptr[w + 1])
+            F.prefetch_span(rev_tails, rev_indptr[w], rev_indptr[w + 1])
         v = order[head]
         head += 1
         for j in range(rev_indptr[v], rev_indptr[v + 1]):
@@ -249,11 +250,11 @@ def hop_depth(rev_indptr, rev_tails, goal, n, limit):
 @njit(cache=True)
 def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
     """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty."""
-    ahead = K.PREFETCH_ROWS
+    ahead = F.PREFETCH_ROWS
     for i in range(1, order.size):
         if i + ahead < order.size:  # rows are read in hop order, scattered over the graph
             w = order[i + ahead]
-            K.prefetch_span(heads, indptr[w], indptr[w + 1])
+            F.prefetch_span(heads, indptr[w], indptr[w + 1])
         s = order[i]
         pos = new_indptr[i]
         for e in range(indptr[s], indptr[s + 1]):
@@ -269,7 +270,7 @@ def _prefetch_costs(indptr, edges, costs, i):
     """Prefetch the costs of row ``i`` of the renumbered graph (if any): they lie in the original
     edge order, between the row's first and last original edge ids."""
     if i < indptr.size - 1 and indptr[i] < indptr[i + 1]:
-        K.prefetch_span(costs, edges[indptr[i]], edges[indptr[i + 1] - 1] + 1)
+        F.prefetch_span(costs, edges[indptr[i]], edges[indptr[i + 1] - 1] + 1)
 
 
 @njit(cache=True)
@@ -278,9 +279,11 @@ def layout_pass(indptr, heads, edges, costs, weights, upper):
 
     Fills ``weights`` (E_R,) with ``exp(-c_e)`` and ``upper`` (R,) with the cost of one path from every
     node to the goal (a min-plus Gauss-Seidel pass in hop order, where every node's discovering
-    successor comes first): ``upper >= J``. Returns ``(row_max, cost_max)``: the largest out-weight
-    row sum over the edges between non-goal nodes (below one it certifies a finite partition
-    function, see :func:`hioc.planning.divergence.row_sum_bound`) and the largest cost read.
+    successor comes first): ``upper >= J``. Returns ``(row_max, row_min, cost_max)``: the largest and
+    smallest out-weight row sums over the edges between non-goal nodes (a largest below one
+    certifies a finite partition function, see :func:`hioc.planning.divergence.row_sum_bound`) and
+    the largest cost read. (The exp stays the C library's: a vectorisable one in a separate loop
+    took 0.031 s instead of 0.045 s on the 4.2M-edge roadmap, but see :mod:`hioc.planning.fastmath`.)
     """
     n = indptr.size - 1
     upper[0] = 0.0
@@ -290,7 +293,7 @@ def layout_pass(indptr, heads, edges, costs, weights, upper):
     row_min = np.inf
     cost_max = 0.0
     for i in range(1, n):
-        _prefetch_costs(indptr, edges, costs, i + K.PREFETCH_ROWS)
+        _prefetch_costs(indptr, edges, costs, i + F.PREFETCH_ROWS)
         m = np.inf
         acc = 0.0
         for j in range(indptr[i], indptr[i + 1]):
@@ -319,7 +322,7 @@ def relax_upper(indptr, heads, edges, costs, upper):
     order (``upper`` stays the cost of a path, so ``>= J``); returns the largest decrease."""
     delta = 0.0
     for i in range(1, indptr.size - 1):
-        _prefetch_costs(indptr, edges, costs, i + K.PREFETCH_ROWS)
+        _prefetch_costs(indptr, edges, costs, i + F.PREFETCH_ROWS)
         m = upper[i]
         for j in range(indptr[i], indptr[i + 1]):
             x = costs[edges[j]] + upper[heads[j]]
@@ -348,13 +351,13 @@ def inverse_row_totals(indptr, heads, coef, y, out):
 def transposed_policy(t_indptr, t_tails, t_perm, coef, y, inv_totals, t_pi):
     """The soft policy ``pi_e = coef_e y(v) / total(u)`` of every edge e = (u, v) in transposed
     (in-edge) order: ``t_pi[k]`` for the transpose's k-th entry (see :attr:`GoalLayout.transpose`)."""
-    ahead = 32 * K.PREFETCH_ROWS // 8  # entries ahead: coef is gathered all over the edges
+    ahead = 32 * F.PREFETCH_ROWS // 8  # entries ahead: coef is gathered all over the edges
     last = t_perm.size - ahead
     for v in range(t_indptr.size - 1):
         yv = y[v]
         for k in range(t_indptr[v], t_indptr[v + 1]):
             if k < last:
-                K.prefetch(coef, t_perm[k + ahead])
+                F.prefetch(coef, t_perm[k + ahead])
             t_pi[k] = coef[t_perm[k]] * yv * inv_totals[t_tails[k]]
 
 
@@ -363,9 +366,9 @@ def scatter_flows(indptr, heads, edges, coef, y, inv_totals, occupancy, out):
     """``out[original edge] = occupancy(u) pi_e`` for every edge e = (u, v) of the renumbered graph."""
     n = indptr.size - 1
     for i in range(1, n):
-        ahead = i + K.PREFETCH_ROWS  # the row's flows land in the original edge order
+        ahead = i + F.PREFETCH_ROWS  # the row's flows land in the original edge order
         if ahead < n and indptr[ahead] < indptr[ahead + 1]:
-            K.prefetch_span(out, edges[indptr[ahead]], edges[indptr[ahead + 1] - 1] + 1)
+            F.prefetch_span(out, edges[indptr[ahead]], edges[indptr[ahead + 1] - 1] + 1)
         d = occupancy[i] * inv_totals[i]
         for j in range(indptr[i], indptr[i + 1]):
             out[edges[j]] = d * coef[j] * y[heads[j]]
