@@ -212,3 +212,16 @@ def test_every_finite_horizon_forward_pass_gives_the_log_space_visits(side, extr
     visits = [expected_edge_visits(graph, costs, start, goal, values=v) for v in variants]
     for other in visits[1:]:
         np.testing.assert_allclose(visits[0], other, rtol=1e-11, atol=1e-300)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_threaded_layout_fill_gives_the_serial_layout(monkeypatch, seed):
+    import numba
+
+    graph = _random_graph(300, 0.05, seed)
+    serial = GoalLayout(graph, 7)
+    monkeypatch.setattr(K, "PARALLEL_MIN_SIZE", 0)
+    monkeypatch.setattr(K, "usable_threads", lambda: max(2, numba.get_num_threads()))
+    threaded = GoalLayout(graph, 7)
+    for name in ("order", "indptr", "heads", "edges"):
+        np.testing.assert_array_equal(getattr(threaded, name), getattr(serial, name))

@@ -21,7 +21,7 @@ import weakref
 from functools import cached_property
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from hioc.errors import InvalidParameterError
 from hioc.graph import Graph
@@ -247,11 +247,12 @@ def hop_depth(rev_indptr, rev_tails, goal, n, limit):
     return dist[queue[tail - 1]]
 
 
-@njit(cache=True)
+@K._threaded
 def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
-    """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty."""
+    """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty.
+    Rows are independent: threaded where cores are idle (:func:`hioc.planning.kernels.usable_threads`)."""
     ahead = F.PREFETCH_ROWS
-    for i in range(1, order.size):
+    for i in prange(1, order.size):
         if i + ahead < order.size:  # rows are read in hop order, scattered over the graph
             w = order[i + ahead]
             F.prefetch_span(heads, indptr[w], indptr[w + 1])
