@@ -16,6 +16,7 @@ stays, state costs U(2, 8), goal in the centre, one edge per distinct successor 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import time
@@ -156,7 +157,26 @@ def threads_under_load(emit: Emit, side: int, horizon: int, repeats: int) -> Non
 
 
 # ------------------------------------------------------------------------------ small problems
+def one_blas_thread():
+    """A context in which BLAS runs on one thread (threadpoolctl, where installed).
+
+    The small problems are timed in it: after the dense baseline's calls, OpenBLAS's threads kept
+    spinning and slowed hioc's single-threaded step timed next in about one run in four on the
+    loaded machine (S = 400: 1.36-1.45 instead of 0.75-0.85 ms, load 17-21); with one BLAS thread
+    that did not happen in ten runs, and imitation's own time was the same (62-69 ms)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn / scipy stacks
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def small_problems(emit: Emit, sides: list[int], horizon: int, baseline: str, repeats: int):
+    with one_blas_thread():
+        _small_problems(emit, sides, horizon, baseline, repeats)
+
+
+def _small_problems(emit: Emit, sides: list[int], horizon: int, baseline: str, repeats: int):
     from hioc.bench.mdp import mce_baseline
 
     name, partition, occupancy = mce_baseline(baseline)
@@ -173,11 +193,11 @@ def small_problems(emit: Emit, sides: list[int], horizon: int, baseline: str, re
             env, (_V, _Q, pi) = partition(P, R, horizon, init)
             return occupancy(env, R, pi)
 
-        reps_base = repeats if S <= 400 else 1
-        t_base, c_base, _ = timed(theirs, reps_base)
         mce_step(graph, costs, goal, horizon)
         t_ours, c_ours, _ = timed(lambda g=graph, c=costs, q=goal: mce_step(g, c, q, horizon),
                                   max(repeats, 20))  # fmt: skip
+        reps_base = repeats if S <= 400 else 1
+        t_base, c_base, _ = timed(theirs, reps_base)
         emit({"name": f"small problem S={S:,}, H={horizon}: one MCE IRL step", "states": S,
               "edges": graph.n_edges, "horizon": horizon, "seconds": t_ours, "cpu_seconds": c_ours,
               "baseline_seconds": t_base, "baseline_cpu_seconds": c_base, "baseline": name,
