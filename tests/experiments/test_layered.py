@@ -83,3 +83,26 @@ def test_config_refuses_bad_values():
     with pytest.raises(InvalidParameterError, match="n_scenes"):
         layered.Config(n_scenes=2)
     assert layered.Config(horizon=20, duration=2.0).dt == pytest.approx(0.1)
+
+
+def test_prepare_builds_everything_a_run_then_reuses(tmp_path, monkeypatch):
+    config = layered.Config(tasks="move_can", n_scenes=3, n_trials=1, n_random=1, n_nodes=150, k=6,
+                            n_paths=1, n_lqr_samples=1, max_iter=2, lqr_max_iter=3, demo_iter=3,
+                            folder=str(tmp_path))  # fmt: skip
+    layered.prepare(config, progress=False)
+    assert (tmp_path / "move_can" / "data.pkl").exists()
+    assert (tmp_path / "move_can" / "trial0" / "random.pkl").exists()
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a prepared folder was built again")
+
+    monkeypatch.setattr(layered, "build_scene_graphs", refuse)
+    monkeypatch.setattr(layered, "make_demonstrations", refuse)
+    out = layered.run(config, progress=False)
+    assert [t["task"] for t in out.tasks] == ["move_can"]
+    assert out.tasks[0]["trials"][0]["n_test"] == 1
+
+
+def test_prepare_needs_a_folder():
+    with pytest.raises(InvalidParameterError, match="folder"):
+        layered.prepare(layered.Config(tasks="move_can"))

@@ -60,7 +60,7 @@ from hioc.worlds.arm.layered import (
 )
 from hioc.worlds.arm.learning import plan_paths
 
-__all__ = ["METHODS", "Config", "LayeredResult", "run", "run_task"]
+__all__ = ["METHODS", "Config", "LayeredResult", "prepare", "run", "run_task"]
 
 METHODS = (
     "straight line",
@@ -352,8 +352,7 @@ def _trial(
     order = np.random.default_rng([config.seed, tid, 2, t]).permutation(n)
     n_train = max(1, min(n - 1, round(0.7 * n)))
     train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
-    key = {**_data_key(config, task), "trial": t, "max_iter": config.max_iter, "l2": config.l2,
-           "n_random": config.n_random}  # fmt: skip
+    key = _trial_key(config, task, t)
     clock = time.perf_counter()
 
     def fit_graph_layer() -> dict[str, Any]:
@@ -367,14 +366,7 @@ def _trial(
     weights = np.asarray(fit["weights"])
     t_graph = time.perf_counter() - clock
 
-    def random_scenes() -> tuple[list[TaskScene], list[SceneGraph]]:
-        rng = np.random.default_rng([config.seed, tid, 3, t])
-        rs = [make_task_scene(task, rng=rng) for _ in range(config.n_random)]
-        return rs, build_scene_graphs(task, rs, None, root / task / f"trial{t}", rng,
-                                      n_nodes=config.n_nodes, k=config.k, progress=progress,
-                                      prefix="random")  # fmt: skip
-
-    rscenes, rgraphs = _cached(root / task / f"trial{t}" / "random.pkl", key, random_scenes)
+    rscenes, rgraphs = _random_scenes(task, t, config, root, progress)
     clock = time.perf_counter()
     lqr = _fit_lqr(config, train, scenes, demos, graphs, weights)
     t_lqr = time.perf_counter() - clock
@@ -433,10 +425,11 @@ def _lqr_summary(lqr: WaypointLQR) -> dict[str, Any]:
     return out
 
 
-def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -> dict[str, Any]:
-    """Every trial of one task (see the module docstring); returns a dict."""
+def _scene_data(
+    task: str, config: Config, root: Path, progress: bool
+) -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
+    """The task's learning scenes, demonstrations and graphs (cached under ``root``)."""
     tid = list(TASKS).index(task)
-    clock = time.perf_counter()
 
     def build() -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
         scenes, demos = make_demonstrations(
@@ -447,7 +440,51 @@ def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -
             [config.seed, tid, 1]), n_nodes=config.n_nodes, k=config.k, progress=progress)  # fmt: skip
         return scenes, demos, graphs
 
-    data = _cached(root / task / "data.pkl", _data_key(config, task), build)
+    return _cached(root / task / "data.pkl", _data_key(config, task), build)
+
+
+def _trial_key(config: Config, task: str, t: int) -> dict[str, Any]:
+    return {**_data_key(config, task), "trial": t, "max_iter": config.max_iter, "l2": config.l2,
+            "n_random": config.n_random}  # fmt: skip
+
+
+def _random_scenes(
+    task: str, t: int, config: Config, root: Path, progress: bool
+) -> tuple[list[TaskScene], list[SceneGraph]]:
+    """Trial ``t``'s random scenes and their graphs (cached under ``root``)."""
+    tid = list(TASKS).index(task)
+
+    def build() -> tuple[list[TaskScene], list[SceneGraph]]:
+        rng = np.random.default_rng([config.seed, tid, 3, t])
+        rs = [make_task_scene(task, rng=rng) for _ in range(config.n_random)]
+        return rs, build_scene_graphs(task, rs, None, root / task / f"trial{t}", rng,
+                                      n_nodes=config.n_nodes, k=config.k, progress=progress,
+                                      prefix="random")  # fmt: skip
+
+    path = root / task / f"trial{t}" / "random.pkl"
+    return _cached(path, _trial_key(config, task, t), build)
+
+
+def prepare(config: Config, *, progress: bool = True) -> None:
+    """Build ``config.folder``'s scenes, demonstrations and graphs (learning and random) alone.
+
+    No fit and no evaluation: a later :func:`run` with the same settings reuses all of it.
+    """
+    if not config.folder:
+        raise InvalidParameterError(
+            "layered.prepare needs Config.folder (where the scenes are kept); got ''."
+        )
+    root = Path(config.folder)
+    for task in config.task_list:
+        _scene_data(task, config, root, progress)
+        for t in range(config.n_trials):
+            _random_scenes(task, t, config, root, progress)
+
+
+def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -> dict[str, Any]:
+    """Every trial of one task (see the module docstring); returns a dict."""
+    clock = time.perf_counter()
+    data = _scene_data(task, config, root, progress)
     t_data = time.perf_counter() - clock
     trials = [_trial(task, t, config, root, data, progress) for t in range(config.n_trials)]
     return {
