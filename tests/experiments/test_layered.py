@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
+import shutil
+
 import numpy as np
 import pytest
 
@@ -101,6 +105,18 @@ def test_prepare_builds_everything_a_run_then_reuses(tmp_path, monkeypatch):
     out = layered.run(config, progress=False)
     assert [t["task"] for t in out.tasks] == ["move_can"]
     assert out.tasks[0]["trials"][0]["n_test"] == 1
+    # Another roadmap size builds new graphs around the same demonstrations (kept apart).
+    monkeypatch.undo()
+    monkeypatch.setattr(layered, "make_demonstrations", refuse)
+    bigger = dataclasses.replace(config, n_nodes=160, folder=str(tmp_path / "bigger"))
+    (tmp_path / "bigger" / "move_can").mkdir(parents=True)
+    shutil.copy(tmp_path / "move_can" / "demos.pkl", tmp_path / "bigger" / "move_can")
+    layered.prepare(bigger, progress=False)
+    data = tmp_path / "bigger" / "move_can" / "data.pkl"
+    _, (_, demos, graphs) = pickle.loads(data.read_bytes())
+    assert [g.n_nodes for g in graphs] == [160] * 3
+    _, (_, demos0, _) = pickle.loads((tmp_path / "move_can" / "data.pkl").read_bytes())
+    assert all(np.array_equal(a.q, b.q) for a, b in zip(demos, demos0, strict=True))
 
 
 def test_prepare_needs_a_folder():

@@ -211,6 +211,11 @@ def _cached(path: Path, key: dict[str, Any], build: Any) -> Any:
     return value
 
 
+def _demo_key(config: Config, task: str) -> dict[str, Any]:
+    return {"task": task, "seed": config.seed, "n_scenes": config.n_scenes,
+            "demo_iter": config.demo_iter}  # fmt: skip
+
+
 def _data_key(config: Config, task: str) -> dict[str, Any]:
     return {"task": task, "seed": config.seed, "n_scenes": config.n_scenes,
             "n_nodes": config.n_nodes, "k": config.k, "demo_iter": config.demo_iter}  # fmt: skip
@@ -431,11 +436,15 @@ def _scene_data(
     """The task's learning scenes, demonstrations and graphs (cached under ``root``)."""
     tid = list(TASKS).index(task)
 
-    def build() -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
-        scenes, demos = make_demonstrations(
+    def demonstrate() -> tuple[list[TaskScene], list[Any]]:
+        return make_demonstrations(
             task, config.n_scenes, np.random.default_rng([config.seed, tid, 0]),
             demo_iter=config.demo_iter, progress=progress,
         )  # fmt: skip
+
+    def build() -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
+        # The demonstrations do not depend on the roadmap: kept apart, reused at any graph size.
+        scenes, demos = _cached(root / task / "demos.pkl", _demo_key(config, task), demonstrate)
         graphs = build_scene_graphs(task, scenes, demos, root, np.random.default_rng(
             [config.seed, tid, 1]), n_nodes=config.n_nodes, k=config.k, progress=progress)  # fmt: skip
         return scenes, demos, graphs
