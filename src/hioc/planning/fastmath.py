@@ -39,7 +39,8 @@ def prefetch(typingctx, array, index):
         )
         i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # named for the IR layer's pointers ("p0i8" typed, "p0" opaque); LLVM remangles as needed
+        fn = builder.module.declare_intrinsic("llvm.prefetch", [i8p], fnty)
         # read, keep in all cache levels, data cache
         builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
         return context.get_dummy_value()
