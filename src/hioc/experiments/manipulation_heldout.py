@@ -18,6 +18,10 @@ Beside it, what could limit the margin, each measured, none used to choose anyth
 * ``projection``: the task metric of the demonstrations, of their Eq. 3 projections (interpolated
   10x) and of the straight line on the test scenes: how much of what the users did survives the
   projection onto a graph of this size;
+* ``preference``: the task's measure (tilt, wrong side, above the laptop) at the nodes the
+  projected demonstrations enter against its expectation under each fitted model
+  (:mod:`hioc.experiments.manipulation_heldout_checks`): does the projected data carry the
+  users' preference beyond what path length alone (the constant model) gives?
 * ``per_node``: the difference divided by the projected path's node count;
 * ``larger_nodes``: optionally the whole comparison again on the same scenes, demonstrations and
   split with larger graphs (cross-validation included);
@@ -41,6 +45,7 @@ import numpy as np
 
 from hioc._validation import check_param
 from hioc.estimators.manipulation import SceneGraph, multi_scene_objective
+from hioc.experiments.manipulation_heldout_checks import preference_check
 from hioc.experiments.manipulation_learning import (
     build_scene_graphs,
     check_l2_grid,
@@ -79,15 +84,20 @@ class Config:
     max_iter : int
         L-BFGS iterations of each fit (to convergence if it gets there first).
     l2 : float
-        L2 strength of both models when ``l2_grid`` is empty.
+        L2 strength of the learned model (and of the constant model unless ``l2_constant`` is
+        set) when ``l2_grid`` is empty.
+    l2_constant : float
+        L2 strength of the constant model when ``l2_grid`` is empty (negative: ``l2``).
+    spare_constant : bool
+        When ``l2_grid`` is empty: the learned model's L2 spares the constant weight.
     l2_grid : str
         Comma-separated L2 strengths chosen from by cross-validation over the training scenes.
     cv_folds : int
     demo_iter : int
         L-BFGS-B iterations of every simulated demonstration.
     folder : str
-        Where the scene graphs are kept ("" for a temporary folder); a rerun with the same folder
-        and settings reopens them.
+        Where the scene graphs and the demonstrations are kept ("" for a temporary folder); a
+        rerun with the same folder and settings reopens them.
     seed : int
     """
 
@@ -100,6 +110,8 @@ class Config:
     well_specified: bool = False
     max_iter: int = 200
     l2: float = 0.1
+    l2_constant: float = -1.0
+    spare_constant: bool = False
     l2_grid: str = "0.1,1,10"
     cv_folds: int = 3
     demo_iter: int = 30
@@ -119,6 +131,7 @@ class Config:
         check_param(owner, "n_scenes", self.n_scenes, int, 6, None, closed="left")
         check_param(owner, "larger_nodes", self.larger_nodes, int, 0, None, closed="left")
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
+        check_param(owner, "l2_constant", self.l2_constant, float, None, None)
         check_param(owner, "cv_folds", self.cv_folds, int, 2, None, closed="left")
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
         check_l2_grid(owner, self.l2_grid)
@@ -133,6 +146,12 @@ class Config:
     def task_list(self) -> list[str]:
         """The task names."""
         return check_tasks("manipulation_heldout.Config", self.tasks)
+
+
+def _fixed(config: Config) -> dict[str, Any]:
+    """The settings of both models without cross-validation (used when ``l2_grid`` is empty)."""
+    const = None if config.l2_constant < 0 else config.l2_constant
+    return {"l2_constant": const, "spare_constant": config.spare_constant}
 
 
 def _mean_se(x: Any) -> list[float]:
@@ -163,7 +182,7 @@ def _compare(
     multi_scene_objective(w, tr)
     grad_cpu = (time.process_time() - t0) / len(tr)
     t0 = time.process_time()
-    held = heldout_likelihood(tr, te, config)  # type: ignore[arg-type]
+    held = heldout_likelihood(tr, te, config, **_fixed(config))  # type: ignore[arg-type]
     fit_cpu = time.process_time() - t0
     model, const = held.pop("_model"), held.pop("_const")
     d_train = model.log_likelihood(tr) - const.log_likelihood(tr)
@@ -181,6 +200,9 @@ def _compare(
         proj["demonstration"].append(_task_metric(task, ts, demos[i].q))
         proj["projection"].append(_task_metric(task, ts, q_proj))
         proj["straight line"].append(_task_metric(task, ts, ts.straight_line(demos[i].q.shape[0])))
+    weights = {"constant model": const.weights_, "learned model": model.weights_}
+    preference = {"test": preference_check(task, scenes, demos, graphs, test, weights),
+                  "train": preference_check(task, scenes, demos, graphs, train, weights)}  # fmt: skip
     control = (
         _well_specified(graphs, train, test, model, const, config)
         if config.well_specified
@@ -196,6 +218,7 @@ def _compare(
         "per_node": _mean_se(diff / nodes),
         "per_user": per_user,
         "projection": {"metric": METRIC_NAME[task], **{k: _mean_se(v) for k, v in proj.items()}},
+        "preference": preference,
         "cpu": {"gradient_per_scene_s": grad_cpu, "fits_s": fit_cpu},
     }
 
@@ -219,7 +242,7 @@ def _well_specified(
         (path,) = sample_paths(graph, costs, g.start_node, g.goal_node, 1, rng, values=soft)
         drawn.append(dataclasses.replace(g, paths=(np.asarray(path, dtype=np.int64),)))
     tr, te = [drawn[i] for i in train], [drawn[i] for i in test]
-    held = heldout_likelihood(tr, te, config)  # type: ignore[arg-type]
+    held = heldout_likelihood(tr, te, config, **_fixed(config))  # type: ignore[arg-type]
     held.pop("_model"), held.pop("_const")
     const_fit = const.log_likelihood(te)
     return {"heldout": held, "truth_minus_constant": _mean_se(model.log_likelihood(te) - const_fit),
@@ -233,8 +256,8 @@ def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -
     rng = np.random.default_rng([config.seed, list(TASKS).index(task)])
     n = config.n_scenes
     t0 = time.process_time()
-    scenes, demos = make_demonstrations(task, n, rng, demo_iter=config.demo_iter,
-                                        progress=progress)  # fmt: skip
+    scenes, demos = make_demonstrations(task, n, rng, demo_iter=config.demo_iter, progress=progress,
+                                        folder=root if config.folder else None)  # fmt: skip
     demo_cpu = time.process_time() - t0
     order = rng.permutation(n)
     n_train = max(1, min(n - 1, round(0.7 * n)))
@@ -276,6 +299,16 @@ def _pm(v: list[float], digits: int = 2) -> str:
     return plus_minus(*v, digits)
 
 
+def _settings(c: Config) -> str:
+    """How the L2 strengths were set, for the report's first paragraph."""
+    if c.l2_grid:
+        return (f"l2 from {{{c.l2_grid}}} (the constant-only model also 0, 0.001, 0.01) by "
+                f"{c.cv_folds}-fold cross-validation over the training scenes")  # fmt: skip
+    const = c.l2 if c.l2_constant < 0 else c.l2_constant
+    spare = ", sparing the constant weight" if c.spare_constant else ""
+    return f"no cross-validation: l2 = {c.l2:g} for the learned model{spare}, {const:g} for the constant model"
+
+
 def markdown(result: HeldoutResult) -> str:
     """The report: the claim's table, then the diagnostics."""
     c = result.config
@@ -283,8 +316,7 @@ def markdown(result: HeldoutResult) -> str:
         "# Held-out likelihood: learned cost vs the constant-feature model (issue 14)",
         "",
         f"{c.n_scenes} scenes a task (70/30 split), demonstrations by the four simulated users "
-        f"(demo_iter = {c.demo_iter}); l2 from {{{c.l2_grid}}} (the constant-only model also 0, "
-        f"0.001, 0.01) by {c.cv_folds}-fold cross-validation over the training scenes; at most {c.max_iter} L-BFGS "
+        f"(demo_iter = {c.demo_iter}); {_settings(c)}; at most {c.max_iter} L-BFGS "
         f"iterations; seed {c.seed}. Difference = learned - constant, nats a test demonstration, "
         "mean ± s.e. over the test scenes; verdict: hioc.verdicts.best_of (paired one-sided "
         "t-test, level 0.05).",
@@ -314,6 +346,7 @@ def markdown(result: HeldoutResult) -> str:
                          _pm(s["projected_nodes"], 1)])  # fmt: skip
     lines += [markdown_table(["task", "M", "measure", "demonstration", "its projection",
                               "straight line", "nodes per projected path"], rows), ""]  # fmt: skip
+    lines += _preference_section(result)
     controls = [(t, s) for t in result.tasks for s in t["sizes"] if s.get("well_specified")]
     if controls:
         lines += ["## Control: demonstrations drawn from the learned model itself", "",
@@ -346,6 +379,35 @@ def markdown(result: HeldoutResult) -> str:
     lines += [markdown_table(["task", "M", "demonstrations", "graph a scene", "gradient a scene",
                               "cross-validation + both fits", "final fit iterations"], rows)]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _preference_section(result: HeldoutResult) -> list[str]:
+    """The table of :func:`hioc.experiments.manipulation_heldout_checks.preference_check`."""
+    rows = []
+    for t in result.tasks:
+        for s in t["sizes"]:
+            for part in ("train", "test"):
+                p = s.get("preference", {}).get(part)
+                if p is None:  # results written before the check existed
+                    continue
+                rows.append([t["task"], f"{s['n_nodes']:,}", f"{part} ({p['n']})", p["measure"],
+                             _pm(p["users"], 1), _pm(p["projection"], 1),
+                             _pm(p["constant model"], 1), _pm(p["learned model"], 1),
+                             f"{_pm(p['projection - constant model'], 1)} "
+                             f"({p['scenes below constant model']}/{p['n']} below)",
+                             _pm(p["projection - learned model"], 1)])  # fmt: skip
+    if not rows:
+        return []
+    head = ["task", "M", "scenes", "node measure", "users (trajectory points)",
+            "projections (entered nodes)", "constant model (expected)", "learned model (expected)",
+            "projections - constant", "projections - learned"]  # fmt: skip
+    return ["## Does the projected data carry the task's preference?", "",
+            "The task's measure at the nodes a path enters (start excluded), mean ± s.e. over the "
+            "scenes: of the Eq. 3 projections, and in expectation under each fitted model's MaxEnt "
+            "path distribution on the same graph. Projections - constant near 0: the projected "
+            "data prefer nothing the constant model (path length alone) does not already give; "
+            "the users' value (over their trajectory points) is what there was to keep.", "",
+            markdown_table(head, rows), ""]  # fmt: skip
 
 
 def run(config: Config, *, progress: bool = True) -> HeldoutResult:

@@ -24,6 +24,10 @@ for CI. See docs/manipulation.md for what the full run costs on a 2-core machine
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import pickle
 import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
@@ -147,9 +151,10 @@ class Config:
     local_ioc_starts : int
         Random starts besides the straight line of its "random starts" version.
     folder : str
-        Where the scene graphs are written ("" for a temporary folder, removed afterwards); a
-        rerun with the same folder and settings opens the scenes built before instead of building
-        them again (``scene_graph(..., cache=True)``).
+        Where the scene graphs and the demonstrations are written ("" for a temporary folder,
+        removed afterwards); a rerun with the same folder and settings opens what was built before
+        instead of building it again (``scene_graph(..., cache=True)``,
+        ``make_demonstrations(..., folder=)``).
     workers : int
         Fit on a Dask LocalCluster of this many worker processes (0: in this process); each
         worker loads the scenes from ``folder`` itself (docs/distributed.md).
@@ -235,19 +240,61 @@ def make_demonstrations(
     *,
     demo_iter: int = 80,
     progress: bool = False,
+    folder: Path | None = None,
 ) -> tuple[list[TaskScene], list[ArmDemonstration]]:
     """``n_scenes`` learning scenes of ``task`` and one demonstration in each.
 
     The users take turns (scene ``i`` is demonstrated by ``USERS[i % 4]``); scenes and
-    demonstrations are drawn from ``rng`` in that order.
+    demonstrations are drawn from ``rng`` in that order. With ``folder``, the result is kept there
+    (a pickle named by a digest of the task, ``n_scenes``, ``demo_iter``, the state of ``rng`` and
+    the source of the scene and demonstrator modules); a later call with the same inputs reopens
+    it and moves ``rng`` on as the drawing did, so everything drawn afterwards is the same.
     """
+    key = _demos_key(task, n_scenes, demo_iter, rng) if folder is not None else ""
+    if folder is not None:
+        kept = Path(folder) / f"demonstrations-{task}-{key[:16]}.pkl"
+        if kept.exists():
+            with kept.open("rb") as fh:
+                record = pickle.load(fh)  # written by this function
+            if record.get("key") == key:
+                rng.bit_generator.state = record["rng_after"]
+                return record["scenes"], record["demos"]
     scenes = [make_learning_scene(task, rng=rng) for _ in range(n_scenes)]
     demos = []
     with progress_bar(total=n_scenes, desc=f"{task}: demonstrations", enabled=progress) as bar:
         for i, ts in enumerate(scenes):
             demos.append(demonstrate(ts, USERS[i % len(USERS)], rng, max_iter=demo_iter))
             bar.update(1)
+    if folder is not None:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        record = {"key": key, "rng_after": rng.bit_generator.state, "scenes": scenes,
+                  "demos": demos}  # fmt: skip
+        tmp = kept.with_suffix(f".tmp{os.getpid()}")
+        with tmp.open("wb") as fh:
+            pickle.dump(record, fh)
+        tmp.replace(kept)
     return scenes, demos
+
+
+def _demos_key(task: str, n_scenes: int, demo_iter: int, rng: np.random.Generator) -> str:
+    """A digest of everything :func:`make_demonstrations` draws from, its code included."""
+    from hioc.worlds.arm import (
+        demonstrators,
+        distance,
+        kinematics,
+        learning_scenes,
+        robots,
+        scene,
+        tasks,
+    )
+
+    h = hashlib.sha256()
+    for module in (demonstrators, distance, kinematics, learning_scenes, robots, scene, tasks):
+        h.update(Path(module.__file__).read_bytes())
+    h.update(
+        json.dumps([task, n_scenes, demo_iter, rng.bit_generator.state], default=repr).encode()
+    )
+    return h.hexdigest()
 
 
 def build_scene_graphs(
@@ -290,6 +337,8 @@ def heldout_likelihood(
     *,
     progress: bool = False,
     executor: Any = None,
+    l2_constant: float | None = None,
+    spare_constant: bool = False,
 ) -> dict[str, Any]:
     """The learned and the constant-feature model on the training scenes, scored on the test ones.
 
@@ -307,7 +356,9 @@ def heldout_likelihood(
       choice, whether the L2 spares the constant weight (``unpenalized=[D - 1]``: shrink towards the
       constant-feature model) or penalises it like the rest (shrink towards zero cost).
 
-    With ``config.l2_grid == ""`` both use ``config.l2`` on every weight (no cross-validation).
+    With ``config.l2_grid == ""`` there is no cross-validation: the learned model uses
+    ``config.l2`` (sparing the constant weight if ``spare_constant``), the constant model
+    ``l2_constant`` (default: ``config.l2``).
     Both start from random weights (``config.seed``) and run to convergence (at most
     ``config.max_iter`` iterations).
 
@@ -322,7 +373,8 @@ def heldout_likelihood(
     kw = {"max_iter": config.max_iter, "random_state": config.seed, "progress": progress}
     grid = config.l2_values
     cv: dict[str, Any] = {}
-    l2, spare, l2_const = config.l2, False, config.l2
+    l2, spare = config.l2, spare_constant
+    l2_const = config.l2 if l2_constant is None else l2_constant
     if grid:
         folds = {"n_folds": config.cv_folds}
         tables = {
@@ -387,8 +439,8 @@ def run_task(
     """Everything for one task (see the module docstring); returns a JSON-able dict."""
     rng = np.random.default_rng([config.seed, list(TASKS).index(task)])
     n = config.n_scenes
-    scenes, demos = make_demonstrations(task, n, rng, demo_iter=config.demo_iter,
-                                        progress=progress)  # fmt: skip
+    scenes, demos = make_demonstrations(task, n, rng, demo_iter=config.demo_iter, progress=progress,
+                                        folder=root if config.folder else None)  # fmt: skip
     order = rng.permutation(n)
     n_train = max(1, min(n - 1, round(0.7 * n)))
     train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
