@@ -23,6 +23,10 @@ from test_parallel import _mdp_demos, many_groups
 
 distributed = pytest.importorskip("distributed")
 
+# One worker runs this module (`--dist loadgroup`): the module's LocalCluster (two worker processes,
+# each importing hioc) then starts once a session, not once on every xdist worker.
+pytestmark = pytest.mark.xdist_group("distributed")
+
 
 @pytest.fixture(scope="module")
 def client():

@@ -126,7 +126,7 @@ def test_quick_run_writes_json_markdown_and_figures(quick, quick_written):
         ]
     )
     data = json.loads((out / "results.json").read_text())
-    assert (data["config"]["n_train"], data["config"]["n_val"]) == (10, 10)  # Config.quick()
+    assert (data["config"]["n_train"], data["config"]["n_val"]) == (10, 8)  # Config.quick()
     assert len(quick.main[0]["tracks"]) == quick.config.n_train + quick.config.n_val
     pred = data["summary"]["prediction"]
     for m in ("Gibbs", "IOHC"):

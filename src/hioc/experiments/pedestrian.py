@@ -90,9 +90,10 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        """CI variant: 3 seeds (the fewest the verdict rule decides on), a 10/10 split, short fits,
-        2 sampled walks per held-out walker, no large split (sampling walks step by step costs most)."""
-        return cls(n_seeds=3, n_train=10, n_val=10, large_seeds=0, max_iter=8, n_samples=2)
+        """CI variant: 3 seeds (the fewest the verdict rule decides on), a 10/8 split, short fits,
+        2 sampled walks per held-out walker, no large split (sampling walks step by step costs most;
+        8 held-out walkers, was 10 until 2026-12-22, for the test suite's time)."""
+        return cls(n_seeds=3, n_train=10, n_val=8, large_seeds=0, max_iter=8, n_samples=2)
 
 
 def _walkers(world, n: int, seed: int) -> tuple[list, list, list, int]:

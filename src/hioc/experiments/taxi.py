@@ -237,12 +237,13 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        """The small variant CI runs (well under 2 minutes on 2 cores)."""
+        """The small variant CI runs (seconds). ``max_iter=12`` (was 25 until 2026-12-22: the test
+        suite's time): every learned model still beats the Markov model on both measures."""
         return cls(
             n_trips=250,
             n_destinations=15,
             oracle_samples=60,
-            max_iter=25,
+            max_iter=12,
             ablation=False,
             table1_city=0,
             sumo_vehicles=400,

@@ -32,7 +32,9 @@ def backward(theta, P_T, wp_index, wp_terms, rows, cols, vals, n, const):  # pra
     K = np.zeros((T, n, d))
     N = np.zeros((T, n, n))
     P = np.zeros((T + 1, d, d))
-    P[T] = P_T
+    for r in range(d):
+        for c in range(d):
+            P[T, r, c] = P_T[r, c]
     W = np.empty((d, m))
     G = np.empty((m, m))
     L = np.empty((n, n))
@@ -41,12 +43,16 @@ def backward(theta, P_T, wp_index, wp_terms, rows, cols, vals, n, const):  # pra
     for t in range(T - 1, -1, -1):
         Pn = P[t + 1]
         # W = P F, G = Theta + F^T W
-        W[:, :] = 0.0
+        for r in range(d):
+            for c in range(m):
+                W[r, c] = 0.0
         for e in range(nnz):
             i, j, v = rows[e], cols[e], vals[e]
             for r in range(d):
                 W[r, j] += Pn[r, i] * v
-        G[:, :] = theta
+        for r in range(m):
+            for c in range(m):
+                G[r, c] = theta[r, c]
         for e in range(nnz):
             i, j, v = rows[e], cols[e], vals[e]
             for c in range(m):
@@ -130,7 +136,8 @@ def forward_moments(K, N, s0, rows, cols, vals):  # pragma: no cover
     mx = np.empty(m)
     KC = np.empty((n, d))
     Wc = np.empty((m, d))
-    mean[0] = s0
+    for c in range(d):
+        mean[0, c] = s0[c]
     for t in range(T):
         C = cov[t]
         Kt = K[t]
@@ -166,7 +173,9 @@ def forward_moments(K, N, s0, rows, cols, vals):  # pragma: no cover
             for j in range(m):
                 ex[i, j] += X[i, j] + mx[i] * mx[j]
         # Cov[s_{t+1}] = F X F^T: Wc = X F^T (m, d), then F Wc
-        Wc[:, :] = 0.0
+        for r in range(m):
+            for c in range(d):
+                Wc[r, c] = 0.0
         for e in range(nnz):
             i, j, v = rows[e], cols[e], vals[e]
             for r in range(m):
@@ -197,13 +206,16 @@ def sample_forward(K, N, s0, rows, cols, vals, z):  # pragma: no cover
     out = np.empty((T + 1, n, M))
     x = np.empty((n + d, M))  # [a_t; s_t] of every sample
     for c in range(d):
-        x[n + c, :] = s0[c]
+        for q in range(M):
+            x[n + c, q] = s0[c]
     for i in range(n):
-        out[0, i, :] = s0[i]
+        for q in range(M):
+            out[0, i, q] = s0[i]
     for t in range(T):
         for i in range(n):
             a = x[i]
-            a[:] = 0.0
+            for q in range(M):
+                a[q] = 0.0
             for c in range(d):
                 k = K[t, i, c]
                 if k != 0.0:
@@ -215,7 +227,8 @@ def sample_forward(K, N, s0, rows, cols, vals, z):  # pragma: no cover
                 zj = z[t, j]
                 for q in range(M):
                     a[q] += v * zj[q]
-            out[t + 1, i, :] = a
+            for q in range(M):
+                out[t + 1, i, q] = a[q]
         # s_{t+1} = F [a; s], written over the state rows once the old state has been read
         s_new = np.zeros((d, M))
         for e in range(nnz):
@@ -224,5 +237,7 @@ def sample_forward(K, N, s0, rows, cols, vals, z):  # pragma: no cover
             dst = s_new[rows[e]]
             for q in range(M):
                 dst[q] += v * src[q]
-        x[n:, :] = s_new
+        for c in range(d):
+            for q in range(M):
+                x[n + c, q] = s_new[c, q]
     return out
