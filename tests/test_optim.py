@@ -201,3 +201,32 @@ def test_a_callback_returning_true_stops_there(which, stop_at):
     assert res.stopped and not res.converged and "callback" in res.message
     assert [r["iteration"] for r in res.history] == list(range(stop_at + 1))
     assert res.loss == pytest.approx(res.history[-1]["loss"])
+
+
+def too_close(w):
+    """The quadratic, but its value cannot be computed left of w[0] = 1 (soft values too close to
+    divergence there): the minimiser sits inside."""
+    if w[0] < 1.0:
+        raise hioc.ConvergenceError("soft values too close to divergence to solve")
+    return quadratic(w)
+
+
+def test_a_trial_point_that_cannot_be_computed_is_backed_off_like_divergence():
+    # Steps from w[0] = 1.2 towards 2 overshoot below 1 at first (large steps): both optimisers
+    # back off those trials, count them, and reach the minimiser (a point with w[0] = 2).
+    for res in (
+        lbfgs(too_close, np.array([1.2, 5.0, 5.0]), tol=1e-12),
+        exponentiated_gradient(too_close, np.array([1.2, 5.0, 5.0]), step=3.0, tol=1e-14,
+                               max_iter=2000),
+    ):  # fmt: skip
+        np.testing.assert_allclose(res.x, TARGET, atol=1e-4)
+        assert all(np.isfinite(r["loss"]) for r in res.history)
+    assert sum(r["diverged"] for r in res.history) > 0  # the EG steps did land left of the wall
+
+
+@pytest.mark.parametrize("optimiser", [lbfgs, exponentiated_gradient])
+def test_a_start_that_cannot_be_computed_raises_naming_the_weights(optimiser):
+    with pytest.raises(hioc.ConvergenceError, match=r"starting weights w0 = \[0.5 1.  1. \]"):
+        optimiser(too_close, np.array([0.5, 1.0, 1.0]))
+    with pytest.raises(hioc.DivergenceError, match=r"infinite at the starting weights w0 = "):
+        optimiser(walled, np.array([0.5, 1.0, 1.0]))

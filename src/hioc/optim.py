@@ -7,7 +7,10 @@ objective's domain and were backed off).
 
 An objective may be infinite where a parameter leaves its domain (the MaxEnt partition function
 diverges, so the negative log-likelihood is +inf there): ``fun`` may return ``inf`` or NaN or raise
-:class:`hioc.DivergenceError`, and both optimisers then back off the step instead of failing.
+:class:`hioc.DivergenceError`, and both optimisers then back off the step instead of failing. A
+trial point where ``fun`` raises :class:`hioc.ConvergenceError` (the soft values are too close to
+divergence to compute) is backed off the same way; at the starting weights either error is raised
+again, naming the weights and what to change.
 
 Both call ``callback(w, record)`` with every record (the start included); a callback that returns
 True stops the optimisation there (``stopped=True``, ``converged=False``, history kept).
@@ -26,7 +29,7 @@ from scipy.optimize import minimize
 from hioc._progress import progress_bar
 from hioc._validation import check_param
 from hioc.checkpoint import claim_stage
-from hioc.errors import DivergenceError, InvalidParameterError
+from hioc.errors import ConvergenceError, DivergenceError, InvalidParameterError
 
 __all__ = ["OptimizeResult", "exponentiated_gradient", "lbfgs"]
 
@@ -65,15 +68,41 @@ _STOPPED = "stopped by the callback"
 
 
 def _safe(fun: Objective, w: np.ndarray) -> tuple[float, np.ndarray]:
-    """Evaluate ``fun``, mapping divergence and non-finite values to ``(inf, nan gradient)``."""
+    """Evaluate ``fun`` at a trial point, mapping divergence, soft values too close to divergence
+    to compute (ConvergenceError) and non-finite values to ``(inf, nan gradient)``: the line
+    searches back off such a step."""
     try:
         loss, grad = fun(w)
-    except DivergenceError:
+    except (DivergenceError, ConvergenceError):
         return np.inf, np.full_like(w, np.nan)
     loss = float(loss)
     grad = np.asarray(grad, dtype=np.float64)
     if not np.isfinite(loss) or not np.all(np.isfinite(grad)):
         return np.inf, np.full_like(w, np.nan)
+    return loss, grad
+
+
+def _start(fun: Objective, w: np.ndarray) -> tuple[float, np.ndarray]:
+    """Evaluate ``fun`` at the starting weights: unlike a trial step, a failure here raises."""
+    where = np.array2string(np.asarray(w), precision=4, threshold=8)
+    try:
+        loss, grad = fun(w)
+    except ConvergenceError as exc:
+        raise ConvergenceError(
+            f"the objective cannot be evaluated at the starting weights w0 = {where}: {exc} "
+            "Start from larger cost weights (further from divergence) or use a finite horizon."
+        ) from exc
+    except DivergenceError as exc:
+        raise DivergenceError(
+            f"the objective is infinite at the starting weights w0 = {where}: {exc} Start from "
+            "larger cost weights or use a finite horizon."
+        ) from exc
+    loss, grad = _safe(lambda _w: (loss, grad), w)
+    if not np.isfinite(loss):
+        raise DivergenceError(
+            f"the objective is infinite at the starting weights w0 = {where}; start from larger "
+            "cost weights or use a finite horizon."
+        )
     return loss, grad
 
 
@@ -146,12 +175,7 @@ def exponentiated_gradient(
         return _stored_result(state)
     t0 = time.perf_counter()
     if state is None:
-        loss, grad = _safe(fun, w)
-        if not np.isfinite(loss):
-            raise DivergenceError(
-                "the objective is infinite at the starting weights; start from larger cost "
-                "weights or use a finite horizon."
-            )
+        loss, grad = _start(fun, w)
         history = [_record(0, loss, grad, 0.0, t0)]
         if hooks is not None:
             hooks.save("eg", w, loss, grad, step, history)
@@ -300,12 +324,9 @@ def lbfgs(
         w0, history = state["x"].copy(), state["history"]
         t0 -= history[-1]["seconds"]
         bar.update(len(history) - 1)
-    initial, g0 = wrapped(w0)
-    if not np.isfinite(initial):
-        raise DivergenceError(
-            "the objective is infinite at the starting weights; start from larger cost weights "
-            "or use a finite horizon."
-        )
+    initial, g0 = _start(fun, w0)
+    best.update(x=w0.copy(), loss=initial, grad=g0)
+    worst[0] = initial
     if state is None:
         history.append(_record(0, initial, g0, None, t0))
         if hooks is not None:

@@ -204,9 +204,9 @@ def iterate(
 
     The changes alone never decide that the system diverges: early sweeps can climb for a long time
     on a convergent system. From sweep 20 on, when the 10-sweep contraction rate is at least one or
-    too slow to reach ``tol`` within the budget (judged once the changes are below ``0.01 scale``; ``scale`` may be a callable),
-    ``stall`` is asked (at sweeps 20, 40, 80, ...,
-    and whenever the budget is hopeless) whether to stop; without ``stall`` the sweeps stop there.
+    too slow to reach ``tol`` within the budget (judged once the changes are below ``0.01 scale``,
+    ``scale`` may be a callable, or from sweep 160 on), ``stall`` is asked (at sweeps 20, 40, 80,
+    160, ...) whether to stop; without ``stall`` the sweeps stop there.
     """
     deltas: list[float] = []
     recent: list[float] = []  # the changes since omega last changed: the rates are read off these
@@ -241,11 +241,13 @@ def iterate(
             rate10 = contraction_rate(recent, 10)
             # Extrapolate only in the asymptotic regime (changes below 1% of the scale): while a
             # wave of large changes crosses the graph, the rate says nothing about the tail.
-            hopeless = (
-                0.0 < rate10 < 1.0
-                and delta <= 0.01 * (scale() if callable(scale) else scale)
-                and (np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep_no)
+            slow = 0.0 < rate10 < 1.0 and (
+                np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep_no
             )
+            hopeless = slow and delta <= 0.01 * (scale() if callable(scale) else scale)
+            # From sweep 160 on a wave of large changes has crossed the graph: slow is hopeless.
+            late = slow and sweep_no >= max(160, next_ask)
+            hopeless = hopeless or late
             if (rate10 >= 1.0 and sweep_no >= next_ask) or hopeless:
                 next_ask = 2 * sweep_no
                 if stall is None or stall(sweep_no, rate10, hopeless):

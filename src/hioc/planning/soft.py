@@ -28,15 +28,9 @@ from hioc.planning.checks import (
     check_iteration,
     check_node,
 )
-from hioc.planning.divergence import (
-    DIRECT_MAX_NODES,
-    growth_lower_bound,
-    raise_divergence,
-    raise_too_close,
-    solve_direct,
-    unit_bounds,
-)
+from hioc.planning.divergence import unit_bounds
 from hioc.planning.hard import CostToGo, cost_to_go
+from hioc.planning.judge import Judge
 from hioc.planning.layout import goal_layout, hop_depth, layout_pass, relax_upper
 from hioc.planning.linear import OVERFLOW, OrderedSystem, Sweeps, iterate, solve_linear
 
@@ -247,7 +241,7 @@ def _solve_on_layout(graph, c, goal, layout, tol, max_sweeps) -> SoftCostToGo | 
         y = np.ones(n)
     ordered = OrderedSystem(layout.order, layout.indptr, layout.heads, layout.edges, phi, coef,
                             layout=layout)  # fmt: skip
-    judge = _Judge(graph, c, goal, ordered, row_max < 1.0)
+    judge = Judge(graph, c, goal, ordered, row_max < 1.0)
     # Every row's out-weights sum to at least one: rho >= 1 (x = 1 on all of R). Subtler divergence
     # is found from the sweeps' iterate when they stall (the cold start also prunes x = 1 first).
     if n > 1:
@@ -275,7 +269,7 @@ def _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel) -> SoftCostToGo
     reach = np.isfinite(hard.values)
     # x = 1 on R, one compiled pass: the row-sum certificate and, failing it, loops of weight >= 1.
     row_sums, theta, size = unit_bounds(graph, c, goal, reach, rounds=10)
-    judge = _Judge(graph, c, goal, ordered, row_sums < 1.0)
+    judge = Judge(graph, c, goal, ordered, row_sums < 1.0)
     judge.raise_if_divergent(theta, size, 0)
     y = np.ones(ordered.order.size)
     y, run = solve_linear(ordered, tol, max_sweeps, y, stall=judge.stall_linear(y))
@@ -305,130 +299,6 @@ def _solve_cold(graph, c, goal, hard, tol, max_sweeps, parallel) -> SoftCostToGo
         run.error = error
         return _linear_result(graph, c, goal, recentred, y, run, hard)
     _raise_stalled(tol, max_sweeps, run)
-
-
-class _Judge:
-    """Decides, when the sweeps stall, between divergence, more sweeps and a direct solve."""
-
-    def __init__(self, graph: Graph, costs: np.ndarray, goal: int, ordered: OrderedSystem,
-                 certified: bool) -> None:  # fmt: skip
-        self.graph, self.costs, self.goal, self.ordered = graph, costs, goal, ordered
-        self.certified = certified
-        self.direct_ok = ordered.order.size <= DIRECT_MAX_NODES
-
-    def look_for_divergence(
-        self, sweep_no: int, candidates: list[np.ndarray], rounds: int = 60
-    ) -> None:
-        """Raise DivergenceError if one of the candidate vectors (log x on the ordered nodes) proves
-        rho >= 1. ``x = 1`` on the nodes that reach the goal is always tried as well."""
-        if self.certified:
-            return
-        order = self.ordered.order
-        for cand in [np.zeros(order.size), *candidates]:
-            log_x = np.full(self.graph.n_nodes, -np.inf)
-            log_x[order] = cand
-            theta, size = growth_lower_bound(
-                self.graph, self.costs, self.goal, log_x, rounds=rounds
-            )
-            self.raise_if_divergent(theta, size, sweep_no)
-
-    def raise_if_divergent(self, theta: float, size: int, sweep_no: int) -> None:
-        """Raise DivergenceError when the bound ``theta`` (on ``size`` nodes) is at least one."""
-        if theta >= 1.0:
-            raise_divergence(
-                f"the weighted adjacency exp(-cost) has spectral radius >= {theta:.6g} (on "
-                f"{size} nodes that reach the goal, path weights grow by at least that factor "
-                f"per step; a Collatz-Wielandt bound "
-                + (
-                    f"from the iterate after {sweep_no} sweeps)"
-                    if sweep_no
-                    else "from the edge weights)"
-                )
-            )
-
-    def _decide(self, sweep_no: int, hopeless: bool) -> bool:
-        if hopeless:
-            return True  # too slow for the budget: solve directly (or report) now
-        if self.certified:
-            return False  # a certified system only climbs for a while: keep sweeping
-        # Undecided after a long climb: the direct solve decides, where it is affordable.
-        return self.direct_ok and sweep_no >= 80
-
-    def stall_linear(self, y: np.ndarray):
-        phi = self.ordered.phi
-        previous: list[np.ndarray] = []
-
-        def stall(sweep_no: int, rate: float, hopeless: bool) -> bool:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                candidates = [np.log(y) - phi]
-                if previous:
-                    candidates.append(np.log(y - previous[0]) - phi)
-            self.look_for_divergence(sweep_no, candidates)
-            previous[:] = [y.copy()]
-            return self._decide(sweep_no, hopeless)
-
-        return stall
-
-    def stall_log(self, values: np.ndarray):
-        order = self.ordered.order
-        previous: list[np.ndarray] = []
-
-        def stall(sweep_no: int, rate: float, hopeless: bool) -> bool:
-            v = values[order]
-            candidates = [-v]
-            if previous:
-                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                    # log(exp(-v) - exp(-v_prev)) where the values fell
-                    candidates.append(-v + np.log1p(-np.exp(v - previous[0])))
-            self.look_for_divergence(sweep_no, candidates)
-            previous[:] = [v.copy()]
-            return self._decide(sweep_no, hopeless)
-
-        return stall
-
-    def solve_directly(self, ordered: OrderedSystem, y: np.ndarray, tol: float, run: Sweeps,
-                       max_sweeps: int) -> tuple[np.ndarray, float]:  # fmt: skip
-        """The exact ``y`` by a sparse LU of the system re-centred on the iterate ``y`` (R,)."""
-        if not self.direct_ok:
-            raise_too_close(tol, run.rate, max_sweeps,
-                            f"the graph is too large for a direct solve ({ordered.order.size} > "
-                            f"{DIRECT_MAX_NODES} nodes)")  # fmt: skip
-        rows = np.repeat(np.arange(ordered.order.size), np.diff(ordered.indptr))
-        coef = ordered.coef * y[ordered.heads] / y[rows]
-        rhs = np.zeros(y.size)
-        rhs[0] = 1.0 / y[0]
-        sol = solve_direct(ordered.indptr, ordered.heads, coef, rhs, relative=True, condition=True)
-        if sol.x is None:
-            if self.certified:
-                raise_too_close(tol, run.rate, max_sweeps,
-                                "a direct solve finds the system singular to working precision")  # fmt: skip
-            raise_divergence(
-                "I - exp(-cost) on the nodes that reach the goal is singular (a sparse LU finds a "
-                "zero pivot), so 1 is an eigenvalue and the spectral radius is >= 1"
-            )
-        if sol.x.min() <= 0.0:
-            if self.certified or sol.backward_error > 1e-10:
-                raise_too_close(tol, run.rate, max_sweeps,
-                                "a direct solve is not accurate enough to decide "
-                                f"(backward error {sol.backward_error:.2g})")  # fmt: skip
-            bad = int(ordered.order[int(np.argmin(sol.x))])
-            raise_divergence(
-                "the linear system Z = exp(-cost) Z + (weights into the goal) has no positive "
-                f"solution (a direct sparse solve gives Z <= 0 at node {bad}), which happens exactly "
-                "when exp(-cost) on the nodes that reach the goal has spectral radius >= 1"
-            )
-        # Every coefficient exp(phi(s) - c_e - phi(t)) carries a rounding error of a few ulps of
-        # its argument; near divergence the solution amplifies it by the condition number.
-        scale = max(
-            float(np.abs(ordered.phi).max(initial=0.0)), float(self.costs.max(initial=0.0)), 1.0
-        )
-        rounding = 4.0 * float(np.spacing(scale)) * sol.condition
-        error = max(sol.correction, rounding)
-        if not error <= tol or sol.backward_error > 1e-8:
-            raise_too_close(tol, run.rate, max_sweeps,
-                            f"a direct solve is accurate only to about {error:.2g} in V (the "
-                            f"rounding of the costs is amplified {sol.condition:.3g} times)")  # fmt: skip
-        return y * sol.x, error
 
 
 def _raise_stalled(tol: float, max_sweeps: int, run: Sweeps) -> None:

@@ -167,6 +167,13 @@ REGISTRY: tuple[RunEntry, ...] = (
     ),
     RunEntry(
         "bench",
+        "undecided",
+        "hioc.bench.undecided",
+        "Soft values where the sweeps stall undecided (issue 9): a 7-D k-NN roadmap with rho near "
+        "one.",
+    ),
+    RunEntry(
+        "bench",
         "manipulation",
         "hioc.bench.manipulation",
         "One MaxEnt gradient over 35 arm scenes of 210,000 nodes (paper 002, Eq. 4), against 35 "
