@@ -23,20 +23,25 @@ SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[Healt
 def five_action_grid(side: int, seed: int = 0):
     """Issue 9's grid: stay + 4 moves (a move into a wall stays), state costs U(2, 8), goal in the
     centre, one edge per distinct successor with cost ``cost(s) - log m`` for m merged actions."""
+    return five_action_rect(side, side, (side // 2, side // 2), seed)
+
+
+def five_action_rect(rows: int, cols: int, goal: tuple[int, int], seed: int = 0):
+    """The same grid on ``rows x cols`` with the goal at cell ``goal``."""
     rng = np.random.default_rng(seed)
-    n = side * side
+    n = rows * cols
     cost = rng.uniform(2, 8, n)
-    r, c = np.divmod(np.arange(n), side)
+    r, c = np.divmod(np.arange(n), cols)
     succ = [np.arange(n)]
     for dr, dc in [(-1, 0), (1, 0), (0, -1), (0, 1)]:
         rr, cc = r + dr, c + dc
-        ok = (rr >= 0) & (rr < side) & (cc >= 0) & (cc < side)
-        succ.append(np.where(ok, rr * side + cc, np.arange(n)))
+        ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+        succ.append(np.where(ok, rr * cols + cc, np.arange(n)))
     key = np.repeat(np.arange(n), 5) * n + np.stack(succ, 1).ravel()
     keys, m = np.unique(key, return_counts=True)
     tails, heads = np.divmod(keys, n)
     graph = hioc.Graph.from_edges(n, tails, heads, np.ones((tails.size, 1)))
-    return graph, cost[tails] - np.log(m), (side // 2) * side + side // 2
+    return graph, cost[tails] - np.log(m), goal[0] * cols + goal[1]
 
 
 def exact_soft_values(graph: hioc.Graph, costs: np.ndarray, goal: int):
@@ -128,9 +133,19 @@ def test_the_certificate_and_the_evidence_are_proven_bounds(case):
     assert theta <= rho + 1e-9
 
 
-@pytest.mark.parametrize("side", [200])
-def test_issue_9_grid_is_solved_not_called_divergent(side):
-    graph, costs, goal = five_action_grid(side)
+@pytest.mark.parametrize(
+    "shape, goal",
+    [
+        ((200, 200), (100, 100)),
+        # Deep grids (hop depth 800-1,100 from a corner goal): for 240-330 sweeps the relative
+        # changes stay near 0.8 while the climb crosses the grid; a rate read off them at sweep 160
+        # once called these "too close to divergence" (as issue 9's side-1,000 grid).
+        ((100, 1000), (0, 0)),
+        ((400, 400), (0, 0)),
+    ],
+)
+def test_issue_9_grid_is_solved_not_called_divergent(shape, goal):
+    graph, costs, goal = five_action_rect(*shape, goal)
     reach = graph.reaching(goal)
     # Every node's out-weights sum to at most 5 e^-2: Z is provably finite.
     assert row_sum_bound(graph, costs, goal, reach) <= 5 * np.exp(-2) + 1e-12

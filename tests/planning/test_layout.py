@@ -17,6 +17,7 @@ import hioc
 from hioc.planning import expected_edge_visits, soft_cost_to_go
 from hioc.planning import kernels as K
 from hioc.planning.layout import GoalLayout, forget_layouts, goal_layout
+from hioc.planning.linear import OrderedSystem, iterate
 from hioc.planning.soft import dijkstra_start
 
 
@@ -38,6 +39,11 @@ def test_layout_is_a_hop_order_renumbering_of_the_edges_that_reach_the_goal(seed
     assert order[0] == goal and sorted(order) == list(np.flatnonzero(reach))
     hops = shortest_path(graph.reverse_adjacency(), indices=goal, unweighted=True)
     assert np.all(np.diff(hops[order]) >= 0)  # by hop distance to the goal
+    # The sweeps' patience: the largest hop distance, on the layout and on J's order alike.
+    assert layout.hop_depth == int(hops[order].max())
+    c = np.random.default_rng(seed).uniform(1.0, 2.0, graph.n_edges)
+    ordered = OrderedSystem.build(graph, c, hioc.cost_to_go(graph, c, goal))
+    assert ordered.hop_depth == layout.hop_depth
     rank = np.full(graph.n_nodes, -1)
     rank[order] = np.arange(order.size)
     rows = np.repeat(np.arange(order.size), np.diff(layout.indptr))
@@ -225,3 +231,25 @@ def test_the_threaded_layout_fill_gives_the_serial_layout(monkeypatch, seed):
     threaded = GoalLayout(graph, 7)
     for name in ("order", "indptr", "heads", "edges"):
         np.testing.assert_array_equal(getattr(threaded, name), getattr(serial, name))
+
+
+@pytest.mark.parametrize("patience", [0, 400])
+def test_a_wave_of_large_changes_is_not_called_hopeless_before_the_hop_depth(patience):
+    # 330 sweeps of changes near 0.8 falling at a rate of 0.9995 (hopeless for 10,000 sweeps by
+    # extrapolation), then converged: only past the patience may the stall handler hear "hopeless".
+    asked = []
+
+    def sweep(_omega, state=[0]):
+        state[0] += 1
+        return 0.8 * 0.9995 ** state[0] if state[0] < 330 else 0.0
+
+    def stall(sweep_no, _rate, hopeless):
+        asked.append((sweep_no, hopeless))
+        return hopeless
+
+    run = iterate(sweep, 1e-8, 10_000, relax=False, stall=stall, patience=lambda: patience)
+    if patience == 0:
+        assert run.status == "stopped" and asked[-1] == (160, True)
+    else:
+        assert run.status == "converged" and len(run.deltas) == 330
+        assert not any(h for _, h in asked)

@@ -155,6 +155,13 @@ class GoalLayout:
             a.flags.writeable = False
         return t_indptr, t_tails, t_perm
 
+    @cached_property
+    def hop_depth(self) -> int:
+        """The largest hop distance to the goal (0 for the goal alone), from the transpose."""
+        t_indptr, t_tails, _ = self.transpose
+        n = self.order.size
+        return int(hop_depth(t_indptr, t_tails, 0, n, n))
+
     @property
     def nbytes(self) -> int:
         """Memory held (the transpose included once it was asked for)."""

@@ -20,7 +20,7 @@ import numpy as np
 from hioc.graph import Graph
 from hioc.planning import kernels as K
 from hioc.planning.hard import CostToGo
-from hioc.planning.layout import GoalLayout
+from hioc.planning.layout import GoalLayout, hop_depth
 
 __all__ = [
     "OVERFLOW",
@@ -55,6 +55,19 @@ class OrderedSystem:
     omega: float | None = None
     layout: GoalLayout | None = field(default=None, repr=False)
     _transpose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _depth: int | None = field(default=None, repr=False)
+
+    @property
+    def hop_depth(self) -> int:
+        """The largest hop distance to the goal of the R nodes (the sweeps' patience, see
+        :func:`iterate`); computed from the transpose on first use."""
+        if self.layout is not None:
+            return self.layout.hop_depth
+        if self._depth is None:
+            t_indptr, t_tails, _ = self.transpose
+            n = self.order.size
+            self._depth = int(hop_depth(t_indptr, t_tails, 0, n, n))
+        return self._depth
 
     @property
     def transpose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -99,7 +112,7 @@ class OrderedSystem:
         K.ordered_coef(self.indptr, self.heads, self.edges, costs, phi, coef)
         return OrderedSystem(
             self.order, self.indptr, self.heads, self.edges, phi, coef,
-            omega=self.omega, layout=self.layout, _transpose=self._transpose,
+            omega=self.omega, layout=self.layout, _transpose=self._transpose, _depth=self._depth,
         )  # fmt: skip
 
 
@@ -162,13 +175,15 @@ def solve_linear(
     run = sor(
         ordered.indptr, ordered.heads, ordered.coef, rhs, y, tol, max_sweeps,
         backwards=False, relative=True, overflow=OVERFLOW, stall=stall, omega=omega,
+        patience=lambda: ordered.hop_depth,
     )  # fmt: skip
     ordered.omega = run.omega
     return y, run
 
 
 def sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, overflow=np.inf,
-        omega: float | None = None, stall: Stall | None = None, scale: float | Callable[[], float] = 1.0) -> Sweeps:  # fmt: skip
+        omega: float | None = None, stall: Stall | None = None, scale: float | Callable[[], float] = 1.0,
+        patience: int | Callable[[], int] = 0) -> Sweeps:  # fmt: skip
     """SOR sweeps on ``x = rhs + C x`` in place until the estimated error is below ``tol``.
 
     ``C`` is the CSR ``(indptr, cols, coef)``. See :func:`iterate`; "overflow" when ``x`` passes
@@ -179,7 +194,7 @@ def sor(indptr, cols, coef, rhs, x, tol, max_sweeps, *, backwards, relative, ove
         return float(K.sor_sweep(indptr, cols, coef, rhs, x, w, backwards, relative))
 
     return iterate(sweep, tol, max_sweeps, omega=omega, relax=True, stall=stall, scale=scale,
-                   out_of_range=lambda: x.max(initial=0.0) > overflow)  # fmt: skip
+                   patience=patience, out_of_range=lambda: x.max(initial=0.0) > overflow)  # fmt: skip
 
 
 def iterate(
@@ -192,6 +207,7 @@ def iterate(
     out_of_range: Callable[[], bool] | None = None,
     stall: Stall | None = None,
     scale: float | Callable[[], float] = 1.0,
+    patience: int | Callable[[], int] = 0,
 ) -> Sweeps:
     """Run ``sweep(omega) -> largest change`` until the estimated error is below ``tol``.
 
@@ -205,8 +221,12 @@ def iterate(
     The changes alone never decide that the system diverges: early sweeps can climb for a long time
     on a convergent system. From sweep 20 on, when the 10-sweep contraction rate is at least one or
     too slow to reach ``tol`` within the budget (judged once the changes are below ``0.01 scale``,
-    ``scale`` may be a callable, or from sweep 160 on), ``stall`` is asked (at sweeps 20, 40, 80,
-    160, ...) whether to stop; without ``stall`` the sweeps stop there.
+    ``scale`` may be a callable, or from sweep ``max(160, patience)`` on), ``stall`` is asked (at
+    sweeps 20, 40, 80, 160, ...) whether to stop; without ``stall`` the sweeps stop there.
+    ``patience`` (or a callable giving it, read only when needed) is the hop depth of the graph
+    from the goal: while the changes are large, a wave of them needs up to about one sweep per hop
+    to cross the graph (a 1,000 x 1,000 grid: 327 sweeps of relative changes near 0.8, then done),
+    and the rate read off it says nothing about the tail.
     """
     deltas: list[float] = []
     recent: list[float] = []  # the changes since omega last changed: the rates are read off these
@@ -245,14 +265,18 @@ def iterate(
                 np.log(tol * (1 - rate10) / delta) / np.log(rate10) > max_sweeps - sweep_no
             )
             hopeless = slow and delta <= 0.01 * (scale() if callable(scale) else scale)
-            # From sweep 160 on a wave of large changes has crossed the graph: slow is hopeless.
-            late = slow and sweep_no >= max(160, next_ask)
+            # Past the graph's hop depth a wave of large changes has crossed it: slow is hopeless.
+            late = slow and sweep_no >= max(160, next_ask) and sweep_no >= _value(patience)
             hopeless = hopeless or late
             if (rate10 >= 1.0 and sweep_no >= next_ask) or hopeless:
                 next_ask = 2 * sweep_no
                 if stall is None or stall(sweep_no, rate10, hopeless):
                     return ended("stopped")
     return ended("budget")
+
+
+def _value(x: int | Callable[[], int]) -> int:
+    return int(x() if callable(x) else x)
 
 
 def contraction_rate(deltas: list[float], window: int) -> float:

@@ -359,7 +359,8 @@ def _solve_log_space(graph, c, goal, order, values, tol, max_sweeps, parallel, j
                 numba.set_num_threads(before)
         return float(K.soft_sweep_serial(graph.indptr, graph.heads, c, order, goal, values))
 
-    return iterate(sweep, tol, max_sweeps, relax=False, stall=judge.stall_log(values))
+    return iterate(sweep, tol, max_sweeps, relax=False, stall=judge.stall_log(values),
+                   patience=lambda: judge.ordered.hop_depth)  # fmt: skip
 
 
 def _soft_finite(graph: Graph, c: np.ndarray, goal: int, horizon: int) -> SoftCostToGo:

@@ -157,7 +157,8 @@ def _visits_ordered(
         run = sor(t_indptr, t_tails, t_pi, rhs, occupancy, tol * mass, max_sweeps,
                   backwards=True, relative=False, omega=omega,
                   scale=lambda occ=occupancy: max(mass, float(occ.max())),
-                  stall=lambda _sweep, _rate, hopeless: hopeless)  # fmt: skip
+                  stall=lambda _sweep, _rate, hopeless: hopeless,
+                  patience=lambda: ordered.hop_depth)  # fmt: skip
         if run.status in ("converged", "stopped"):
             break
     if not run.converged:
