@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit, prange
 
 from hioc.planning.fastmath import neg_log
-from hioc.planning.kernels import _threaded
+from hioc.planning.kernels import threaded
 
 # ------------------------------------------------------------- the finite horizon in linear form
 # Z_h(s) = sum over paths of at most h edges from s to the goal of exp(-C(path)) = exp(-V_h(s))
@@ -69,7 +69,7 @@ def linear_steps(indptr, heads, weights, goal, z, first, last):
     csr_linear_steps(indptr, heads, weights, goal, z, first, last)
 
 
-@_threaded
+@threaded
 def padded_linear_steps(cols, vals, goal, z, first, last):
     """:func:`linear_steps` on padded rows ``cols, vals`` (N, K)."""
     n, width = cols.shape
@@ -83,7 +83,7 @@ def padded_linear_steps(cols, vals, goal, z, first, last):
             dst[s] = 1.0 if s == goal else acc
 
 
-@_threaded
+@threaded
 def csr_linear_steps(indptr, heads, weights, goal, z, first, last):
     """:func:`linear_steps` on the CSR."""
     n = indptr.size - 1
@@ -100,7 +100,7 @@ def csr_linear_steps(indptr, heads, weights, goal, z, first, last):
                 dst[s] = acc
 
 
-@_threaded
+@threaded
 def linear_visit_steps(rev_indptr, rev_edges, rev_tails, weights, goal, by_h, first, last, buf, k,
                        zbuf, edge_visits):  # fmt: skip
     """Steps ``h = first, first - 1, ..., last + 1`` of the forward pass in linear form.
@@ -146,7 +146,7 @@ so the forward pass needs no ``exp`` at all (:func:`linear_ratio_steps`); larger
 ``exp`` per node and step instead (:func:`linear_visit_steps`) rather than twice the memory."""
 
 
-@_threaded
+@threaded
 def padded_ratio_steps(tails, weights, goal, z, first, last, buf, k, visits):
     """:func:`linear_ratio_steps` on padded in-edge rows ``tails, weights, visits`` (N, K)
     (:func:`padded_rows` with the goal as padding: its ratio is 0)."""
@@ -166,7 +166,7 @@ def padded_ratio_steps(tails, weights, goal, z, first, last, buf, k, visits):
         k += 1
 
 
-@_threaded
+@threaded
 def linear_ratio_steps(rev_indptr, rev_tails, rev_weights, goal, z, first, last, buf, k,
                        rev_visits):  # fmt: skip
     """Steps ``h = first, first - 1, ..., last + 1`` of the forward pass in linear form, on ``Z``.

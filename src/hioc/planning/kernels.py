@@ -89,7 +89,7 @@ class _Threaded:
         return self.serial(*args)
 
 
-def _threaded(fn):
+def threaded(fn):
     return _Threaded(fn)
 
 
@@ -185,7 +185,7 @@ def soft_sweep_parallel(indptr, heads, costs, order, goal, values, block, n_thre
     return deltas.max()
 
 
-@_threaded
+@threaded
 def soft_sweeps_jacobi(indptr, heads, costs, goal, by_h, first, last):
     """Synchronous sweeps ``by_h[h] = B(by_h[h - 1])`` for ``h = first .. last - 1``: the
     finite-horizon recursion, several steps a call so that short steps cost no dispatch each."""
@@ -200,7 +200,7 @@ def soft_sweeps_jacobi(indptr, heads, costs, goal, by_h, first, last):
                 dst[s] = _softmin_out(indptr, heads, costs, src, s)
 
 
-@_threaded
+@threaded
 def hard_sweep_jacobi(indptr, heads, costs, goal, src, dst, choice):
     """Min-plus sweep ``dst(s) = min_e c_e + src(t)`` with the argmin edge in ``choice`` (-1: none)."""
     n = indptr.size - 1
@@ -220,7 +220,7 @@ def hard_sweep_jacobi(indptr, heads, costs, goal, src, dst, choice):
         choice[s] = arg
 
 
-@_threaded
+@threaded
 def edge_policy(indptr, heads, costs, goal, v_head, out):
     """``out[e] = exp(-(c_e + v_head[t])) / sum_{e'=(s,t')} exp(-(c_e' + v_head[t']))``, e = (s, t).
 
@@ -265,7 +265,7 @@ def visit_sweep(rev_indptr, rev_pi, rev_tails, p0, order, visits):
     return delta
 
 
-@_threaded
+@threaded
 def visit_steps(rev_indptr, rev_edges, rev_tails, costs, goal, by_h, first, last, buf, k,
                 edge_visits):  # fmt: skip
     """Steps ``h = first, first - 1, ..., last + 1`` of the finite-horizon forward pass.
@@ -330,7 +330,7 @@ def sample_step(indptr, heads, costs, v_head, nodes, uniforms, out_edges):
 # through memory and every node sees fresh values of the nodes closer to the goal.
 
 
-@_threaded
+@threaded
 def ordered_row_counts(indptr, heads, order, rank, counts):
     """Number of out-edges of every ordered node whose head reaches the goal (goal row: 0)."""
     for i in prange(order.size):
@@ -343,7 +343,7 @@ def ordered_row_counts(indptr, heads, order, rank, counts):
         counts[i] = n
 
 
-@_threaded
+@threaded
 def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads, new_edges, coef):
     """Fill the renumbered CSR: heads as ranks, original edge ids, and the coefficients a_e."""
     for i in prange(1, order.size):
@@ -360,7 +360,7 @@ def ordered_fill(indptr, heads, costs, order, rank, hard, new_indptr, new_heads,
                 pos += 1
 
 
-@_threaded
+@threaded
 def ordered_coef(indptr, heads, edges, costs, phi, coef):
     """Coefficients ``a_e = exp(phi(i) - c_e - phi(t))`` of a renumbered graph for new costs."""
     for i in prange(1, indptr.size - 1):
@@ -429,7 +429,7 @@ def transpose_csr(indptr, cols, n_cols, t_indptr, t_cols, t_perm):
             fill[c] = pos + 1
 
 
-@_threaded
+@threaded
 def ordered_policy(indptr, heads, coef, y, pi):
     """``pi_e = a_e y(t) / sum_{e' in row} a_e' y(t')``: the soft policy on the renumbered graph."""
     for i in prange(1, indptr.size - 1):
@@ -442,7 +442,7 @@ def ordered_policy(indptr, heads, coef, y, pi):
             pi[e] /= acc
 
 
-@_threaded
+@threaded
 def scatter_visits(indptr, new_edges, pi, occupancy, out):
     """``out[original edge] = occupancy(tail) * pi_e`` for every edge of the renumbered graph."""
     for i in prange(1, indptr.size - 1):

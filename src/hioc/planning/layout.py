@@ -254,7 +254,7 @@ def hop_depth(rev_indptr, rev_tails, goal, n, limit):
     return dist[queue[tail - 1]]
 
 
-@K._threaded
+@K.threaded
 def layout_fill(indptr, heads, order, rank, new_indptr, new_heads, new_edges):
     """Fill the renumbered CSR (heads as ranks, original edge ids); the goal's row stays empty.
     Rows are independent: threaded where cores are idle (:func:`hioc.planning.kernels.usable_threads`)."""
