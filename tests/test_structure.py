@@ -1,4 +1,4 @@
-"""Issue 8's structural bars, checked on the source tree: no module over about 600 lines, and no
+"""Issue 8's structural bars, checked on the source tree: no module over 600 lines, and no
 module reaching into another's private names (``from hioc.x import _name`` or ``alias._name``
 for an imported hioc module, class or function)."""
 
@@ -13,7 +13,7 @@ import hioc
 
 SRC = Path(hioc.__file__).parent
 MODULES = sorted(SRC.rglob("*.py"))
-MAX_LINES = 620  # "no module over ~600 lines" (issue 8): 600 and a little slack for a docstring
+MAX_LINES = 600  # "no module over ~600 lines" (issue 8; the before-stop review flags more than 600)
 
 
 def _private(name: str) -> bool:
