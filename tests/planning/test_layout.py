@@ -5,6 +5,7 @@ finite horizon in linear form gives the log-space recursion's."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections import deque
 
 import numpy as np
@@ -238,10 +239,11 @@ def test_a_wave_of_large_changes_is_not_called_hopeless_before_the_hop_depth(pat
     # 330 sweeps of changes near 0.8 falling at a rate of 0.9995 (hopeless for 10,000 sweeps by
     # extrapolation), then converged: only past the patience may the stall handler hear "hopeless".
     asked = []
+    count = itertools.count(1)
 
-    def sweep(_omega, state=[0]):
-        state[0] += 1
-        return 0.8 * 0.9995 ** state[0] if state[0] < 330 else 0.0
+    def sweep(_omega):
+        k = next(count)
+        return 0.8 * 0.9995**k if k < 330 else 0.0
 
     def stall(sweep_no, _rate, hopeless):
         asked.append((sweep_no, hopeless))
