@@ -60,7 +60,17 @@ from hioc.worlds.arm.layered import (
 )
 from hioc.worlds.arm.learning import plan_paths
 
-__all__ = ["METHODS", "Config", "LayeredResult", "prepare", "run", "run_task"]
+__all__ = [
+    "METHODS",
+    "Config",
+    "LayeredResult",
+    "fit_lqr_layer",
+    "prepare",
+    "run",
+    "run_task",
+    "scene_data",
+    "trial_split",
+]
 
 METHODS = (
     "straight line",
@@ -323,14 +333,30 @@ def evaluate_scene(
 # ------------------------------------------------------------------------------------- one trial
 
 
-def _fit_lqr(
+def trial_split(config: Config, task: str, n: int, t: int) -> tuple[list[int], list[int]]:
+    """Trial ``t``'s random 70/30 split of a task's ``n`` scenes: (train, test) indices, sorted."""
+    order = np.random.default_rng([config.seed, list(TASKS).index(task), 2, t]).permutation(n)
+    n_train = max(1, min(n - 1, round(0.7 * n)))
+    return sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
+
+
+def fit_lqr_layer(
     config: Config,
     train: list[int],
     scenes: list[TaskScene],
     demos: list[Any],
     graphs: list[SceneGraph],
-    weights: np.ndarray,
+    weights: np.ndarray | None,
 ) -> WaypointLQR:
+    """The LQR layer of a trial: :class:`~hioc.lqr.WaypointLQR` on the ``train`` demonstrations.
+
+    Each is paired with the waypoints of ``config.lqr_paths``: its own Eq. 3 projection
+    (``weights`` unused, may be None) or the least-cost path of the graph cost ``weights``.
+    """
+    if config.lqr_paths == "least_cost" and weights is None:
+        raise InvalidParameterError(
+            "fit_lqr_layer with lqr_paths='least_cost' needs the graph layer's weights; got None."
+        )
     data = []
     for i in train:
         if config.lqr_paths == "projection":
@@ -353,10 +379,7 @@ def _trial(
 ) -> dict[str, Any]:
     scenes, demos, graphs = data
     tid = list(TASKS).index(task)
-    n = len(scenes)
-    order = np.random.default_rng([config.seed, tid, 2, t]).permutation(n)
-    n_train = max(1, min(n - 1, round(0.7 * n)))
-    train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
+    train, test = trial_split(config, task, len(scenes), t)
     key = _trial_key(config, task, t)
     clock = time.perf_counter()
 
@@ -373,7 +396,7 @@ def _trial(
 
     rscenes, rgraphs = _random_scenes(task, t, config, root, progress)
     clock = time.perf_counter()
-    lqr = _fit_lqr(config, train, scenes, demos, graphs, weights)
+    lqr = fit_lqr_layer(config, train, scenes, demos, graphs, weights)
     t_lqr = time.perf_counter() - clock
     clock = time.perf_counter()
     results: dict[str, list[dict[str, Any]]] = {"test": [], "random": []}
@@ -430,10 +453,14 @@ def _lqr_summary(lqr: WaypointLQR) -> dict[str, Any]:
     return out
 
 
-def _scene_data(
-    task: str, config: Config, root: Path, progress: bool
+def scene_data(
+    task: str, config: Config, root: Path, progress: bool = False
 ) -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
-    """The task's learning scenes, demonstrations and graphs (cached under ``root``)."""
+    """The task's learning scenes, demonstrations and graphs, cached under ``root``.
+
+    Built on the first call (demonstrations in ``root/task/demos.pkl``, graphs and their list in
+    ``root/task/data.pkl``), reopened by every later call with the same settings.
+    """
     tid = list(TASKS).index(task)
 
     def demonstrate() -> tuple[list[TaskScene], list[Any]]:
@@ -485,7 +512,7 @@ def prepare(config: Config, *, progress: bool = True) -> None:
         )
     root = Path(config.folder)
     for task in config.task_list:
-        _scene_data(task, config, root, progress)
+        scene_data(task, config, root, progress)
         for t in range(config.n_trials):
             _random_scenes(task, t, config, root, progress)
 
@@ -493,7 +520,7 @@ def prepare(config: Config, *, progress: bool = True) -> None:
 def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -> dict[str, Any]:
     """Every trial of one task (see the module docstring); returns a dict."""
     clock = time.perf_counter()
-    data = _scene_data(task, config, root, progress)
+    data = scene_data(task, config, root, progress)
     t_data = time.perf_counter() - clock
     trials = [_trial(task, t, config, root, data, progress) for t in range(config.n_trials)]
     return {
