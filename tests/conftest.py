@@ -7,6 +7,8 @@ thread per worker, and the tests that share one quick run of an experiment kept 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +21,73 @@ import hioc
 _BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+# The folder of the workers' numba compile locks (made by the controller, read by the workers).
+_NUMBA_LOCKS = "HIOC_TEST_NUMBA_LOCKS"
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """Under xdist, every worker process gets one BLAS / OpenMP thread (each core runs one worker;
     more threads only wait for each other). Set in the controller, before the workers start, so
     they (and the processes they start) inherit it. Numba keeps its threads: the kernels fall back
     to serial when the other cores are busy (hioc.planning.kernels.usable_threads), and the tests
-    that force the threaded builds still run them on several threads."""
+    that force the threaded builds still run them on several threads.
+
+    The workers also share their numba compiles (:func:`_share_numba_compiles`)."""
     if getattr(config.option, "numprocesses", None) and "PYTEST_XDIST_WORKER" not in os.environ:
         for var in _BLAS_THREADS:
             os.environ.setdefault(var, "1")
+        if _NUMBA_LOCKS not in os.environ:
+            os.environ[_NUMBA_LOCKS] = tempfile.mkdtemp(prefix="hioc-numba-locks-")
+            config.add_cleanup(lambda: shutil.rmtree(os.environ.pop(_NUMBA_LOCKS), True))
+    elif "PYTEST_XDIST_WORKER" in os.environ and os.environ.get(_NUMBA_LOCKS):
+        _share_numba_compiles(Path(os.environ[_NUMBA_LOCKS]))
+
+
+def _share_numba_compiles(lock_dir: Path) -> None:
+    """Compile each disk-cached numba kernel in one xdist worker at a time, so that a kernel both
+    workers need at the same moment is compiled once. On a fresh clone (no numba cache) the two
+    workers compiled the same (kernel, signature) pairs now and then: 6 pairs, 6.5 of 46.7 CPU s
+    of compiling, in a run of 2026-12-22 (``_scene_kernel`` alone 4 s, the quick runs of layered
+    and the multi-scene cluster test calling it together); 0-3 pairs in others.
+
+    ``Dispatcher.compile`` (numba's entry for a new signature, from a call or from compiling a
+    caller) looks in the on-disk cache before compiling; wrapped here, it runs under an exclusive
+    ``flock`` per kernel (one file per cache index in ``lock_dir``), so the second worker waits for
+    the first one's compile and then loads it from the cache. What is compiled, and every result,
+    is unchanged; a kernel without a disk cache, or a signature already loaded, takes no lock. A
+    process takes a kernel's lock once (a second thread, or a compile nested in its own, goes
+    straight on: numba's compiler lock orders those), and a deadlock would need kernels that call
+    each other in a cycle."""
+    import fcntl
+    import hashlib
+    import threading
+
+    from numba.core import sigutils
+    from numba.core.dispatcher import Dispatcher
+
+    original = Dispatcher.compile
+    held: set[str] = set()
+    guard = threading.Lock()
+
+    def compile(self, sig):
+        cache_file = getattr(getattr(self, "_cache", None), "_cache_file", None)
+        index = getattr(cache_file, "_index_path", None)  # None: no disk cache
+        args, _ = sigutils.normalize_signature(sig)
+        with guard:
+            mine = index is not None and index not in held and tuple(args) not in self.overloads
+            if mine:
+                held.add(index)
+        if not mine:
+            return original(self, sig)
+        try:
+            with open(lock_dir / hashlib.sha1(index.encode()).hexdigest(), "a") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # released on close, or when the worker dies
+                return original(self, sig)
+        finally:
+            with guard:
+                held.discard(index)
+
+    Dispatcher.compile = compile
 
 
 def _xdist_group(item: pytest.Item) -> str | None:

@@ -189,9 +189,11 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        """One task, 4 scenes of 600 nodes (seconds)."""
-        return cls(tasks="laptop", n_scenes=4, n_nodes=600, k=8, n_samples=3, max_iter=10,
-                   demo_iter=8, n_waypoints=10, n_random=2, lto_iter=10, chomp_iter=20,
+        """One task, 3 scenes of 600 nodes (seconds). 3 scenes (the fewest) and 4 iterations of
+        each demonstration (were 4 and 8 until 2026-12-22, for the test suite's time: 9.4 -> 5.7
+        CPU s; 2 training scenes and 1 test scene still run every step, as 3 and 1 did)."""
+        return cls(tasks="laptop", n_scenes=3, n_nodes=600, k=8, n_samples=3, max_iter=10,
+                   demo_iter=4, n_waypoints=10, n_random=2, lto_iter=10, chomp_iter=20,
                    local_ioc_iter=2, local_ioc_scenes=2, local_ioc_starts=1, l2_grid="0.1,1",
                    cv_folds=3)  # fmt: skip
 
