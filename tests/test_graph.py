@@ -309,3 +309,26 @@ def test_graph_methods_refuse_malformed_input():
         hioc.Graph.from_networkx(nx.Graph([(0, 1, {"w": "heavy"})]), ["w"])
     with pytest.raises(hioc.InvalidParameterError, match="'feature_attrs' parameter"):
         hioc.Graph.from_networkx(nx.Graph([(0, 1, {"w": 1.0})]), "w")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 5), max_size=4), min_size=1, max_size=6))
+def test_row_order_check_agrees_with_a_row_by_row_reading(rows):
+    # Any CSR with heads in range: accepted exactly when every row's heads strictly increase; a
+    # row with a repeated head and no descent is a parallel edge, any descent an unsorted row.
+    indptr = np.concatenate([[0], np.cumsum([len(r) for r in rows])])
+    heads = np.array([h for r in rows for h in r], dtype=np.int64)
+    n = max(len(rows), 6)
+    indptr = np.concatenate([indptr, np.full(n + 1 - indptr.size, indptr[-1])])
+    descent = any(a > b for r in rows for a, b in zip(r, r[1:]))
+    repeat = any(a == b for r in rows for a, b in zip(r, r[1:]))
+    feats = np.ones((heads.size, 1))
+    if descent:
+        with pytest.raises(hioc.InvalidGraphError, match="sorted increasingly"):
+            hioc.Graph(indptr, heads, edge_features=feats)
+    elif repeat:
+        with pytest.raises(hioc.InvalidGraphError, match="parallel edges"):
+            hioc.Graph(indptr, heads, edge_features=feats)
+    else:
+        graph = hioc.Graph(indptr, heads, edge_features=feats)
+        assert graph.n_edges == heads.size

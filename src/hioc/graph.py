@@ -117,17 +117,19 @@ class Graph:
         self.indptr: np.ndarray = frozen(indptr, np.int64)
         self.heads: np.ndarray = frozen(heads, _INDEX)
         if n_edges > 1:
-            # Within a row (same tail), heads must strictly increase: sorted and no parallel edges.
-            same_row = self.tails[1:] == self.tails[:-1]
-            steps = np.diff(self.heads.astype(np.int64))
-            if np.any(same_row & (steps < 0)):
+            # Within a row heads strictly increase (sorted, no parallel edges): neighbours compared,
+            # pairs across a row boundary exempt; no (E,) tails or int64 differences are built.
+            rising = self.heads[1:] > self.heads[:-1]
+            bounds = self.indptr[1:-1]
+            rising[bounds[(bounds > 0) & (bounds < n_edges)] - 1] = True
+            bad = np.flatnonzero(~rising)
+            if np.any(self.heads[bad] > self.heads[bad + 1]):
                 raise InvalidGraphError(
                     "heads must be sorted increasingly within each row; build the graph with "
                     "Graph.from_edges, which sorts them."
                 )
-            dup = np.flatnonzero(same_row & (steps == 0))
-            if dup.size:
-                e = int(dup[0])
+            if bad.size:
+                e = int(bad[0])
                 raise InvalidGraphError(
                     f"parallel edges are not supported: edges {e} and {e + 1} both run from node "
                     f"{int(self.tails[e])} to node {int(self.heads[e])}. Merge them into one edge "
