@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 
 _ENV = "HIOC_SUITE_PROFILE"
-_tests: list[list] = []  # [nodeid, own CPU s, children's CPU s, compile s]
+_tests: list[list] = []  # [nodeid, own CPU s, children's CPU s, compile s, start, end (epoch s)]
 _compiles: list[list] = []  # [kernel, signature, CPU s, test nodeid]
 _depth = [0]
 
@@ -68,10 +68,11 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem):
         yield
         return
     me, kids = _cpu()
-    n = len(_compiles)
+    n, start = len(_compiles), time.time()
     yield
     me2, kids2 = _cpu()
-    _tests.append([item.nodeid, me2 - me, kids2 - kids, sum(c[2] for c in _compiles[n:])])
+    _tests.append([item.nodeid, me2 - me, kids2 - kids, sum(c[2] for c in _compiles[n:]), start,
+                   time.time()])  # fmt: skip
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
@@ -87,13 +88,15 @@ def summary(folder: str | Path, top: int = 30) -> str:
     """Per worker, per test file and for the ``top`` costliest tests: CPU seconds and compiling."""
     records = [json.loads(p.read_text()) for p in sorted(Path(folder).glob("cpu-*.json"))]
     lines = []
+    first = min(r["tests"][0][4] for r in records)
     for r in records:
         own = sum(t[1] for t in r["tests"])
         lines.append(
             f"{r['worker']}: {len(r['tests'])} tests, {own:.1f} CPU s in tests + "
             f"{sum(t[2] for t in r['tests']):.1f} in their children, {r['total'][0] - own:.1f} "
             f"outside tests, {sum(c[2] for c in r['compiles']):.1f} compiling "
-            f"({len(r['compiles'])} kernel-signature pairs)"
+            f"({len(r['compiles'])} kernel-signature pairs); tests from "
+            f"{r['tests'][0][4] - first:.1f} s to {r['tests'][-1][5] - first:.1f} s"
         )
     where = collections.defaultdict(set)
     for r in records:

@@ -126,6 +126,7 @@ def test_errors():
         MCEIOC(init=1.0, progress=False).fit([MDPTrajectory(mdp, [0, 1], [1])])
 
 
+@pytest.mark.xdist_group("torch")  # with tests/test_mdp.py's imitation tests: one torch import
 def test_torch_example_of_the_docs_runs():
     """docs/mdp.md's torch block (not run by test_docs: torch is optional) fits through mce_gradient."""
     pytest.importorskip("torch")

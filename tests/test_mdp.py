@@ -81,6 +81,9 @@ imitation_cases = [
 ]
 
 
+# The tests that import torch (imitation's import of it: ~5 CPU s) run on one xdist worker, with
+# tests/test_mce.py's torch example: torch is imported once a session, not once a worker.
+@pytest.mark.xdist_group("torch")
 @pytest.mark.parametrize(("seed", "density", "H", "gamma"), imitation_cases)
 def test_equals_imitation(seed, density, H, gamma):
     """V, Q, pi, D and Dcum equal imitation's to 1e-8 (skipped where imitation is absent)."""
@@ -117,6 +120,7 @@ def test_equals_imitation(seed, density, H, gamma):
     np.testing.assert_allclose(occ.state_action, expected_sa, rtol=0, atol=1e-8)
 
 
+@pytest.mark.xdist_group("torch")
 def test_equals_imitation_from_seals_env():
     """A seals environment read by from_gym gives imitation's numbers for its own reward."""
     mce_irl = pytest.importorskip("imitation.algorithms.mce_irl")

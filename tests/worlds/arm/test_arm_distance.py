@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -104,6 +106,19 @@ def test_compiled_kernel_agrees_with_numpy_twin(arm):
     fast, slow = scene_distances(scene, frames), scene_distances_numpy(scene, frames)
     np.testing.assert_allclose(fast, slow, atol=1e-12)
     assert fast[:, 5].any() or fast[:, 6].any()  # some configurations are above objects
+
+
+def test_a_scene_read_back_from_a_pickle_gives_the_same_distances_on_the_same_compile():
+    # A pickled scene's arm arrays come back writable and contiguous (a fresh arm's are read-only
+    # views); the kernel gets the same argument types either way, so it is compiled once.
+    from hioc.worlds.arm import distance
+
+    scene = _scene(wam(), 6)
+    back = pickle.loads(pickle.dumps(scene))
+    assert back.arm.sphere_frames.flags.writeable != scene.arm.sphere_frames.flags.writeable
+    frames = forward_kinematics(scene.arm, np.random.default_rng(6).uniform(-1, 1, (50, 7)))
+    np.testing.assert_array_equal(scene_distances(back, frames), scene_distances(scene, frames))
+    assert len(distance._scene_kernel.signatures) == 1
 
 
 def test_scene_distances_see_an_object_in_the_hand():

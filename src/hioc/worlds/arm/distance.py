@@ -179,11 +179,14 @@ def scene_distances(scene: Scene, frames: np.ndarray) -> np.ndarray:
     full[:, 1:] = frames
     box_c, box_h, box_r = scene.box_arrays
     out = np.empty((b, len(SCENE_COLUMNS)))
+    # The arm's arrays as fresh C-ordered copies: an arm built here has read-only views, one read
+    # back from a pickle (a cached scene, a Dask worker's copy) writable contiguous arrays, and
+    # numba compiles the kernel once per such combination (3-4 CPU s each).
     _scene_kernel(
         np.ascontiguousarray(full),
-        arm.sphere_frames,
-        np.ascontiguousarray(arm.sphere_centers),
-        np.ascontiguousarray(arm.sphere_radii),
+        np.array(arm.sphere_frames, dtype=np.int64),
+        np.array(arm.sphere_centers, order="C"),
+        np.array(arm.sphere_radii, order="C"),
         arm.ee_mask,
         (~arm.ee_mask) & (arm.sphere_frames > 0),
         np.ascontiguousarray(arm.self_pairs),
