@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import networkx as nx
 import numpy as np
 import pytest
@@ -174,7 +176,7 @@ def test_a_validated_graph_is_immutable():
     assert g.heads[0] == 1
 
 
-def test_a_graph_copies_the_arrays_its_caller_can_still_write():
+def test_a_graph_copies_the_arrays_its_caller_can_still_write(tmp_path):
     indptr = np.array([0, 1, 2, 2], dtype=np.int64)
     heads = np.array([1, 2], dtype=np.int32)
     feats = np.ones((2, 1))
@@ -189,6 +191,15 @@ def test_a_graph_copies_the_arrays_its_caller_can_still_write():
     ro.flags.writeable = False
     g2 = hioc.Graph(g.indptr, ro, edge_features=g.edge_features)
     assert not np.shares_memory(g2.heads, view)
+    # A read-only memory map of a file is shared (nobody can write through it); a copy-on-write
+    # one ("c", writable) is copied.
+    np.save(tmp_path / "heads.npy", heads)
+    mapped = np.load(tmp_path / "heads.npy", mmap_mode="r")
+    assert np.shares_memory(
+        hioc.Graph(g.indptr, mapped, edge_features=np.ones((2, 1))).heads, mapped
+    )
+    cow = np.load(tmp_path / "heads.npy", mmap_mode="c")
+    assert not np.shares_memory(hioc.Graph(g.indptr, cow, edge_features=np.ones((2, 1))).heads, cow)
     g3 = g.with_features(np.full((2, 1), 3.0))
     assert np.shares_memory(g3.heads, g.heads) and np.shares_memory(g3.indptr, g.indptr)
     # Sparse node features are copied (and made canonical) as well.
@@ -320,8 +331,8 @@ def test_row_order_check_agrees_with_a_row_by_row_reading(rows):
     heads = np.array([h for r in rows for h in r], dtype=np.int64)
     n = max(len(rows), 6)
     indptr = np.concatenate([indptr, np.full(n + 1 - indptr.size, indptr[-1])])
-    descent = any(a > b for r in rows for a, b in zip(r, r[1:]))
-    repeat = any(a == b for r in rows for a, b in zip(r, r[1:]))
+    descent = any(a > b for r in rows for a, b in itertools.pairwise(r))
+    repeat = any(a == b for r in rows for a, b in itertools.pairwise(r))
     feats = np.ones((heads.size, 1))
     if descent:
         with pytest.raises(hioc.InvalidGraphError, match="sorted increasingly"):

@@ -45,7 +45,8 @@ def private_reaches(source: str) -> list[tuple[int, str]]:
 def test_the_check_finds_both_kinds_of_private_reach():
     source = "from hioc.planning import kernels as K\nfrom hioc.graph import _as_float_array\nK._threaded\n"
     assert [what for _, what in private_reaches(source)] == [
-        "from hioc.graph import _as_float_array", "K._threaded"
+        "from hioc.graph import _as_float_array",
+        "K._threaded",
     ]
     assert private_reaches("import numpy as np\nnp._core\nfrom hioc.graph import Graph\n") == []
 

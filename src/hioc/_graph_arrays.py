@@ -60,10 +60,19 @@ def attribute_value(data: dict, attr: str, where: str, attrs: Sequence[str]) -> 
 
 
 def is_frozen(a: np.ndarray) -> bool:
-    """True when no array in ``a``'s chain of bases can be written: nobody can change its data."""
+    """True when no array in ``a``'s chain of bases can be written: nobody can change its data.
+
+    A read-only memory map of a file (``np.load(path, mmap_mode="r")``) counts as frozen: no
+    Python object can write through it, and the files hioc maps (scene folders,
+    :class:`hioc.estimators.manipulation.SceneGraph`) are written once and replaced whole, never
+    rewritten in place. Sharing it spares a reopened 4.2M-edge scene a 17 MB copy of its heads
+    (5.7 ms) at every evaluation. Whoever rewrites such a file in place through another mapping
+    while a Graph holds it must build the Graph again."""
     while isinstance(a, np.ndarray):
         if a.flags.writeable:
             return False
+        if isinstance(a, np.memmap) and a.mode == "r":
+            return True
         a = a.base
     return a is None or isinstance(a, bytes)
 

@@ -42,6 +42,7 @@ from hioc.errors import (
     InvalidParameterError,
 )
 from hioc.estimators.base import Estimator, EstimatorCallback
+from hioc.estimators.binned import binned_costs, binned_counts
 from hioc.graph import Graph
 from hioc.optim import lbfgs
 from hioc.planning import expected_edge_visits, soft_cost_to_go
@@ -195,6 +196,13 @@ class SceneGraph:
 
     def load(self) -> tuple[Graph, np.ndarray]:
         """The graph (memory-mapped, placeholder features) and the active columns (N, G) int64."""
+        graph, bins, offsets = self.load_bins()
+        return graph, bins.astype(np.int64) + offsets[:-1]
+
+    def load_bins(self) -> tuple[Graph, np.ndarray, np.ndarray]:
+        """The graph (memory-mapped, placeholder features), the bins (N, G) uint8 (memory-mapped)
+        and the groups' first columns (G + 1,) int64: the column of group ``j`` at node ``i`` is
+        ``offsets[j] + bins[i, j]`` (what :meth:`load` widens into a column matrix)."""
         indptr = np.load(self.folder / "indptr.npy", mmap_mode="r")
         heads = np.load(self.folder / "heads.npy", mmap_mode="r")
         bins = np.load(self.folder / "bins.npy", mmap_mode="r")
@@ -202,7 +210,7 @@ class SceneGraph:
         graph = Graph(indptr, heads, node_features=np.ones((self.n_nodes, 1)))
         _load_reverse(self.folder, graph)
         _load_layout(self.folder, graph, self.goal_node)
-        return graph, bins.astype(np.int64) + offsets[:-1]
+        return graph, bins, offsets
 
     def cache_reverse(self) -> None:
         """Write the in-edge CSR and goal layout caches into a scene folder written before they
@@ -294,8 +302,8 @@ def scene_objective(
     gradient NaN) where ``w`` leaves the model's domain (a negative cost, an infinite partition
     function).
     """
-    graph, columns = scene.load()
-    node_cost = w[columns].sum(axis=1)
+    graph, bins, offsets = scene.load_bins()
+    node_cost = binned_costs(bins, offsets, w)
     costs = node_cost[graph.heads]
     bad = (np.inf, np.full_like(w, np.nan), np.full(scene.n_demos, -np.inf))
     if costs.size and costs.min() < 0:
@@ -310,14 +318,15 @@ def scene_objective(
     except (DivergenceError, ConvergenceError):
         return bad
     node_visits = np.bincount(graph.heads, weights=visits, minlength=scene.n_nodes)
-    g = columns.shape[1]
-    expected = np.bincount(
-        columns.ravel(), weights=np.repeat(node_visits, g), minlength=scene.n_features
-    )
+    expected = binned_counts(bins, offsets, node_visits, scene.n_features)
+    demo = np.zeros(scene.n_features)
+    for p in scene.paths:
+        entered = np.ascontiguousarray(bins[p[1:]])
+        demo += binned_counts(entered, offsets, np.ones(entered.shape[0]), scene.n_features)
     v_start = float(soft.values[scene.start_node])
     path_costs = np.array([node_cost[p[1:]].sum() for p in scene.paths])
     loglik = v_start - path_costs
-    return float(-loglik.sum()), scene.demo_features(columns) - expected, loglik
+    return float(-loglik.sum()), demo - expected, loglik
 
 
 def multi_scene_objective(
