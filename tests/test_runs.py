@@ -144,6 +144,8 @@ class _Documented:
     seed : int
     tol : float
         Tolerance.
+    lower, upper : float
+        The range, shared.
 
     Notes
     -----
@@ -154,6 +156,8 @@ class _Documented:
     seed: int = 0
     tol: float = 0.1
     other: int = 1
+    lower: float = 0.0
+    upper: float = 1.0
 
 
 def test_config_field_help_reads_the_attributes_section():
@@ -163,4 +167,6 @@ def test_config_field_help_reads_the_attributes_section():
         "n_nodes": "Nodes of the graph, over two lines.",
         "seed": "",
         "tol": "Tolerance.",
+        "lower": "The range, shared.",
+        "upper": "The range, shared.",
     }

@@ -135,28 +135,30 @@ def make_config(config_cls: type, *, quick: bool = False, **overrides: Any) -> A
 def config_field_help(config_cls: type) -> dict[str, str]:
     """The description of every field in the ``Attributes`` section of a Config's docstring.
 
-    The numpydoc form ``name : type`` followed by indented lines; the lines are joined. Fields
-    without an entry are absent from the result.
+    The numpydoc form ``name : type`` (or ``name_a, name_b : type`` for fields that share one
+    description) followed by indented lines; the lines are joined. Fields without an entry are
+    absent from the result.
     """
     lines = (config_cls.__doc__ or "").splitlines()
     out: dict[str, str] = {}
     fields = {f.name for f in dataclasses.fields(config_cls)}
-    in_section, current = False, None
+    in_section, current = False, []
     for i, raw in enumerate(lines):
         line = raw.strip()
         if i + 1 < len(lines) and line and set(lines[i + 1].strip()) == {"-"}:
-            in_section, current = line == "Attributes", None  # a section header
+            in_section, current = line == "Attributes", []  # a section header
             continue
         if not in_section or set(line) == {"-"}:
             continue
-        name = line.split(" : ")[0].strip()
-        if name in fields and (" : " in line or line == name):
-            current = name
-            out[current] = ""
-        elif line and current is not None:
-            out[current] = (out[current] + " " + line).strip()
-        elif not line and current is not None and out[current]:
-            current = None
+        names = [n.strip() for n in line.split(" : ")[0].split(",")]
+        if all(n in fields for n in names) and (" : " in line or line in fields):
+            current = names
+            out.update(dict.fromkeys(names, ""))
+        elif line and current:
+            for name in current:
+                out[name] = (out[name] + " " + line).strip()
+        elif not line and current and out[current[0]]:
+            current = []
     return out
 
 
