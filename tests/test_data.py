@@ -131,7 +131,7 @@ def test_vectorised_value_features_equal_a_per_decision_reference(seed):
 
 
 def test_multi_edge_actions_and_the_default_transform():
-    """Actions that are edge paths; AngleHistory has no vectorised form (the default loop)."""
+    """Actions that are edge paths (AngleHistory's vectorised transform: the end of each)."""
     g = hioc.Graph.from_grid((3, 3), np.ones((3, 3, 1)))
     e = g.edge_ids([0, 1, 0, 3], [1, 2, 3, 4])
     dec = Decision(g, 8, 0, (np.array([e[0], e[1]]), np.array([e[2], e[3]])), 1, np.array([1, 0]))
@@ -164,6 +164,52 @@ def test_subset_keeps_labels_and_histories_and_on_graph_swaps_features():
         sub.on_graph(line)
     with pytest.raises(InvalidDemonstrationError, match="keeps no decisions"):
         arrays.subset(np.zeros(arrays.n_decisions, bool))
+
+
+FIELDS = (
+    "graph_index goal node chosen trajectory offsets edge_offsets edges history history_start "
+    "history_stop"
+).split()
+
+
+def _same_record(derived, graphs, info=None):
+    """``derived`` (built unchecked) equals the record the checking constructor builds."""
+    checked = DecisionArrays(graphs, **{f: getattr(derived, f) for f in FIELDS}, info=info)
+    for f in (*FIELDS, "ends"):
+        a = getattr(derived, f)
+        assert a.dtype == np.int64 and not a.flags.writeable, f
+        np.testing.assert_array_equal(a, getattr(checked, f), err_msg=f)
+    assert derived.graphs == checked.graphs and derived.info == checked.info
+
+
+def test_records_derived_from_checked_ones_equal_checked_records():
+    # from_paths, subset (by mask), on_graph and from_walks skip the field checks: their records
+    # equal what the checking constructor makes of the same fields.
+    g, paths = _walks(4, n=8)
+    assert len(paths) >= 3 and g.n_nodes >= 4
+    arrays = DecisionArrays.from_paths(g, paths)
+    _same_record(arrays, (g,))
+    keep = np.arange(arrays.n_decisions) % 3 != 1
+    _same_record(arrays.subset(keep), (g,))
+    other = g.with_features(np.full((g.n_edges, 2), 3.0))
+    _same_record(arrays.on_graph(other), (other,))
+    walks = [paths[0][:2], paths[1][:1], paths[2]]
+    ends = [int(w[-1]) for w in walks]
+    goal = next(v for v in range(g.n_nodes) if v not in ends)
+    lo, hi = g.indptr[ends], g.indptr[np.add(ends, 1)]
+    edges = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi, strict=True)])
+    offsets = np.concatenate([[0], np.cumsum(hi - lo)])
+    walk_arrays = DecisionArrays.from_walks(g, goal, walks, offsets, edges)
+    _same_record(walk_arrays, (g,))
+    np.testing.assert_array_equal(walk_arrays.node, [w[-1] for w in walks])
+    assert [h.tolist() for h in walk_arrays.histories()] == [list(w) for w in walks]
+    # Decision indices in any order are checked as before.
+    t = arrays.trajectory
+    long = int(np.flatnonzero(np.bincount(t) >= 2)[0])
+    a, b = np.flatnonzero(t == long)[:2]
+    c = int(np.flatnonzero(t != long)[0])
+    with pytest.raises(InvalidDemonstrationError, match="must be consecutive"):
+        arrays.subset(np.array([a, c, b]))
 
 
 def test_decision_arrays_refuse_inconsistent_arrays():

@@ -348,6 +348,17 @@ def test_learnt_dijkstra_limits_keep_values_exact(scale):
         fun(data, w)
 
 
+def test_evaluation_without_trees_has_the_same_values():
+    """The policy's evaluation (trees=False) skips the path unions; C and J are the same."""
+    _, demos, rng = _instance(4)
+    data = DecisionSet(demos, VALUE_FEATURES)
+    wc = _weights(data, rng)[data.n_value_features :]
+    full, lean = data.evaluate(wc), DecisionSet(demos, VALUE_FEATURES).evaluate(wc, trees=False)
+    assert len(full.trees) == len(data.groups) and lean.trees == []
+    for name in ("action_cost", "end_value", "node_value"):
+        np.testing.assert_array_equal(getattr(lean, name), getattr(full, name))
+
+
 def test_single_action_decisions_and_sparse_node_features():
     """A decision with one candidate (log alpha = -inf in Algorithm 2) and sparse node features."""
     import scipy.sparse as sp

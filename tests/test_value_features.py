@@ -7,6 +7,7 @@ import pytest
 
 import hioc
 from hioc import Decision, DecisionSet, decisions_from_path
+from hioc.decisions import DecisionArrays
 from hioc.errors import InvalidParameterError
 from hioc.value_features import (
     AngleHistory,
@@ -132,3 +133,44 @@ def test_subclass_in_a_few_lines():
     dec = decisions_from_path(g, [0, 4, 8])[0]
     f = Diagonal()(dec)[:, 0]
     assert dict(zip(dec.ends.tolist(), f.tolist(), strict=True)) == {1: 0.0, 3: 0.0, 4: 1.0}
+
+
+def _random_case(rng):
+    """A random graph (1-3-D positions, some self-loops) and decisions along random walks."""
+    n, p = int(rng.integers(3, 20)), int(rng.integers(1, 4))
+    tails = np.concatenate([rng.integers(0, n, 3 * n), np.arange(n)])
+    heads = np.concatenate([rng.integers(0, n, 3 * n), (np.arange(n) + 1) % n])
+    _, first = np.unique(tails * n + heads, return_index=True)
+    tails, heads = tails[first], heads[first]
+    grid = rng.integers(0, 4, (n, p)) * 0.15 + 0.075  # repeated coordinates, as on a grid
+    pos = grid if rng.random() < 0.5 else rng.normal(size=(n, p))
+    g = hioc.Graph.from_edges(n, tails, heads, np.ones((tails.size, 1)), positions=pos)
+    paths = []
+    for _ in range(int(rng.integers(1, 5))):
+        walk = [int(rng.integers(n))]
+        for _ in range(int(rng.integers(1, 9))):
+            walk.append(int(rng.choice(g.heads[g.indptr[walk[-1]] : g.indptr[walk[-1] + 1]])))
+        walk = walk[: walk.index(walk[-1]) + 1]  # end at the first arrival at the goal
+        if len(walk) >= 2:
+            paths.append(np.array(walk))
+    return g, paths
+
+
+def test_angle_history_transform_equals_the_per_decision_features_to_the_bit():
+    # The vectorised transform against __call__ on every decision (the base class's transform):
+    # equal to the last bit, with zero displacements, short histories and 1-3-D positions.
+    rng = np.random.default_rng(7)
+    checked = 0
+    while checked < 60:
+        g, paths = _random_case(rng)
+        if not paths:
+            continue
+        try:
+            arrays = DecisionArrays.from_paths(g, paths)
+        except hioc.NoPathError:
+            continue
+        for vf in (AngleHistory(3), AngleHistory(1, squared=True), AngleHistory(6)):
+            fast = vf.transform(arrays)
+            assert fast.shape == (arrays.n_actions_total, vf.n_features)
+            np.testing.assert_array_equal(fast, ValueFeatures.transform(vf, arrays))
+        checked += 1

@@ -110,7 +110,8 @@ class Evaluation:
     node_value : array, shape (M,)
         ``J(s_t)``.
     trees : list of hioc.planning.PathUnion
-        One per (graph, goal) group, for :meth:`DecisionSet.cost_gradient`.
+        One per (graph, goal) group, for :meth:`DecisionSet.cost_gradient` (empty when
+        evaluated with ``trees=False``).
     """
 
     action_cost: np.ndarray
@@ -354,18 +355,19 @@ class DecisionSet:
         return pre[last_idx] - pre + x
 
     # -- evaluation
-    def evaluate(self, wc: Any) -> Evaluation:
+    def evaluate(self, wc: Any, *, trees: bool = True) -> Evaluation:
         """``C(o, a)``, ``J(T(o, a))`` and ``J(s_t)`` of every action and decision for ``w_c`` (d,).
 
         One bounded Dijkstra per (graph, goal) on the reversed graph
         (:func:`hioc.planning.partial_cost_to_go`), its limit learnt from the previous evaluation
         (nodes beyond it are not needed; if one is, the limit grows and the search reruns, so the
         values are exact). Keeps only the union of the shortest paths
-        from the queried nodes (:func:`hioc.planning.path_union`), not whole trees.
+        from the queried nodes (:func:`hioc.planning.path_union`), not whole trees; with
+        ``trees=False`` (for the energies alone, no gradient) not even those.
         """
         wc = np.asarray(wc, dtype=np.float64)
         graph_costs: dict[int, tuple[np.ndarray, sp.csr_matrix]] = {}
-        trees: list[PathUnion] = []
+        unions: list[PathUnion] = []
         end_value = np.empty(self.n_actions_total)
         node_value = np.empty(self.n_decisions)
         for g, (graph, goal) in enumerate(self.groups):
@@ -381,7 +383,8 @@ class DecisionSet:
             acts, decs = self._group_actions[g], self._group_decisions[g]
             end_value[acts] = part.values[self.ends[acts]]
             node_value[decs] = part.values[self.nodes[decs]]
-            trees.append(path_union(graph, goal, part.next_node, query))
+            if trees:
+                unions.append(path_union(graph, goal, part.next_node, query))
         # C(o, a): sum of edge costs along every action (edges grouped by owner).
         per_edge = np.empty(self._action_edges.size)
         for g, (graph, _goal) in enumerate(self.groups):
@@ -390,7 +393,7 @@ class DecisionSet:
         action_cost = np.bincount(
             self._edge_owner, weights=per_edge, minlength=self.n_actions_total
         )
-        return Evaluation(action_cost, end_value, node_value, trees)
+        return Evaluation(action_cost, end_value, node_value, unions)
 
     def energies(self, ev: Evaluation, wv: np.ndarray) -> np.ndarray:
         """``E~(o, a) = w_v . f_v(o, a) + C(o, a) + J(T(o, a))`` (Eq. 2), flat (A,)."""

@@ -5,8 +5,11 @@ One row per decision, one per candidate action, one per action edge: the form th
 records (:mod:`hioc.data`) or, vectorised, straight from node paths
 (:meth:`DecisionArrays.from_paths`; one path as a list of records:
 :func:`hioc.decisions_from_path`). The record validates its arrays
-in ``__post_init__`` and raises :class:`hioc.InvalidDemonstrationError` (or :class:`hioc.NoPathError`
-when a demonstrated step cannot reach its goal).
+in ``__post_init__`` (:mod:`hioc._decision_checks`) and raises
+:class:`hioc.InvalidDemonstrationError` (or :class:`hioc.NoPathError` when a demonstrated step
+cannot reach its goal). Records derived from checked ones (:meth:`DecisionArrays.subset`, the
+arrays :meth:`DecisionArrays.from_paths` builds from the paths it checked, the walks of a
+sampler: :meth:`DecisionArrays.from_walks`) are not checked again.
 """
 
 from __future__ import annotations
@@ -18,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from hioc._decision_checks import check_consecutive, check_decision_arrays, concat_ranges
 from hioc.data import Decision, as_node_ids, check_node_id
 from hioc.errors import InvalidDemonstrationError, NoPathError
 from hioc.graph import Graph
 
-__all__ = ["DecisionArrays", "reaches"]
+__all__ = ["DecisionArrays", "concat_ranges", "reaches"]
 
 
 # ------------------------------------------------------------------------ decisions, flat
@@ -72,177 +76,74 @@ class DecisionArrays:
     ends: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        graphs = tuple(self.graphs) if isinstance(self.graphs, Sequence) else (self.graphs,)
-        if not graphs or not all(isinstance(g, Graph) for g in graphs):
-            raise InvalidDemonstrationError(
-                f"DecisionArrays needs one or more hioc.Graph objects; got {self.graphs!r}."
-            )
-        object.__setattr__(self, "graphs", graphs)
-        ints = {}
-        for name in (
-            "graph_index goal node chosen trajectory offsets edge_offsets edges history "
-            "history_start history_stop"
-        ).split():
-            a = np.asarray(getattr(self, name))
-            if a.ndim != 1 or (a.size and not np.issubdtype(a.dtype, np.integer)):
-                raise InvalidDemonstrationError(
-                    f"DecisionArrays.{name} must be a 1-D integer array; got shape {a.shape} and "
-                    f"dtype {a.dtype}."
-                )
-            a = a.astype(np.int64)
-            a.flags.writeable = False
-            ints[name] = a
-            object.__setattr__(self, name, a)
-        m = ints["node"].size
-        if m == 0:
-            raise InvalidDemonstrationError("DecisionArrays holds no decisions; give at least one.")
-        for name in "graph_index goal chosen trajectory history_start history_stop".split():
-            if ints[name].size != m:
-                raise InvalidDemonstrationError(
-                    f"DecisionArrays.{name} has {ints[name].size} entries for {m} decisions."
-                )
-        _check_offsets("offsets", ints["offsets"], m, None)
-        n_act = int(ints["offsets"][-1])
-        _check_offsets("edge_offsets", ints["edge_offsets"], n_act, ints["edges"].size)
-        gi = ints["graph_index"]
-        if gi.min() < 0 or gi.max() >= len(graphs):
-            raise InvalidDemonstrationError(
-                f"DecisionArrays.graph_index must lie in 0..{len(graphs) - 1}; got "
-                f"{int(gi.min())}..{int(gi.max())}."
-            )
-        d = graphs[0].n_features
-        if any(g.n_features != d for g in graphs):
-            raise InvalidDemonstrationError(
-                f"all graphs must share one cost-feature space; got "
-                f"{sorted({g.n_features for g in graphs})} features."
-            )
-        if self.info is not None:
-            info = tuple(self.info)
-            if len(info) != m:
-                raise InvalidDemonstrationError(
-                    f"DecisionArrays.info has {len(info)} entries for {m} decisions."
-                )
-            object.__setattr__(self, "info", info)
-        ends = np.empty(n_act, dtype=np.int64)
-        for k, g in enumerate(graphs):
-            self._check_graph_part(k, g, ends)
-        ends.flags.writeable = False
-        object.__setattr__(self, "ends", ends)
-        sizes = np.diff(ints["offsets"])
-        chosen = ints["chosen"]
-        bad = np.flatnonzero((chosen < 0) | (chosen >= sizes))
-        if bad.size:
-            i = int(bad[0])
-            raise InvalidDemonstrationError(
-                f"the demonstrated action index {int(chosen[i])} of decision {i} (at node "
-                f"{int(self.node[i])}) is not in its action set of {int(sizes[i])} actions "
-                f"(indices 0..{int(sizes[i]) - 1}); add the taken action to the candidates."
-            )
-        traj = ints["trajectory"]
-        if m > 1:
-            change = np.flatnonzero(traj[1:] != traj[:-1])
-            if np.unique(traj[np.concatenate([[0], change + 1])]).size != change.size + 1:
-                raise InvalidDemonstrationError(
-                    "the decisions of one trajectory must be consecutive in DecisionArrays; sort "
-                    "them by trajectory."
-                )
-
-    def _check_graph_part(self, k: int, g: Graph, ends: np.ndarray) -> None:
-        """Validate the decisions on graph ``k`` and write their actions' ends into ``ends``."""
-        dec = np.flatnonzero(self.graph_index == k)
-        if dec.size == 0:
-            return
-        where = f" (graph {k})" if len(self.graphs) > 1 else ""
-        for name in ("goal", "node"):
-            v = getattr(self, name)[dec]
-            bad = np.flatnonzero((v < 0) | (v >= g.n_nodes))
-            if bad.size:
-                i = int(dec[bad[0]])
-                raise InvalidDemonstrationError(
-                    f"the {name} {int(v[bad[0]])} of decision {i}{where} is not a node of the "
-                    f"graph (ids 0..{g.n_nodes - 1})."
-                )
-        at_goal = dec[self.node[dec] == self.goal[dec]]
-        if at_goal.size:
-            i = int(at_goal[0])
-            raise InvalidDemonstrationError(
-                f"decision {i} stands at its goal node {int(self.goal[i])}, which has nothing to "
-                "decide (the goal is absorbing); drop it or end the trip one step earlier."
-            )
-        sizes = np.diff(self.offsets)
-        empty = dec[sizes[dec] == 0]
-        if empty.size:
-            i = int(empty[0])
-            raise InvalidDemonstrationError(
-                f"the action set of decision {i} at node {int(self.node[i])} is empty; every "
-                "decision needs at least one candidate action, e.g. the node's out-edges."
-            )
-        acts = concat_ranges(self.offsets[dec], self.offsets[dec + 1])
-        act_dec = np.repeat(dec, sizes[dec])
-        lo, hi = self.edge_offsets[acts], self.edge_offsets[acts + 1]
-        where_edges = concat_ranges(lo, hi)
-        e = self.edges[where_edges]
-        owner = np.repeat(np.arange(acts.size), hi - lo)
-        bad = np.flatnonzero((e < 0) | (e >= g.n_edges))
-        if bad.size:
-            i = int(act_dec[owner[bad[0]]])
-            raise InvalidDemonstrationError(
-                f"an action of decision {i} at node {int(self.node[i])}{where} holds edge id "
-                f"{int(e[bad[0]])} outside 0..{g.n_edges - 1}."
-            )
-        heads, tails = g.heads[e], g.tails[e]
-        pos_first = np.concatenate([[0], np.cumsum(hi - lo)[:-1]])
-        wrong_start = np.flatnonzero(tails[pos_first] != self.node[act_dec])
-        if wrong_start.size:
-            a = int(wrong_start[0])
-            i = int(act_dec[a])
-            raise InvalidDemonstrationError(
-                f"action {int(acts[a] - self.offsets[i])} of decision {i} starts with edge "
-                f"{int(e[pos_first[a]])} from node {int(tails[pos_first[a]])}, not from the "
-                f"current node {int(self.node[i])}."
-            )
-        inner = np.ones(e.size, dtype=bool)
-        inner[np.cumsum(hi - lo) - 1] = False  # last edge of every action
-        step = np.flatnonzero(inner)
-        broken = step[heads[step] != tails[step + 1]]
-        if broken.size:
-            i = int(act_dec[owner[broken[0]]])
-            raise InvalidDemonstrationError(
-                f"an action of decision {i} at node {int(self.node[i])} is not a path: its "
-                f"edges are not consecutive at edge {int(e[broken[0]])}."
-            )
-        through = step[heads[step] == self.goal[act_dec[owner[step]]]]
-        if through.size:
-            i = int(act_dec[owner[through[0]]])
-            raise InvalidDemonstrationError(
-                f"an action of decision {i} at node {int(self.node[i])} passes through the goal "
-                f"{int(self.goal[i])} before its end; the goal is absorbing, so the trip ends "
-                "there: cut the action at the goal."
-            )
-        ends[acts] = heads[np.cumsum(hi - lo) - 1]
-        hs, he = self.history_start[dec], self.history_stop[dec]
-        bad = np.flatnonzero((hs < 0) | (he <= hs) | (he > self.history.size))
-        if bad.size:
-            i = int(dec[bad[0]])
-            raise InvalidDemonstrationError(
-                f"the history of decision {i} is the empty or out-of-range slice "
-                f"{int(hs[bad[0]])}:{int(he[bad[0]])} of {self.history.size} stored nodes; every "
-                "decision's history must end with its current node."
-            )
-        if np.any(self.history[he - 1] != self.node[dec]):
-            i = int(dec[np.flatnonzero(self.history[he - 1] != self.node[dec])[0]])
-            raise InvalidDemonstrationError(
-                f"the history of decision {i} ends at node "
-                f"{int(self.history[self.history_stop[i] - 1])}, not at its current node "
-                f"{int(self.node[i])}."
-            )
-        h = self.history[concat_ranges(hs, he)]
-        if h.size and (h.min() < 0 or h.max() >= g.n_nodes):
-            raise InvalidDemonstrationError(
-                f"a history{where} holds a node outside 0..{g.n_nodes - 1}."
-            )
+        check_decision_arrays(self)
 
     # -- constructors
+    @classmethod
+    def _unchecked(
+        cls, graphs: tuple[Graph, ...], ends: Any, info: Any = None, **fields: Any
+    ) -> DecisionArrays:
+        """A record of fields that are valid by construction (derived from checked data).
+
+        ``fields`` are the eleven integer arrays; nothing is checked, the arrays are only made
+        read-only int64 (copied where they are not int64 already).
+        """
+        self = object.__new__(cls)
+        object.__setattr__(self, "graphs", tuple(graphs))
+        for name, value in (*fields.items(), ("ends", ends)):
+            a = np.asarray(value, dtype=np.int64)
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "info", None if info is None else tuple(info))
+        return self
+
+    @classmethod
+    def from_walks(
+        cls, graph: Graph, goal: int, walks: Sequence[Any], offsets: Any, edges: Any
+    ) -> DecisionArrays:
+        """One decision at the end of every walk among single out-edges, for samplers (unchecked).
+
+        Decision ``i`` stands at the last node of ``walks[i]`` (its history) on its way to
+        ``goal``; its candidate actions are the edges ``edges[offsets[i]:offsets[i + 1]]``, one
+        action each, ``chosen`` is 0 and ``trajectory`` is ``i``. The fields are taken as they
+        are: this is for library code that takes the candidates from the graph's out-edges of the
+        walks' last nodes (:meth:`hioc.GibbsIOC.sample`), where checking every field at every
+        step of every walk would cost more than the step. Records of user data come from the
+        constructor or :meth:`from_paths`, which check every field.
+
+        Parameters
+        ----------
+        graph : Graph
+        goal : int
+        walks : sequence of array of int, length K
+            The node paths so far, none ending at ``goal``.
+        offsets : array of int, shape (K + 1,)
+            Non-decreasing from 0, no walk without a candidate.
+        edges : array of int, shape (A,)
+            Out-edges of the walks' last nodes (none leaving the goal).
+        """
+        hist = [np.asarray(w, dtype=np.int64) for w in walks]
+        sizes = np.array([h.size for h in hist], dtype=np.int64)
+        stops = np.cumsum(sizes)
+        history = np.concatenate(hist)
+        edges = np.array(edges, dtype=np.int64)
+        k = len(hist)
+        return cls._unchecked(
+            (graph,),
+            graph.heads[edges],
+            graph_index=np.zeros(k, dtype=np.int64),
+            goal=np.full(k, goal, dtype=np.int64),
+            node=history[stops - 1],
+            chosen=np.zeros(k, dtype=np.int64),
+            trajectory=np.arange(k),
+            offsets=offsets,
+            edge_offsets=np.arange(edges.size + 1),
+            edges=edges,
+            history=history,
+            history_start=stops - sizes,
+            history_stop=stops,
+        )
+
     @classmethod
     def from_paths(
         cls,
@@ -357,13 +258,16 @@ class DecisionArrays:
         offsets = np.concatenate([[0], np.cumsum(kept)])
         chosen = before[chosen_flat] - offsets[:-1]
         edges = cand[ok]
-        return cls(
-            graphs=(graph,),
+        traj = labels.astype(np.int64)[path_of]
+        check_consecutive(traj)  # the one check the paths' own checks leave to do
+        return cls._unchecked(
+            (graph,),
+            graph.heads[edges],
             graph_index=np.zeros(node.size, dtype=np.int64),
             goal=goal,
             node=node,
             chosen=chosen,
-            trajectory=labels.astype(np.int64)[path_of],
+            trajectory=traj,
             offsets=offsets,
             edge_offsets=np.arange(edges.size + 1),
             edges=edges,
@@ -510,21 +414,25 @@ class DecisionArrays:
             raise InvalidDemonstrationError("the subset keeps no decisions; keep at least one.")
         acts = concat_ranges(self.offsets[idx], self.offsets[idx + 1])
         elen = self.action_lengths[acts]
-        return DecisionArrays(
-            graphs=self.graphs,
-            graph_index=self.graph_index[idx],
-            goal=self.goal[idx],
-            node=self.node[idx],
-            chosen=self.chosen[idx],
-            trajectory=self.trajectory[idx],
-            offsets=np.concatenate([[0], np.cumsum(self.n_actions[idx])]),
-            edge_offsets=np.concatenate([[0], np.cumsum(elen)]),
-            edges=self.edges[concat_ranges(self.edge_offsets[acts], self.edge_offsets[acts + 1])],
-            history=self.history,
-            history_start=self.history_start[idx],
-            history_stop=self.history_stop[idx],
-            info=None if self.info is None else tuple(self.info[i] for i in idx),
-        )
+        fields = {
+            "graph_index": self.graph_index[idx],
+            "goal": self.goal[idx],
+            "node": self.node[idx],
+            "chosen": self.chosen[idx],
+            "trajectory": self.trajectory[idx],
+            "offsets": np.concatenate([[0], np.cumsum(self.n_actions[idx])]),
+            "edge_offsets": np.concatenate([[0], np.cumsum(elen)]),
+            "edges": self.edges[
+                concat_ranges(self.edge_offsets[acts], self.edge_offsets[acts + 1])
+            ],
+            "history": self.history,
+            "history_start": self.history_start[idx],
+            "history_stop": self.history_stop[idx],
+        }
+        info = None if self.info is None else tuple(self.info[i] for i in idx)
+        if mask.dtype == bool:  # decisions kept in order: valid by construction
+            return DecisionArrays._unchecked(self.graphs, self.ends[acts], info, **fields)
+        return DecisionArrays(graphs=self.graphs, info=info, **fields)  # any order: check it
 
     def on_graph(self, graph: Graph) -> DecisionArrays:
         """The same decisions on ``graph``, a graph with the same nodes and edges (other features).
@@ -543,20 +451,21 @@ class DecisionArrays:
                 "edges in the same order (e.g. graph.with_features(...)); rebuild the decisions "
                 "with DecisionArrays.from_paths otherwise."
             )
-        return DecisionArrays(
+        return DecisionArrays._unchecked(
             (graph,),
-            self.graph_index,
-            self.goal,
-            self.node,
-            self.chosen,
-            self.trajectory,
-            self.offsets,
-            self.edge_offsets,
-            self.edges,
-            self.history,
-            self.history_start,
-            self.history_stop,
+            self.ends,
             self.info,
+            graph_index=self.graph_index,
+            goal=self.goal,
+            node=self.node,
+            chosen=self.chosen,
+            trajectory=self.trajectory,
+            offsets=self.offsets,
+            edge_offsets=self.edge_offsets,
+            edges=self.edges,
+            history=self.history,
+            history_start=self.history_start,
+            history_stop=self.history_stop,
         )
 
 
@@ -574,25 +483,3 @@ def reaches(graph: Graph, goal: int, nodes: np.ndarray) -> np.ndarray:
     if np.all(same):
         return same
     return graph.reaching(int(goal))[nodes]
-
-
-def concat_ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Concatenated ``arange(lo[k], hi[k])`` for every k, vectorised (``hi >= lo``)."""
-    lo = np.asarray(lo, dtype=np.int64)
-    n = np.asarray(hi, dtype=np.int64) - lo
-    total = int(n.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(n)[:-1]])
-    return np.arange(total, dtype=np.int64) - np.repeat(starts - lo, n)
-
-
-def _check_offsets(name: str, off: np.ndarray, n: int, total: int | None) -> None:
-    if off.size != n + 1 or off[0] != 0 or np.any(np.diff(off) < 0):
-        raise InvalidDemonstrationError(
-            f"DecisionArrays.{name} must be non-decreasing offsets of length {n + 1} starting at 0."
-        )
-    if total is not None and off[-1] != total:
-        raise InvalidDemonstrationError(
-            f"DecisionArrays.{name} ends at {int(off[-1])} but there are {total} entries."
-        )

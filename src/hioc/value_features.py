@@ -310,19 +310,61 @@ class AngleHistory(ValueFeatures):
         self.n_features = self.n_lags
         self.names = tuple(f"angle_lag{j + 1}" for j in range(self.n_lags))
 
-    def __call__(self, decision: Decision) -> np.ndarray:
-        x = decision.graph.positions if self.positions is None else self.positions
-        if x is None or x.shape[0] != decision.graph.n_nodes:
+    def _positions(self, graph: Any) -> np.ndarray:
+        x = graph.positions if self.positions is None else self.positions
+        if x is None or x.shape[0] != graph.n_nodes:
             raise InvalidParameterError(
                 "AngleHistory needs node positions: build the graph with positions or pass "
-                f"positions of shape ({decision.graph.n_nodes}, p)."
+                f"positions of shape ({graph.n_nodes}, p)."
             )
+        return x
+
+    def __call__(self, decision: Decision) -> np.ndarray:
+        x = self._positions(decision.graph)
         hist = decision.history
         d_a = x[decision.ends] - x[decision.node]  # (n_actions, p)
         out = np.zeros((decision.n_actions, self.n_lags))
         for j in range(min(self.n_lags, hist.size - 1)):
             d_j = x[hist[-1 - j]] - x[hist[-2 - j]]
             out[:, j] = _angle(d_a, d_j)
+        return out**2 if self.squared else out
+
+    def transform(self, decisions: DecisionArrays) -> np.ndarray:
+        """``__call__`` on every decision, vectorised over the decisions (equal to the last bit).
+
+        The arithmetic is that of ``__call__`` element by element. Its one BLAS product,
+        ``d_a @ d_j`` over a decision's moving actions, is batched over the decisions (and lags)
+        with the same number of moving actions: the same gemv per decision as ``__call__``,
+        whose rounding depends on that number.
+        """
+        arr = decisions
+        if len(arr.graphs) > 1:
+            return super().transform(arr)
+        x = self._positions(arr.graphs[0])
+        n_lags, p = self.n_lags, x.shape[1]
+        dec = arr.action_decision
+        d_a = x[arr.ends] - x[arr.node][dec]  # (A, p)
+        na = np.linalg.norm(d_a, axis=1)
+        # The previous displacements d_j of every decision, (M, n_lags, p); 0 beyond the history.
+        lags = np.arange(n_lags)
+        has = (arr.history_stop - arr.history_start - 1)[:, None] > lags  # (M, n_lags)
+        at = np.where(has, arr.history_stop[:, None] - 1 - lags, 0)  # the later node of d_j
+        d_j = x[arr.history[at]] - x[arr.history[at - 1]]
+        d_j[~has] = 0.0
+        nj = np.sqrt(np.add.reduce(d_j * d_j, axis=2))  # norm(d_j), as sqrt(d_j . d_j)
+        ok = (na > 0)[:, None] & (nj[dec] > 0)  # (A, n_lags)
+        cos = np.zeros((arr.n_actions_total, n_lags))
+        moving = np.flatnonzero(na > 0)  # by decision, in action order
+        per_dec = np.bincount(dec[moving], minlength=arr.n_decisions)
+        for m in np.unique(per_dec[per_dec > 0]):
+            sel = moving[per_dec[dec[moving]] == m]
+            owner = dec[sel[::m]]
+            rows = d_a[sel].reshape(-1, 1, m, p)
+            dots = np.matmul(rows, d_j[owner][:, :, :, None])[..., 0]  # (K, n_lags, m)
+            den = na[sel, None] * nj[owner].repeat(m, axis=0)
+            num = dots.transpose(0, 2, 1).reshape(-1, n_lags)
+            cos[sel] = np.divide(num, den, out=np.zeros_like(num), where=ok[sel])
+        out = np.where(ok, np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
         return out**2 if self.squared else out
 
     def get_config(self) -> dict[str, Any]:

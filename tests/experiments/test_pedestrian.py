@@ -84,6 +84,44 @@ def test_first_continuation_step_follows_the_model_policy(fitted):
     np.testing.assert_allclose(freq, p, atol=4 * np.sqrt(0.25 / 4000))
 
 
+def _continue_by_predict_proba(model, graph, goal, prefix, n, n_steps, rng):
+    """continue_walks as it was: every step's decisions through model.predict_proba."""
+    finite = np.isfinite(hioc.cost_to_go(graph, graph.edge_costs(model.cost_weights_), goal).values)
+    walks = [list(prefix) for _ in range(n)]
+    active = [i for i in range(n) if walks[i][-1] != goal]
+    for _ in range(n_steps):
+        if not active:
+            break
+        decisions = []
+        for i in active:
+            out = np.arange(graph.indptr[walks[i][-1]], graph.indptr[walks[i][-1] + 1])
+            out = out[finite[graph.heads[out]]]
+            decisions.append(
+                [hioc.Decision(graph, goal, walks[i][-1], tuple(out), 0, np.asarray(walks[i]))]
+            )
+        for i, dec, p in zip(active, decisions, model.predict_proba(decisions), strict=True):
+            walks[i].append(
+                int(graph.heads[dec[0].actions[int(rng.choice(p.size, p=p / p.sum()))][-1]])
+            )
+        active = [i for i in active if walks[i][-1] != goal]
+    return [np.asarray(w) for w in walks]
+
+
+@pytest.mark.parametrize("iohc", [True, False])
+def test_continuations_equal_the_step_by_step_predict_proba_sampler(fitted, iohc):
+    # One search for J and the vectorised value features draw the very same walks.
+    g, model = fitted
+    if not iohc:
+        model = hioc.GibbsIOC(max_iter=5, progress=False).fit(
+            [hioc.Demonstration(g, np.array([0, 8, 16, 24, 32, 40]))]
+        )
+    for seed, prefix in enumerate(([0, 8], [2], [14, 15, 16])):
+        args = (model, g, 41, np.array(prefix), 5, 12)
+        got = pp.continue_walks(*args, np.random.default_rng(seed))
+        want = _continue_by_predict_proba(*args, np.random.default_rng(seed))
+        assert [w.tolist() for w in got] == [w.tolist() for w in want]
+
+
 @pytest.fixture(scope="module")
 def quick(quick_run):
     pytest.importorskip("jupedsim")

@@ -61,7 +61,8 @@ def test_path_union_push_equals_sum_along_each_path(case):
         path = tree.path(int(node))
         np.add.at(expected, graph.edge_ids(path[:-1], path[1:]), m)
     np.testing.assert_allclose(visits, expected)
-    assert set(union.nodes) == {int(v) for q in query for v in tree.path(int(q))} | {goal}
+    on_paths = {int(v) for q in query for v in tree.path(int(q))} | {goal}
+    np.testing.assert_array_equal(union.nodes, sorted(on_paths))  # sorted, each node once
 
 
 def test_partial_search_reuses_a_prebuilt_adjacency_and_checks_its_inputs():

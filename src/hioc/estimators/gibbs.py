@@ -501,21 +501,9 @@ class GibbsIOC(Estimator):
         offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=nodes.size))])
         energies = costs[cand] + j[graph.heads[cand]]
         if self.n_value_features_ > 0:
-            hist = [np.asarray(paths[i], dtype=np.int64) for i in active]
-            stops = np.cumsum([h.size for h in hist])
-            arrays = DecisionArrays(
-                graphs=(graph,),
-                graph_index=np.zeros(nodes.size, dtype=np.int64),
-                goal=np.full(nodes.size, goal),
-                node=nodes,
-                chosen=np.zeros(nodes.size, dtype=np.int64),
-                trajectory=np.arange(nodes.size),
-                offsets=offsets,
-                edge_offsets=np.arange(cand.size + 1),
-                edges=cand,
-                history=np.concatenate(hist),
-                history_start=stops - np.array([h.size for h in hist]),
-                history_stop=stops,
+            # The walks' records are built from the graph here, so they are not checked again.
+            arrays = DecisionArrays.from_walks(
+                graph, goal, [paths[i] for i in active], offsets, cand
             )
             energies = energies + self.value_features.transform(arrays) @ self.value_weights_
         _, probs = segment_log_partition(energies, offsets)

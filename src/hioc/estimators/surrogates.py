@@ -63,7 +63,7 @@ def gibbs_policy(data: DecisionSet, w: Any, *, log: bool = False) -> list[np.nda
     if not isinstance(log, (bool, np.bool_)):
         raise InvalidParameterError(f"log must be True or False; got {log!r}.")
     wv, wc = data.split_weights(w)
-    energies = data.energies(data.evaluate(wc), wv)
+    energies = data.energies(data.evaluate(wc, trees=False), wv)
     lse, p = segment_log_partition(energies, data.offsets)
     if log:
         return data.split(-energies - np.repeat(lse, np.diff(data.offsets)))

@@ -17,7 +17,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import hioc
+from hioc.decision_set import segment_log_partition
+from hioc.decisions import DecisionArrays, concat_ranges
 from hioc.errors import InvalidParameterError
+from hioc.planning import check_costs, partial_cost_to_go
 
 __all__ = [
     "ANGLE_BINS",
@@ -47,6 +50,11 @@ def continue_walks(
     (those of the likelihood), and the next one is drawn from the fitted ``p(a | o)`` with the walk
     so far as the history. A walk that reaches ``goal`` stops there.
 
+    The policy is that of ``model.predict_proba`` on the walks' decisions, with its arithmetic:
+    ``E = w_v . f_v + C + J`` with ``J`` from one bounded-Dijkstra search to ``goal``
+    (:func:`hioc.planning.partial_cost_to_go`, as :meth:`hioc.DecisionSet.evaluate` runs it),
+    computed once for all the steps instead of once a step.
+
     Returns
     -------
     list of array of int
@@ -55,26 +63,37 @@ def continue_walks(
     prefix = np.asarray(prefix, dtype=np.int64)
     if prefix.ndim != 1 or prefix.size < 1:
         raise InvalidParameterError(f"prefix must be a non-empty node path; got {prefix!r}.")
-    costs = graph.edge_costs(model.cost_weights_)
-    finite = np.isfinite(hioc.cost_to_go(graph, costs, goal).values)
+    costs = check_costs(graph, graph.edge_costs(model.cost_weights_))
+    j = partial_cost_to_go(
+        graph, None, goal, prefix, adjacency=graph.reverse_adjacency(costs)
+    ).values
+    finite = np.isfinite(j)
+    vf, wv = model.value_features, model.value_weights_
     walks = [list(prefix.tolist()) for _ in range(n)]
     active = [i for i in range(n) if walks[i][-1] != goal]
     for _ in range(n_steps):
         if not active:
             break
-        decisions = []
-        for i in active:
-            node = walks[i][-1]
-            out = np.arange(graph.indptr[node], graph.indptr[node + 1])
-            out = out[finite[graph.heads[out]]]
-            decisions.append(
-                [hioc.Decision(graph, goal, node, tuple(out.tolist()), 0, np.asarray(walks[i]))]
+        nodes = np.array([walks[i][-1] for i in active], dtype=np.int64)
+        lo, hi = graph.indptr[nodes], graph.indptr[nodes + 1]
+        out = concat_ranges(lo, hi)
+        owner = np.repeat(np.arange(nodes.size), hi - lo)
+        keep = finite[graph.heads[out]]
+        out, owner = out[keep], owner[keep]
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=nodes.size))])
+        value = 0.0
+        if vf is not None and wv.size:
+            arrays = DecisionArrays.from_walks(
+                graph, goal, [walks[i] for i in active], offsets, out
             )
-        probs = model.predict_proba(decisions)
+            value = np.asarray(vf.transform(arrays), dtype=np.float64) @ wv
+        energies = value + costs[out] + j[graph.heads[out]]
+        _, probs = segment_log_partition(energies, offsets)
         still = []
-        for i, dec, p in zip(active, decisions, probs, strict=True):
+        for k, i in enumerate(active):
+            p = probs[offsets[k] : offsets[k + 1]]
             a = int(rng.choice(p.size, p=p / p.sum()))
-            nxt = int(graph.heads[dec[0].actions[a][-1]])
+            nxt = int(graph.heads[out[offsets[k] + a]])
             walks[i].append(nxt)
             if nxt != goal:
                 still.append(i)

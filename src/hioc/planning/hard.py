@@ -344,16 +344,14 @@ def path_union(graph: Graph, goal: int, next_node: np.ndarray, query: np.ndarray
         )
     marked = np.zeros(graph.n_nodes, dtype=bool)
     marked[goal] = True
-    frontier = np.unique(query[query != goal])
-    found = [np.array([goal]), frontier]
+    frontier = query[query != goal]
     marked[frontier] = True
-    while frontier.size:
+    while frontier.size:  # at most Q walkers (paths that meet go on as repeats, never more)
         step = next_node[frontier]
-        step = np.unique(step[~marked[step]])
+        step = step[~marked[step]]
         marked[step] = True
-        found.append(step)
         frontier = step
-    nodes = np.unique(np.concatenate(found))
+    nodes = np.flatnonzero(marked)  # sorted, as np.unique of the nodes found
     succ = next_node[nodes]
     is_goal = nodes == goal
     parent = np.searchsorted(nodes, np.where(is_goal, goal, succ))
