@@ -349,14 +349,20 @@ def test_learnt_dijkstra_limits_keep_values_exact(scale):
 
 
 def test_evaluation_without_trees_has_the_same_values():
-    """The policy's evaluation (trees=False) skips the path unions; C and J are the same."""
+    """The policy's evaluation (trees=False) skips the path unions; C and J are the same, to the
+    bit, whether searched afresh, with a learnt limit or taken from the last evaluation."""
     _, demos, rng = _instance(4)
     data = DecisionSet(demos, VALUE_FEATURES)
     wc = _weights(data, rng)[data.n_value_features :]
     full, lean = data.evaluate(wc), DecisionSet(demos, VALUE_FEATURES).evaluate(wc, trees=False)
-    assert len(full.trees) == len(data.groups) and lean.trees == []
+    again = data.evaluate(wc, trees=False)  # the same w_c again: the last evaluation's values
+    data.evaluate(2.0 * wc)
+    other = data.evaluate(wc, trees=False)  # another w_c in between: a new (bounded) search
+    assert len(full.trees) == len(data.groups) and lean.trees == again.trees == other.trees == []
     for name in ("action_cost", "end_value", "node_value"):
-        np.testing.assert_array_equal(getattr(lean, name), getattr(full, name))
+        for ev in (lean, again, other):
+            np.testing.assert_array_equal(getattr(ev, name), getattr(full, name))
+            assert not getattr(ev, name).flags.writeable
 
 
 def test_single_action_decisions_and_sparse_node_features():

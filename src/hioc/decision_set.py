@@ -209,6 +209,7 @@ class DecisionSet:
             for a, d in zip(self._group_actions, self._group_decisions, strict=True)
         ]
         self._limits = [np.inf] * n_groups  # Dijkstra distance limits, learnt per call
+        self._last: tuple[bytes, Evaluation] | None = None  # w_c and C, J of the last evaluation
         self._check_reachable()
         self._value_matrix(value_features)
         self._chains()
@@ -363,9 +364,16 @@ class DecisionSet:
         (nodes beyond it are not needed; if one is, the limit grows and the search reruns, so the
         values are exact). Keeps only the union of the shortest paths
         from the queried nodes (:func:`hioc.planning.path_union`), not whole trees; with
-        ``trees=False`` (for the energies alone, no gradient) not even those.
+        ``trees=False`` (for the energies alone, no gradient) not even those, and the same
+        ``w_c`` as the last evaluation reuses its values (exact whatever the limit, so equal to a
+        new search's; e.g. a fit's callback scoring held-out data while ``w_c`` is fixed). The
+        arrays are read-only.
         """
         wc = np.asarray(wc, dtype=np.float64)
+        key = wc.tobytes()
+        if not trees and self._last is not None and self._last[0] == key:
+            ev = self._last[1]
+            return Evaluation(ev.action_cost, ev.end_value, ev.node_value, [])
         graph_costs: dict[int, tuple[np.ndarray, sp.csr_matrix]] = {}
         unions: list[PathUnion] = []
         end_value = np.empty(self.n_actions_total)
@@ -393,6 +401,9 @@ class DecisionSet:
         action_cost = np.bincount(
             self._edge_owner, weights=per_edge, minlength=self.n_actions_total
         )
+        for a in (action_cost, end_value, node_value):
+            a.flags.writeable = False
+        self._last = (key, Evaluation(action_cost, end_value, node_value, []))
         return Evaluation(action_cost, end_value, node_value, unions)
 
     def energies(self, ev: Evaluation, wv: np.ndarray) -> np.ndarray:

@@ -342,27 +342,31 @@ class AngleHistory(ValueFeatures):
             return super().transform(arr)
         x = self._positions(arr.graphs[0])
         n_lags, p = self.n_lags, x.shape[1]
-        dec = arr.action_decision
-        d_a = x[arr.ends] - x[arr.node][dec]  # (A, p)
-        na = np.linalg.norm(d_a, axis=1)
+        m_dec, sizes = arr.n_decisions, arr.offsets[1:] - arr.offsets[:-1]
+        dec = np.repeat(np.arange(m_dec), sizes)  # the decision of every action
+        d_a = x[arr.ends] - x[arr.node[dec]]  # (A, p)
+        na = np.sqrt(np.add.reduce(d_a * d_a, axis=1))  # np.linalg.norm(d_a, axis=1)
         # The previous displacements d_j of every decision, (M, n_lags, p); 0 beyond the history.
         lags = np.arange(n_lags)
-        has = (arr.history_stop - arr.history_start - 1)[:, None] > lags  # (M, n_lags)
+        has = (arr.history_stop - arr.history_start - 1)[:, None] > lags
         at = np.where(has, arr.history_stop[:, None] - 1 - lags, 0)  # the later node of d_j
         d_j = x[arr.history[at]] - x[arr.history[at - 1]]
         d_j[~has] = 0.0
         nj = np.sqrt(np.add.reduce(d_j * d_j, axis=2))  # norm(d_j), as sqrt(d_j . d_j)
-        ok = (na > 0)[:, None] & (nj[dec] > 0)  # (A, n_lags)
-        cos = np.zeros((arr.n_actions_total, n_lags))
-        moving = np.flatnonzero(na > 0)  # by decision, in action order
-        per_dec = np.bincount(dec[moving], minlength=arr.n_decisions)
-        for m in np.unique(per_dec[per_dec > 0]):
-            sel = moving[per_dec[dec[moving]] == m]
+        moves = na > 0
+        ok = moves[:, None] & (nj[dec] > 0)  # (A, n_lags)
+        moving = np.arange(dec.size) if moves.all() else np.flatnonzero(moves)
+        per_dec = np.bincount(dec[moving], minlength=m_dec)  # moving actions of every decision
+        cos = np.zeros((dec.size, n_lags))
+        lo, hi = per_dec.min(), per_dec.max()
+        for m in [lo] if lo == hi else np.unique(per_dec[per_dec > 0]):
+            if m == 0:
+                continue
+            sel = moving if lo == hi else moving[per_dec[dec[moving]] == m]
             owner = dec[sel[::m]]
-            rows = d_a[sel].reshape(-1, 1, m, p)
-            dots = np.matmul(rows, d_j[owner][:, :, :, None])[..., 0]  # (K, n_lags, m)
+            dots = np.matmul(d_a[sel].reshape(-1, 1, m, p), d_j[owner][:, :, :, None])[..., 0]
             den = na[sel, None] * nj[owner].repeat(m, axis=0)
-            num = dots.transpose(0, 2, 1).reshape(-1, n_lags)
+            num = dots.transpose(0, 2, 1).reshape(-1, n_lags)  # (K m, n_lags), by action
             cos[sel] = np.divide(num, den, out=np.zeros_like(num), where=ok[sel])
         out = np.where(ok, np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
         return out**2 if self.squared else out
