@@ -136,7 +136,7 @@ class DecisionArrays:
             node=history[stops - 1],
             chosen=np.zeros(k, dtype=np.int64),
             trajectory=np.arange(k),
-            offsets=offsets,
+            offsets=np.array(offsets, dtype=np.int64),  # a copy: the caller's stays writable
             edge_offsets=np.arange(edges.size + 1),
             edges=edges,
             history=history,

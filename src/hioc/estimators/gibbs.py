@@ -43,7 +43,7 @@ import scipy.sparse as sp
 from hioc._io import check_saved_value, load_model
 from hioc._validation import InstanceOf, Interval, Options, check_param
 from hioc.decision_set import DecisionSet, segment_log_partition
-from hioc.decisions import DecisionArrays, reaches
+from hioc.decisions import DecisionArrays, concat_ranges, reaches
 from hioc.errors import ConvergenceError, InvalidParameterError, ModelFileError, NoPathError
 from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.estimators.parallel_terms import decision_loss
@@ -465,13 +465,16 @@ class GibbsIOC(Estimator):
         if not np.isfinite(j[start]):
             raise NoPathError(f"the goal {goal} cannot be reached from the start {start}.")
         limit = 100 * graph.n_nodes if max_steps is None else int(max_steps)
+        # Once per call, per edge: can its head reach the goal; C + J of taking it (Eq. 1).
+        usable = reaches(graph, goal, graph.heads)
+        energy = costs + j[graph.heads]
         paths = [[start] for _ in range(n)]
+        at = np.full(n, start, dtype=np.int64)  # the node every walk stands at
         active = np.arange(n) if start != goal else np.zeros(0, dtype=np.int64)
         for _ in range(limit):
             if active.size == 0:
                 break
-            nodes = np.array([paths[i][-1] for i in active], dtype=np.int64)
-            probs, cand, offsets = self._step_policy(graph, goal, costs, j, paths, active, nodes)
+            probs, cand, offsets = self._step_policy(graph, goal, usable, energy, paths, active, at)
             # One uniform per walk, inverse CDF within its segment of candidates.
             cum = np.cumsum(probs)
             base = np.concatenate([[0.0], cum[offsets[1:-1] - 1]])
@@ -479,8 +482,9 @@ class GibbsIOC(Estimator):
             pick = np.minimum(np.searchsorted(cum, u, side="right"), offsets[1:] - 1)
             pick = np.maximum(pick, offsets[:-1])
             nxt = graph.heads[cand[pick]]
-            for i, v in zip(active, nxt, strict=True):
-                paths[i].append(int(v))
+            for i, v in zip(active.tolist(), nxt.tolist(), strict=True):
+                paths[i].append(v)
+            at[active] = nxt
             active = active[nxt != goal]
         else:
             if active.size:
@@ -490,16 +494,19 @@ class GibbsIOC(Estimator):
                 )
         return [np.asarray(p, dtype=np.int64) for p in paths]
 
-    def _step_policy(self, graph, goal, costs, j, paths, active, nodes):
+    def _step_policy(self, graph, goal, usable, energy, paths, active, at):
         """Candidate out-edges of every active walk and their Gibbs probabilities (flat)."""
+        nodes = at[active]
         lo, hi = graph.indptr[nodes], graph.indptr[nodes + 1]
-        counts = hi - lo
-        cand = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts - lo, counts)
-        ok = reaches(graph, goal, graph.heads[cand])
-        owner = np.repeat(np.arange(nodes.size), counts)
-        cand, owner = cand[ok], owner[ok]
-        offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=nodes.size))])
-        energies = costs[cand] + j[graph.heads[cand]]
+        cand = concat_ranges(lo, hi)
+        ok = usable[cand]
+        if ok.all():
+            offsets = np.concatenate([[0], np.cumsum(hi - lo)])
+        else:
+            owner = np.repeat(np.arange(nodes.size), hi - lo)[ok]
+            cand = cand[ok]
+            offsets = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=nodes.size))])
+        energies = energy[cand]
         if self.n_value_features_ > 0:
             # The walks' records are built from the graph here, so they are not checked again.
             arrays = DecisionArrays.from_walks(
