@@ -9,7 +9,8 @@ Every value feature works on many decisions at once, :meth:`ValueFeatures.transf
 :class:`hioc.decisions.DecisionArrays` giving one row per candidate action; the default loops over
 the decisions and calls ``__call__`` on each. The road features of Sec. 5.2 are vectorised over all
 decisions (one sort of the stored trips, one search per candidate), and their ``__call__`` is
-``transform`` on one decision, so there is one implementation.
+``transform`` on one decision, so there is one implementation; :class:`AngleHistory`'s
+``transform`` is vectorised beside its ``__call__`` and equal to it to the last bit.
 
 Write one in a few lines, either as a function::
 
