@@ -10,7 +10,9 @@ Rows:
   (scipy CSR) and MaxEntIOC's objective (:func:`hioc.estimators.maxent.maxent_objective`) timed on
   it alone, warm (after one untimed call, so the graph's cached in-edge arrays are there, as in
   every step of a fit after the first); the row reports the sum over the scenes (wall and CPU
-  seconds), the largest one and the tracemalloc peak of one scene's gradient;
+  seconds) of the best of ``repeats`` whole passes (every pass times each scene once: the same
+  estimator as the streamed row's best call), the largest one and the tracemalloc peak of one
+  scene's gradient;
 * ``multi_scene``: one :func:`hioc.estimators.manipulation.multi_scene_objective` call over all the
   scenes, streamed from disk one at a time; its time against the sum of the single-scene ones
   (``ratio`` <= 1 is the claim; ``cpu_ratio`` the same in CPU seconds, less sensitive to a shared
@@ -68,7 +70,8 @@ class Config:
     k : int
         Nearest neighbours (paper 002: 15).
     repeats : int
-        Timed repetitions of every gradient (best kept).
+        Timed passes of each row (the best pass kept: for the baseline a pass times every
+        scene's gradient once).
     folder : str
         Where the scenes are written ("" for a temporary folder, removed afterwards).
     reuse : bool
@@ -202,28 +205,35 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
 
         w = np.random.default_rng(config.seed + 1).uniform(0.5, 1.5, scenes[0].n_features)
         _warm_up(root, w)  # compiled kernels loaded before anything is timed
-        single_s, single_cpu, grads, nlls, peak_one = [], [], [], [], 0.0
-        for i, s in enumerate(scenes):
-            graph, _ = s.load()
-            onehot = ArmFeatures(np.load(s.folder / "bins.npy"), DEFAULT_GROUPS).to_csr()
-            demo = Demonstration(graph.with_features(node_features=onehot), s.paths[0])
-            maxent_objective(
-                w, [demo]
-            )  # warm: the graph's caches filled, as in a fit's later steps
-            t = timed(lambda demo=demo: maxent_objective(w, [demo]), repeats=config.repeats,
-                      trace_memory=i == 0)  # fmt: skip
-            if i == 0:
-                peak_one = t.peak_mb
-            single_s.append(t.seconds)
-            single_cpu.append(t.cpu_seconds)
-            nlls.append(t.result[0])
-            grads.append(t.result[1])
-            del graph, onehot, demo, t
-        single_total = float(np.sum(single_s))
+        # Whole passes over the scenes, the best pass kept: the same estimator as the streamed
+        # row's (the best of ``repeats`` whole calls). Keeping each scene's best call instead
+        # sums 35 minima against the minimum of sums, and favours the baseline by the noise.
+        passes, grads, nlls, peak_one = [], [], [], 0.0
+        for r in range(config.repeats):
+            single_s, single_cpu = [], []
+            for i, s in enumerate(scenes):
+                graph, _ = s.load()
+                onehot = ArmFeatures(np.load(s.folder / "bins.npy"), DEFAULT_GROUPS).to_csr()
+                demo = Demonstration(graph.with_features(node_features=onehot), s.paths[0])
+                maxent_objective(
+                    w, [demo]
+                )  # warm: the graph's caches filled, as in a fit's later steps
+                t = timed(lambda demo=demo: maxent_objective(w, [demo]),
+                          trace_memory=r == 0 and i == 0)  # fmt: skip
+                if r == 0:
+                    peak_one = t.peak_mb if i == 0 else peak_one
+                    nlls.append(t.result[0])
+                    grads.append(t.result[1])
+                single_s.append(t.seconds)
+                single_cpu.append(t.cpu_seconds)
+                del graph, onehot, demo, t
+            passes.append((float(np.sum(single_s)), float(np.sum(single_cpu)), single_s))
+        single_total, single_cpu_total, single_s = min(passes, key=lambda p: p[0])
         result.add(
             "single_scene", **common, baseline="MaxEntIOC objective, one in-memory scene at a time",
-            total_s=single_total, cpu_total_s=float(np.sum(single_cpu)),
+            total_s=single_total, cpu_total_s=single_cpu_total,
             max_s=float(np.max(single_s)), mean_s=single_total / len(scenes),
+            pass_totals_s=[p[0] for p in passes],
             peak_traced_mb_one_scene=peak_one, load_avg_1min=load_average(),
         )  # fmt: skip
 
@@ -240,7 +250,7 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
         result.add(
             "multi_scene", **common, seconds=multi.seconds, cpu_seconds=multi.cpu_seconds,
             single_scene_total_s=single_total, ratio=multi.seconds / single_total,
-            cpu_ratio=multi.cpu_seconds / max(float(np.sum(single_cpu)), 1e-12),
+            cpu_ratio=multi.cpu_seconds / max(single_cpu_total, 1e-12),
             peak_traced_mb=multi.peak_mb, peak_in_scenes=multi.peak_mb / peak_one,
             max_grad_difference=float(np.max(np.abs(grad - ref_grad))),
             load_avg_1min=load_average(), peak_rss_mb=peak_rss_mb(),
