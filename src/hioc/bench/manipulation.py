@@ -14,7 +14,9 @@ Rows:
   estimator as the streamed row's best call), the largest one and the tracemalloc peak of one
   scene's gradient;
 * ``multi_scene``: one :func:`hioc.estimators.manipulation.multi_scene_objective` call over all the
-  scenes, streamed from disk one at a time; its time against the sum of the single-scene ones
+  scenes, streamed from disk one at a time (scenes that fit the bounded cache of opened scenes,
+  :mod:`hioc.estimators.scene_cache`, stay open between calls: at M = 2,000 all of them, at the
+  paper's M = 210,000, about 150 MB a scene, none); its time against the sum of the single-scene ones
   (``ratio`` <= 1 is the claim; ``cpu_ratio`` the same in CPU seconds, less sensitive to a shared
   machine's load), its tracemalloc peak in scenes' worth, and the largest difference
   between its gradient and the demonstration-weighted mean of the single-scene gradients.

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import uuid
 from collections.abc import Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -43,6 +44,7 @@ from hioc.errors import (
 )
 from hioc.estimators.base import Estimator, EstimatorCallback
 from hioc.estimators.binned import binned_costs, binned_counts
+from hioc.estimators.scene_cache import scene_cache
 from hioc.graph import Graph
 from hioc.optim import lbfgs
 from hioc.planning import expected_edge_visits, soft_cost_to_go
@@ -155,6 +157,7 @@ class SceneGraph:
             graph.edge_ids(p[:-1], p[1:])  # raises on a missing edge
             clean.append(p)
         folder = Path(folder)
+        scene_cache.forget(folder)
         if folder.exists():
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
@@ -167,7 +170,8 @@ class SceneGraph:
         if graph.positions is not None:
             np.save(folder / "positions.npy", np.asarray(graph.positions))
         meta = {"start_node": int(start_node), "goal_node": int(goal_node), "name": name,
-                "paths": [p.tolist() for p in clean]}  # fmt: skip
+                "paths": [p.tolist() for p in clean],
+                "written": uuid.uuid4().hex}  # fmt: skip  # a new token: the scene cache's key
         (folder / "meta.json").write_text(json.dumps(meta))
         return cls(folder, n, graph.n_edges, int(offsets[-1]), int(start_node), int(goal_node),
                    tuple(clean), name)  # fmt: skip
@@ -202,15 +206,26 @@ class SceneGraph:
     def load_bins(self) -> tuple[Graph, np.ndarray, np.ndarray]:
         """The graph (memory-mapped, placeholder features), the bins (N, G) uint8 (memory-mapped)
         and the groups' first columns (G + 1,) int64: the column of group ``j`` at node ``i`` is
-        ``offsets[j] + bins[i, j]`` (what :meth:`load` widens into a column matrix)."""
+        ``offsets[j] + bins[i, j]`` (what :meth:`load` widens into a column matrix).
+
+        Scenes small enough stay open between calls (:mod:`hioc.estimators.scene_cache`, a
+        bounded cache keyed by the folder's current contents); the objects are read-only."""
+        stamp = scene_cache.stamp(self.folder)
+        kept = scene_cache.get(self.folder, stamp)
+        if kept is not None:
+            return kept
         indptr = np.load(self.folder / "indptr.npy", mmap_mode="r")
         heads = np.load(self.folder / "heads.npy", mmap_mode="r")
         bins = np.load(self.folder / "bins.npy", mmap_mode="r")
         offsets = np.load(self.folder / "offsets.npy")
+        offsets.flags.writeable = False
         graph = Graph(indptr, heads, node_features=np.ones((self.n_nodes, 1)))
         _load_reverse(self.folder, graph)
         _load_layout(self.folder, graph, self.goal_node)
-        return graph, bins, offsets
+        opened = (graph, bins, offsets)
+        size = sum(f.stat().st_size for f in self.folder.glob("*.npy") if f.name != "positions.npy")
+        scene_cache.put(self.folder, stamp, opened, size)
+        return opened
 
     def cache_reverse(self) -> None:
         """Write the in-edge CSR and goal layout caches into a scene folder written before they
