@@ -8,7 +8,10 @@ gradient takes ~2 ms, that was most of a fit's time (1.5 of 2.1 s of scene terms
 while their files total at most :attr:`SceneCache.budget` bytes (256 MiB by default): all the
 scenes of a fit at M = 2,000 or 20,000, none at the paper's M = 210,000 (about 150 MB a scene),
 where every evaluation streams each scene from disk as before. Memory stays bounded by the
-budget, not by the number of scenes.
+budget, not by the number of scenes. A fit visits its scenes in the same order at every
+evaluation, so when they do not all fit, least-recently-used eviction drops each scene just before
+its turn comes again and nothing is gained (at M = 20,000, about 10 MB a scene, 35 scenes do not
+fit the default budget): raise ``scene_cache.budget`` where memory allows.
 
 An entry is keyed by the folder and the identity of its ``meta.json`` (inode, modification time
 and a hash of its bytes, which hold a token drawn at every write):
