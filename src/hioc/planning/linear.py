@@ -78,8 +78,10 @@ class OrderedSystem:
             n = self.order.size
             t_indptr = np.zeros(n + 1, dtype=np.int64)
             t_tails = np.empty(self.heads.size, dtype=np.int32)
-            t_perm = np.empty(self.heads.size, dtype=np.int64)
+            t_perm = np.empty(self.heads.size, dtype=self.edges.dtype)
             K.transpose_csr(self.indptr, self.heads, n, t_indptr, t_tails, t_perm)
+            for a in (t_indptr, t_tails, t_perm):
+                a.flags.writeable = False
             self._transpose = (t_indptr, t_tails, t_perm)
         return self._transpose
 
@@ -99,11 +101,16 @@ class OrderedSystem:
         np.cumsum(counts, out=indptr[1:])
         n_e = int(indptr[-1])
         heads = np.empty(n_e, dtype=np.int32)
-        edges = np.empty(n_e, dtype=np.int64)
+        edges = np.empty(n_e, dtype=np.int32 if graph.n_edges < 2**31 else np.int64)
         coef = np.empty(n_e)
         K.ordered_fill(
             graph.indptr, graph.heads, costs, order, rank, hard.values, indptr, heads, edges, coef
         )
+        # Read-only, and the edge ids of GoalLayout's dtype: the kernels then see the argument
+        # types of the layout's arrays and compile once for both (numba compiles a kernel per
+        # combination of dtypes and writability: 6 planning kernels had two builds each).
+        for a in (indptr, heads, edges):
+            a.flags.writeable = False
         return cls(order, indptr, heads, edges, hard.values[order], coef)
 
     def reweighted(self, costs: np.ndarray, phi: np.ndarray) -> OrderedSystem:
