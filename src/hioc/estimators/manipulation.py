@@ -337,7 +337,9 @@ def scene_objective(
     demo = np.zeros(scene.n_features)
     for p in scene.paths:
         entered = np.ascontiguousarray(bins[p[1:]])
-        entered.flags.writeable = False  # the argument types of ``bins`` (a read-only map): one build
+        entered.flags.writeable = (
+            False  # the argument types of ``bins`` (a read-only map): one build
+        )
         demo += binned_counts(entered, offsets, np.ones(entered.shape[0]), scene.n_features)
     v_start = float(soft.values[scene.start_node])
     path_costs = np.array([node_cost[p[1:]].sum() for p in scene.paths])
