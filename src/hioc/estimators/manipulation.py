@@ -227,6 +227,13 @@ class SceneGraph:
         scene_cache.put(self.folder, stamp, opened, size)
         return opened
 
+    def edge_costs(self, w: np.ndarray) -> tuple[Graph, np.ndarray, np.ndarray]:
+        """The graph, its node costs (N,) and edge costs (E,) under weights ``w`` (D,): an edge
+        costs its head's node cost (the node features' cost of entering it), from the bins."""
+        graph, bins, offsets = self.load_bins()
+        node_cost = binned_costs(bins, offsets, np.asarray(w, dtype=np.float64))
+        return graph, node_cost, node_cost[graph.heads]
+
     def cache_reverse(self) -> None:
         """Write the in-edge CSR and goal layout caches into a scene folder written before they
         existed (nothing to do for a folder that has them)."""

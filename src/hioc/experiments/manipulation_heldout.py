@@ -236,8 +236,7 @@ def _well_specified(
     rng = np.random.default_rng([config.seed, 99])
     drawn = []
     for g in graphs:
-        graph, columns = g.load()
-        costs = w[columns].sum(axis=1)[graph.heads]
+        graph, _, costs = g.edge_costs(w)
         soft = soft_cost_to_go(graph, costs, g.goal_node)
         (path,) = sample_paths(graph, costs, g.start_node, g.goal_node, 1, rng, values=soft)
         drawn.append(dataclasses.replace(g, paths=(np.asarray(path, dtype=np.int64),)))

@@ -298,8 +298,7 @@ def plan_paths(
         )
     if n_samples and not isinstance(rng, np.random.Generator):
         raise InvalidParameterError("plan_paths needs rng=numpy.random.default_rng(...) to sample.")
-    graph, columns = scene.load()
-    costs = w[columns].sum(axis=1)[graph.heads]
+    graph, _, costs = scene.edge_costs(w)
     positions = scene.positions()
     best = most_likely_path(graph, costs, scene.start_node, scene.goal_node, horizon)
     best_q = _to_trajectory(positions, best, upsample)
