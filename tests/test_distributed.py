@@ -171,13 +171,33 @@ def test_open_executor_refuses_both_a_scheduler_and_workers():
         open_executor(workers=-1)
 
 
-def test_the_distributed_guide_runs(tmp_path, monkeypatch, capsys):
-    """docs/distributed.md: its LocalCluster example runs as written (as a script, __main__)."""
+def test_the_distributed_guide_runs(client, tmp_path, monkeypatch, capsys):
+    """docs/distributed.md: its LocalCluster example runs as written (as a script, __main__).
+
+    Its ``open_executor(workers=2)`` is answered with ``open_executor(scheduler=ADDRESS)`` of the
+    module's LocalCluster (what ``open_executor(workers=2)`` starts: :func:`local_cluster`), so
+    the block runs through the ``--scheduler`` path on two worker processes without starting a
+    second cluster (two nannies and two workers, each importing hioc: ~8 CPU s)."""
     import re
     from pathlib import Path
 
+    import hioc.parallel
+
     text = (Path(__file__).resolve().parents[1] / "docs" / "distributed.md").read_text()
     block = re.findall(r"```python\n(.*?)```", text, flags=re.S)[0]
+    assert "open_executor(workers=2)" in block
+    opened = []
+
+    def on_the_module_cluster(*, scheduler=None, workers=0, threads_per_worker=1):
+        assert (scheduler, workers, threads_per_worker) == (None, 2, 1)
+        ex = open_executor(scheduler=client.scheduler.address)
+        opened.append(ex)
+        return ex
+
+    open_executor = hioc.parallel.open_executor
+    monkeypatch.setattr(hioc.parallel, "open_executor", on_the_module_cluster)
     monkeypatch.chdir(tmp_path)
     exec(compile(block, "docs/distributed.md", "exec"), {"__name__": "__main__"})
     assert "share" in capsys.readouterr().out
+    assert len(opened) == 1 and "Dask scheduler tcp://" in opened[0].description
+    assert client.status == "running"  # closing the guide's executor left the module's cluster

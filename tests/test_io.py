@@ -395,7 +395,7 @@ def _kill_trials(target, old_bytes, save, n_trials, rng, duration):
 def test_killing_a_save_at_random_moments_leaves_the_old_or_the_new_model(tmp_path):
     """Issue 10 item 2: SIGKILL a process mid-save, many times; the file always loads, as the old
     or the new model. The same harness over an in-place write (the old save) does break files."""
-    d = 2_000_000  # 16 MB of weights
+    d = 1_000_000  # 8 MB of weights
     old, new = _big_model(0, d), _big_model(1, d)
     target = tmp_path / "model.npz"
     old_bytes = old.save(tmp_path / "old.npz").read_bytes()

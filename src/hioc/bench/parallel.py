@@ -93,8 +93,9 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        """A few seconds."""
-        return cls(n_graphs=2, side=12, goals=4, evaluations=2)
+        """A few seconds: one worker of each kind (every code path of two, half the process
+        start-ups: a Dask worker process and its nanny import hioc, ~1.5 CPU s each)."""
+        return cls(n_graphs=2, side=12, goals=4, evaluations=2, workers=1)
 
     def __post_init__(self) -> None:
         owner = "parallel.Config"

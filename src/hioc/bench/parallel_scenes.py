@@ -72,8 +72,9 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        """Four scenes of 120 nodes on one arm scene."""
-        return cls(n_scenes=4, n_task_scenes=1, n_nodes=120, max_iter=4, kill_at=2)
+        """Four scenes of 120 nodes on one arm scene, one worker (killed, its nanny starts a
+        new one, which gets every chunk again)."""
+        return cls(n_scenes=4, n_task_scenes=1, n_nodes=120, max_iter=4, kill_at=2, workers=1)
 
     def __post_init__(self) -> None:
         owner = "parallel_scenes.Config"

@@ -62,6 +62,29 @@ def on_usable_threads(parallel, serial, *args):
         numba.set_num_threads(before)
 
 
+def chunks_on_threads(kernel, n: int, *args, min_chunk: int = 256) -> None:
+    """``kernel(lo, hi, *args)`` over ``range(n)`` in contiguous chunks, one per thread that
+    :func:`usable_threads` grants now (at most one per ``min_chunk`` items); the caller's thread
+    runs the first chunk. ``kernel`` must be a serial ``njit(nogil=True)`` function that writes
+    only its own rows of the output: the threads run it at once outside the GIL.
+
+    Against a ``parallel=True`` build this compiles a third as long (numba's parfor lowering costs
+    2-3 CPU s a kernel) and, like :func:`on_usable_threads`, leaves busy cores alone."""
+    threads = min(usable_threads(), max(1, n // min_chunk)) if n > 0 else 1
+    if threads <= 1:
+        kernel(0, n, *args)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    bounds = np.linspace(0, n, threads + 1).astype(np.int64)
+    with ThreadPoolExecutor(threads - 1) as pool:
+        rest = [pool.submit(kernel, int(bounds[i]), int(bounds[i + 1]), *args)
+                for i in range(1, threads)]  # fmt: skip
+        kernel(int(bounds[0]), int(bounds[1]), *args)
+        for f in rest:
+            f.result()
+
+
 class _Threaded:
     """A kernel compiled twice, threaded (``prange`` over threads) and serial, picked per call.
 

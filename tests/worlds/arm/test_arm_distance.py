@@ -118,7 +118,7 @@ def test_a_scene_read_back_from_a_pickle_gives_the_same_distances_on_the_same_co
     assert back.arm.sphere_frames.flags.writeable != scene.arm.sphere_frames.flags.writeable
     frames = forward_kinematics(scene.arm, np.random.default_rng(6).uniform(-1, 1, (50, 7)))
     np.testing.assert_array_equal(scene_distances(back, frames), scene_distances(scene, frames))
-    assert len(distance._scene_kernel.signatures) == 1
+    assert len(distance._scene_rows.signatures) == 1
 
 
 def test_scene_distances_see_an_object_in_the_hand():

@@ -19,6 +19,7 @@ import numpy as np
 
 from hioc._validation import check_points
 from hioc.errors import InvalidParameterError
+from hioc.planning.kernels import chunks_on_threads
 from hioc.worlds.arm.kinematics import (
     MAX_METRES,
     Arm,
@@ -151,7 +152,7 @@ SCENE_COLUMNS = (
 
 
 def scene_distances(scene: Scene, frames: np.ndarray) -> np.ndarray:
-    """Per-configuration distance summaries of an arm in a scene (compiled, parallel kernel).
+    """Per-configuration distance summaries of an arm in a scene (compiled, on the idle cores).
 
     Parameters
     ----------
@@ -182,7 +183,9 @@ def scene_distances(scene: Scene, frames: np.ndarray) -> np.ndarray:
     # The arm's arrays as fresh C-ordered copies: an arm built here has read-only views, one read
     # back from a pickle (a cached scene, a Dask worker's copy) writable contiguous arrays, and
     # numba compiles the kernel once per such combination (3-4 CPU s each).
-    _scene_kernel(
+    chunks_on_threads(
+        _scene_rows,
+        b,
         np.ascontiguousarray(full),
         np.array(arm.sphere_frames, dtype=np.int64),
         np.array(arm.sphere_centers, order="C"),
@@ -264,8 +267,10 @@ def _box_sd(x: float, y: float, z: float, c, h, r) -> float:
     return outside + min(max(u0, max(u1, u2)), 0.0)
 
 
-@numba.njit(parallel=True, cache=True)
-def _scene_kernel(
+@numba.njit(cache=True, nogil=True)
+def _scene_rows(
+    lo,
+    hi,
     frames,
     sph_frame,
     sph_c,
@@ -280,13 +285,12 @@ def _scene_kernel(
     elec,
     out,
 ):
-    n_cfg = frames.shape[0]
     n_sph = sph_frame.shape[0]
     n_box = box_c.shape[0]
     n_pair = pairs.shape[0]
     n_ee = frames.shape[1] - 1
-    for b in numba.prange(n_cfg):
-        w = np.empty((n_sph, 3))
+    w = np.empty((n_sph, 3))
+    for b in range(lo, hi):
         for s in range(n_sph):
             f = frames[b, sph_frame[s]]
             for i in range(3):
