@@ -124,6 +124,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     items.sort(key=lambda item: item.nodeid not in grouped)  # stable: collection order otherwise
 
 
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Python's cyclic garbage collector, tuned for a test run: everything alive after collection
+    (the imported modules, the collected items) moves to a permanent generation no collection
+    scans again (``gc.freeze``), and a young-generation collection runs every 20,000 net
+    allocations instead of every 700. On four test files (gibbs, planning, nav2d, malformed; one
+    process, numba warm) the collector took 1.5-2.0 of 20-27 CPU s as configured by default and
+    0.9-1.0 of 18-19 CPU s so (2026-12-22). Cycles are still collected, only in larger batches."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(20_000, 10, 10)
+
+
 def random_graph(rng: np.random.Generator, n: int, p: float, d: int = 2) -> hioc.Graph:
     """A random directed graph on ``n`` nodes (edge probability ``p``, no self-loops), ``d`` features."""
     mask = rng.random((n, n)) < p
