@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hioc.estimators.binned import binned_costs, binned_counts
+from hioc.estimators.binned import binned_costs, binned_counts, head_costs, head_sums
 
 
 @st.composite
@@ -43,3 +43,19 @@ def test_every_node_adds_its_weight_once_per_group():
     counts = binned_counts(bins, offsets, np.array([1.0, 10.0, 100.0]), 6)
     np.testing.assert_array_equal(counts, [10.0, 101.0, 1.0, 0.0, 110.0, 111.0])
     np.testing.assert_array_equal(binned_costs(bins, offsets, np.arange(6.0)), [8.0, 9.0, 10.0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 30), st.integers(0, 200), st.integers(0, 2**32 - 1))
+def test_head_costs_and_sums_equal_numpys_gather_and_bincount(n, e, seed):
+    # The edge side of a node-cost model: the gather with its minimum, and the per-node sums of
+    # the in-edges' values in bincount's order (so the same floats to the last bit).
+    rng = np.random.default_rng(seed)
+    heads = rng.integers(0, n, e).astype(np.int32)
+    node_cost = rng.uniform(-1.0, 3.0, n)
+    values = rng.exponential(1.0, e)
+    costs, low = head_costs(node_cost, heads)
+    np.testing.assert_array_equal(costs, node_cost[heads])
+    assert low == (node_cost[heads].min() if e else np.inf)
+    sums = head_sums(heads, values, n)
+    assert sums.tobytes() == np.bincount(heads, weights=values, minlength=n).tobytes()

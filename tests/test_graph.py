@@ -343,3 +343,43 @@ def test_row_order_check_agrees_with_a_row_by_row_reading(rows):
     else:
         graph = hioc.Graph(indptr, heads, edge_features=feats)
         assert graph.n_edges == heads.size
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.lists(st.integers(-2, 7), max_size=4), min_size=1, max_size=6),
+    st.integers(0, 3),
+    st.sampled_from([np.int32, np.int64]),
+)
+def test_one_pass_csr_check_agrees_with_a_row_by_row_reading(rows, bump, dtype):
+    # rows_well_formed (the compiled check Graph runs) against a plain reading of the same arrays:
+    # heads in 0..n-1 and strictly increasing per row, indptr from 0 to E without decreasing
+    # (``bump`` breaks indptr: 1 a decrease, 2 a wrong end, 3 a wrong start). Where it says no,
+    # Graph raises the error that names the fault.
+    from hioc._graph_arrays import rows_well_formed
+
+    n = 6
+    rows = rows[:n] + [[]] * (n - len(rows[:n]))
+    indptr = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+    heads = np.array([h for r in rows for h in r], dtype=dtype)
+    if bump == 1 and indptr[-1] > 0:
+        indptr[1:-1] = indptr[-1]  # rows 0..n-2 own every edge ...
+        indptr[1] = indptr[-1] + 1  # ... and the first row pointer overshoots: a decrease after
+    elif bump == 2:
+        indptr[-1] += 1
+    elif bump == 3:
+        indptr[0] = 1
+    ordered = bool(np.all(np.diff(indptr) >= 0)) and indptr[0] == 0 and indptr[-1] == heads.size
+    valid = ordered and all(
+        0 <= heads[e] < n and (e == indptr[s] or heads[e - 1] < heads[e])
+        for s in range(n)
+        for e in range(indptr[s], indptr[s + 1])
+    )
+    ro = lambda a: np.frombuffer(a.tobytes(), a.dtype)  # read-only, as Graph hands them over
+    assert rows_well_formed(ro(indptr), ro(heads.astype(np.int32)), n) == valid
+    feats = np.ones((heads.size, 1))
+    if valid:
+        assert hioc.Graph(indptr, heads, edge_features=feats).n_edges == heads.size
+    else:
+        with pytest.raises(hioc.InvalidGraphError, match="indptr must|outside 0|sorted|parallel"):
+            hioc.Graph(indptr, heads, edge_features=feats)

@@ -228,8 +228,9 @@ def test_scene_graph_cache_reopens_and_moves_the_rng_on(laptop_scenes, tmp_path)
 def test_loaded_scene_has_the_graphs_own_reverse(laptop_scenes):
     _, _, scene = laptop_scenes[0]
     graph, _ = scene.load()
+    assert "reverse" in graph.__dict__  # handed over from the folder, not sorted on first use
     cached = graph.reverse
-    assert isinstance(cached[1], np.memmap)  # read from the folder, not sorted again
+    assert not cached[1].flags.writeable
     ones = np.ones((scene.n_nodes, 1))
     fresh = hioc.Graph(
         np.asarray(graph.indptr), np.asarray(graph.heads), node_features=ones
@@ -239,13 +240,17 @@ def test_loaded_scene_has_the_graphs_own_reverse(laptop_scenes):
         np.testing.assert_array_equal(a, b)
 
 
-def test_loaded_scene_has_the_goals_own_layout_and_the_same_objective(laptop_scenes, tmp_path):
+def test_loaded_scene_has_the_goals_own_layout_and_the_same_objective(
+    laptop_scenes, tmp_path, monkeypatch
+):
     # The sweep layout read from the scene folder equals the one built from the graph, and the
     # scene objective with it is bit-identical to the objective of a folder without the cache.
     _, _, scene = laptop_scenes[0]
     graph, _ = scene.load()
-    cached = goal_layout(graph, scene.goal_node)
-    assert isinstance(cached.heads, np.memmap)  # read from the folder, not built again
+    with monkeypatch.context() as m:  # read from the folder, not built again
+        m.setattr(GoalLayout, "__init__", lambda *a: pytest.fail("the layout was built again"))
+        cached = goal_layout(graph, scene.goal_node)
+    assert not cached.heads.flags.writeable
     ones = np.ones((scene.n_nodes, 1))
     bare = hioc.Graph(np.asarray(graph.indptr), np.asarray(graph.heads), node_features=ones)
     fresh = GoalLayout(bare, scene.goal_node).arrays()

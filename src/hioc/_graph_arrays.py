@@ -11,6 +11,7 @@ import numbers
 from collections.abc import Sequence
 from typing import Any
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -37,6 +38,31 @@ def check_ids(name: str, ids: np.ndarray, n_nodes: int) -> None:
         raise InvalidGraphError(
             f"{name} holds node id {bad}, outside 0..{n_nodes - 1}; node ids must be in range."
         )
+
+
+@numba.njit(cache=True, nogil=True)
+def rows_well_formed(
+    indptr: np.ndarray, heads: np.ndarray, n_nodes: int
+) -> bool:  # pragma: no cover
+    """True when ``indptr`` runs from 0 to ``heads.size`` without decreasing and every row's heads
+    lie in ``0..n_nodes-1`` and strictly increase (sorted, no parallel edges): the CSR checks of
+    :class:`hioc.Graph` in one pass over the arrays, without temporaries (a 4.2M-edge graph: ~2 ms
+    against ~6 ms for the numpy form, which still runs where this says False, to name the fault).
+    """
+    n = indptr.shape[0] - 1
+    if n < 0 or indptr[0] != 0 or indptr[n] != heads.shape[0]:
+        return False
+    for s in range(n):
+        if indptr[s + 1] < indptr[s]:
+            return False
+    for s in range(n):
+        prev = -1
+        for e in range(indptr[s], indptr[s + 1]):
+            h = heads[e]
+            if h <= prev or h >= n_nodes:  # h < 0 fails h <= prev at the row's first edge
+                return False
+            prev = h
+    return True
 
 
 def graph_ids(

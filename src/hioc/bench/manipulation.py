@@ -17,8 +17,10 @@ Rows:
   scenes, streamed from disk one at a time (scenes that fit the bounded cache of opened scenes,
   :mod:`hioc.estimators.scene_cache`, stay open between calls: at M = 2,000 all of them, at the
   paper's M = 210,000, about 150 MB a scene, none); its time against the sum of the single-scene ones
-  (``ratio`` <= 1 is the claim; ``cpu_ratio`` the same in CPU seconds, less sensitive to a shared
-  machine's load), its tracemalloc peak in scenes' worth, and the largest difference
+  (``ratio`` <= 1 is the claim, best against best; ``cpu_ratio`` the same in CPU seconds, less
+  sensitive to a shared machine's load; each baseline pass is followed by one streamed call, and
+  ``paired_ratios`` / ``median_paired_ratio`` compare the two of each pair, which saw the same
+  drift of the host's speed), its tracemalloc peak in scenes' worth, and the largest difference
   between its gradient and the demonstration-weighted mean of the single-scene gradients.
 
 Each scene is a random ``laptop`` scene of :func:`hioc.worlds.arm.learning_scenes.make_learning_scene`;
@@ -210,7 +212,9 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
         # Whole passes over the scenes, the best pass kept: the same estimator as the streamed
         # row's (the best of ``repeats`` whole calls). Keeping each scene's best call instead
         # sums 35 minima against the minimum of sums, and favours the baseline by the noise.
-        passes, grads, nlls, peak_one = [], [], [], 0.0
+        # Each baseline pass is followed by one streamed call (paired: a shared host's speed
+        # drifts over the minutes a run takes, and both members of a pair see the same drift).
+        passes, streamed, grads, nlls, peak_one = [], [], [], [], 0.0
         for r in range(config.repeats):
             single_s, single_cpu = [], []
             for i, s in enumerate(scenes):
@@ -230,7 +234,11 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
                 single_cpu.append(t.cpu_seconds)
                 del graph, onehot, demo, t
             passes.append((float(np.sum(single_s)), float(np.sum(single_cpu)), single_s))
+            t = timed(lambda: multi_scene_objective(w, scenes))
+            streamed.append((t.seconds, t.cpu_seconds, t.result))
         single_total, single_cpu_total, single_s = min(passes, key=lambda p: p[0])
+        paired = [m[0] / b[0] for m, b in zip(streamed, passes, strict=True)]
+        paired_cpu = [m[1] / b[1] for m, b in zip(streamed, passes, strict=True)]
         result.add(
             "single_scene", **common, baseline="MaxEntIOC objective, one in-memory scene at a time",
             total_s=single_total, cpu_total_s=single_cpu_total,
@@ -239,9 +247,8 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
             peak_traced_mb_one_scene=peak_one, load_avg_1min=load_average(),
         )  # fmt: skip
 
-        multi = timed(lambda: multi_scene_objective(w, scenes), repeats=config.repeats,
-                      trace_memory=True)  # fmt: skip
-        nll, grad = multi.result
+        seconds, cpu_seconds, (nll, grad) = min(streamed, key=lambda m: m[0])
+        traced = timed(lambda: multi_scene_objective(w, scenes), trace_memory=True)
         ref_grad = np.mean(grads, axis=0)
         ref_nll = float(np.mean(nlls))
         if not np.isfinite(nll) or abs(nll - ref_nll) > 1e-8 * max(1.0, abs(ref_nll)):
@@ -250,10 +257,12 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
                 f"{ref_nll}; the benchmark is invalid: report it with its seed."
             )
         result.add(
-            "multi_scene", **common, seconds=multi.seconds, cpu_seconds=multi.cpu_seconds,
-            single_scene_total_s=single_total, ratio=multi.seconds / single_total,
-            cpu_ratio=multi.cpu_seconds / max(single_cpu_total, 1e-12),
-            peak_traced_mb=multi.peak_mb, peak_in_scenes=multi.peak_mb / peak_one,
+            "multi_scene", **common, seconds=seconds, cpu_seconds=cpu_seconds,
+            single_scene_total_s=single_total, ratio=seconds / single_total,
+            cpu_ratio=cpu_seconds / max(single_cpu_total, 1e-12),
+            paired_ratios=paired, median_paired_ratio=float(np.median(paired)),
+            median_paired_cpu_ratio=float(np.median(paired_cpu)),
+            peak_traced_mb=traced.peak_mb, peak_in_scenes=traced.peak_mb / peak_one,
             max_grad_difference=float(np.max(np.abs(grad - ref_grad))),
             load_avg_1min=load_average(), peak_rss_mb=peak_rss_mb(),
         )  # fmt: skip

@@ -15,6 +15,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from hioc._graph_arrays import is_frozen
 from hioc._progress import progress
 from hioc._validation import check_memory
 from hioc.errors import ConvergenceError, InvalidParameterError
@@ -423,8 +424,20 @@ def step_blocks(horizon: int, n_edges: int) -> list[tuple[int, int]]:
 def resolve_soft(
     graph: Graph, costs: Any, goal: int, horizon: int | None, values: SoftCostToGo | None
 ):
-    """Return validated costs and soft values, reusing ``values`` if it matches."""
-    c = check_costs(graph, costs)
+    """Return validated costs and soft values, reusing ``values`` if it matches.
+
+    Costs that are the very array ``values`` was solved with, and that nobody can have changed
+    since (read-only all the way down, :func:`hioc._graph_arrays.is_frozen`), were checked then
+    and are not checked again (a 4.2M-edge graph: ~4 ms a call)."""
+    if (
+        isinstance(values, SoftCostToGo)
+        and values.graph is graph
+        and values.costs is costs
+        and is_frozen(costs)
+    ):
+        c = costs
+    else:
+        c = check_costs(graph, costs)
     goal = check_node(graph, goal, "goal")
     horizon = check_horizon(horizon)
     if values is None:

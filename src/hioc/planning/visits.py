@@ -52,9 +52,11 @@ def expected_edge_visits(
     p0 = start_mass(graph, start)
     check_reachable(soft.values, soft.goal, soft.horizon, p0)
     mass = p0.sum()
-    rev_indptr, rev_edges, rev_tails = graph.reverse
     if soft.horizon is not None and soft.linear_z is not None and soft.linear_weights is not None:
         return _visits_linear_z(graph, soft, p0)
+    if soft.horizon is None and soft.system is not None and soft.system.y is not None:
+        return _visits_ordered(graph, soft.system, p0, tol, max_sweeps)  # needs no in-edge CSR
+    rev_indptr, rev_edges, rev_tails = graph.reverse
     if soft.horizon is not None:
         buf = np.zeros((2, graph.n_nodes))
         buf[0] = p0
@@ -77,8 +79,6 @@ def expected_edge_visits(
                 )  # fmt: skip
             done += steps
         return visits
-    if soft.system is not None and soft.system.y is not None:
-        return _visits_ordered(graph, soft.system, p0, tol, max_sweeps)
     pi = np.empty(graph.n_edges)
     K.edge_policy(graph.indptr, graph.heads, c, soft.goal, soft.values, pi)
     rev_pi = pi[rev_edges]
