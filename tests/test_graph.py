@@ -375,8 +375,11 @@ def test_one_pass_csr_check_agrees_with_a_row_by_row_reading(rows, bump, dtype):
         for s in range(n)
         for e in range(indptr[s], indptr[s + 1])
     )
-    ro = lambda a: np.frombuffer(a.tobytes(), a.dtype)  # read-only, as Graph hands them over
-    assert rows_well_formed(ro(indptr), ro(heads.astype(np.int32)), n) == valid
+
+    def read_only(a):  # as Graph hands them over
+        return np.frombuffer(a.tobytes(), a.dtype)
+
+    assert rows_well_formed(read_only(indptr), read_only(heads.astype(np.int32)), n) == valid
     feats = np.ones((heads.size, 1))
     if valid:
         assert hioc.Graph(indptr, heads, edge_features=feats).n_edges == heads.size
