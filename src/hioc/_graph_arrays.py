@@ -65,6 +65,38 @@ def rows_well_formed(
     return True
 
 
+def raise_csr_fault(indptr: np.ndarray, heads: np.ndarray, n_nodes: int) -> None:
+    """Raise the error naming what :func:`rows_well_formed` found wrong with a CSR (its slow
+    form: temporaries of the edges' size, run only for a graph that is refused)."""
+    n_edges = heads.size
+    if int(indptr[0]) != 0 or int(indptr[-1]) != n_edges or np.any(indptr[1:] < indptr[:-1]):
+        raise InvalidGraphError(
+            f"indptr must start at 0, be non-decreasing and end at the number of edges "
+            f"({n_edges}); got indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}."
+        )
+    check_ids("heads", heads, n_nodes)
+    # Within a row heads strictly increase (sorted, no parallel edges): neighbours compared,
+    # pairs across a row boundary exempt.
+    rising = heads[1:] > heads[:-1]
+    bounds = np.asarray(indptr[1:-1])
+    rising[bounds[(bounds > 0) & (bounds < n_edges)] - 1] = True
+    bad = np.flatnonzero(~rising)
+    if np.any(heads[bad] > heads[bad + 1]):
+        raise InvalidGraphError(
+            "heads must be sorted increasingly within each row; build the graph with "
+            "Graph.from_edges, which sorts them."
+        )
+    if bad.size:
+        e = int(bad[0])
+        tail = int(np.searchsorted(indptr, e, side="right")) - 1
+        raise InvalidGraphError(
+            f"parallel edges are not supported: edges {e} and {e + 1} both run from node "
+            f"{tail} to node {int(heads[e])}. Merge them into one edge (for example keep the "
+            "cheaper one)."
+        )
+    raise InvalidGraphError("indptr and heads do not form a valid CSR graph.")  # not reached
+
+
 def graph_ids(
     name: str, values: Any, expected: str, error: type[HiocError] = InvalidGraphError
 ) -> np.ndarray:

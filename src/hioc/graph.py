@@ -36,6 +36,7 @@ from hioc._graph_arrays import (
     freeze,
     frozen,
     graph_ids,
+    raise_csr_fault,
     rows_well_formed,
 )
 from hioc._grid import grid_arrays
@@ -114,7 +115,7 @@ class Graph:
         self.indptr: np.ndarray = frozen(indptr, np.int64)
         self.heads: np.ndarray = frozen(heads, _INDEX)
         if not rows_well_formed(self.indptr, self.heads, n_nodes):
-            self._name_the_fault(indptr, heads)
+            raise_csr_fault(indptr, heads, n_nodes)
 
         if (edge_features is None) == (node_features is None):
             raise InvalidGraphError(
@@ -158,35 +159,6 @@ class Graph:
             node_labels = tuple(node_labels)
         self.node_labels: tuple[Hashable, ...] | None = node_labels
         self.__dict__["_sealed"] = True
-
-    def _name_the_fault(self, indptr: np.ndarray, heads: np.ndarray) -> None:
-        """Raise the error that names what :func:`rows_well_formed` found wrong (its slow form)."""
-        n_edges = heads.size
-        if int(indptr[0]) != 0 or int(indptr[-1]) != n_edges or np.any(indptr[1:] < indptr[:-1]):
-            raise InvalidGraphError(
-                f"indptr must start at 0, be non-decreasing and end at the number of edges "
-                f"({n_edges}); got indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}."
-            )
-        check_ids("heads", heads, self.n_nodes)
-        # Within a row heads strictly increase (sorted, no parallel edges): neighbours compared,
-        # pairs across a row boundary exempt.
-        rising = self.heads[1:] > self.heads[:-1]
-        bounds = self.indptr[1:-1]
-        rising[bounds[(bounds > 0) & (bounds < n_edges)] - 1] = True
-        bad = np.flatnonzero(~rising)
-        if np.any(self.heads[bad] > self.heads[bad + 1]):
-            raise InvalidGraphError(
-                "heads must be sorted increasingly within each row; build the graph with "
-                "Graph.from_edges, which sorts them."
-            )
-        if bad.size:
-            e = int(bad[0])
-            raise InvalidGraphError(
-                f"parallel edges are not supported: edges {e} and {e + 1} both run from node "
-                f"{int(self.tails[e])} to node {int(self.heads[e])}. Merge them into one edge "
-                "(for example keep the cheaper one)."
-            )
-        raise InvalidGraphError("indptr and heads do not form a valid CSR graph.")  # not reached
 
     def __setattr__(self, name: str, value: Any) -> None:
         if self.__dict__.get("_sealed", False):
