@@ -255,3 +255,30 @@ def test_a_wave_of_large_changes_is_not_called_hopeless_before_the_hop_depth(pat
     else:
         assert run.status == "converged" and len(run.deltas) == 330
         assert not any(h for _, h in asked)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 3000), st.integers(1, 5), st.integers(1, 400))
+def test_chunks_on_threads_covers_every_item_once_in_contiguous_chunks(n, threads, min_chunk):
+    import threading
+
+    kernels = K
+    seen, lock = [], threading.Lock()
+
+    def kernel(lo, hi, out):
+        out[lo:hi] += 1
+        with lock:
+            seen.append((lo, hi, threading.get_ident()))
+
+    out = np.zeros(n, dtype=np.int64)
+    real = kernels.usable_threads
+    kernels.usable_threads = lambda: threads
+    try:
+        kernels.chunks_on_threads(kernel, n, out, min_chunk=min_chunk)
+    finally:
+        kernels.usable_threads = real
+    assert np.all(out == 1)
+    chunks = sorted(c[:2] for c in seen)
+    assert chunks[0][0] == 0 and chunks[-1][1] == n
+    assert all(a[1] == b[0] for a, b in itertools.pairwise(chunks))
+    assert len(chunks) == max(1, min(threads, n // min_chunk))

@@ -136,3 +136,17 @@ def test_scene_distances_see_an_object_in_the_hand():
     to_boxes = sphere_box_distances(centers, arm.sphere_radii, *far.box_arrays).min()
     expect = min(self_distances(arm, centers).min(), to_boxes)
     assert clearance(far, q)[0] == pytest.approx(expect, abs=1e-12) and expect > 0
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_scene_distances_on_threads_equal_one_thread(monkeypatch, threads):
+    # The kernel runs on chunks of configurations over the threads usable_threads grants; each
+    # row is computed alone, so any split gives the same numbers, bit for bit.
+    from hioc.planning import kernels
+
+    scene = _scene(wam(), 11)
+    frames = forward_kinematics(scene.arm, np.random.default_rng(11).uniform(-2, 2, (1501, 7)))
+    monkeypatch.setattr(kernels, "usable_threads", lambda: 1)
+    serial = scene_distances(scene, frames)
+    monkeypatch.setattr(kernels, "usable_threads", lambda: threads)
+    assert scene_distances(scene, frames).tobytes() == serial.tobytes()
