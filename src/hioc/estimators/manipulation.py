@@ -5,7 +5,7 @@ its own joint-space roadmap (Algorithm 1, M = 210,000 nodes, k = 15), its own no
 Eq. 3 projections of its demonstrations, and the weights maximise the likelihood of all the
 projections at once (Eq. 4). One scene's graph and solver state take a few hundred MB, so holding 35
 of them would take several GB. :class:`SceneGraph` keeps a scene on disk instead (a folder of
-``.npy`` files, memory-mapped read-only when used) with only its sizes, its start and goal and its
+``.npy`` files, read into memory read-only when used) with only its sizes, its start and goal and its
 demonstrated node paths in memory, and :func:`multi_scene_objective` visits the scenes one at a
 time: load, solve, accumulate, release. Peak memory is one scene's working set, whatever the number
 of scenes.
@@ -65,8 +65,8 @@ _FILES = ("indptr", "heads", "bins", "offsets")
 class SceneGraph:
     """One scene's graph, features and demonstrated paths, kept in a folder on disk.
 
-    Build one with :meth:`write`. Only the fields below live in memory; :meth:`load` memory-maps
-    the graph when a computation needs it.
+    Build one with :meth:`write`. Only the fields below live in memory; :meth:`load` reads the
+    graph (its in-edge CSR memory-mapped) when a computation needs it.
 
     Attributes
     ----------
@@ -199,12 +199,12 @@ class SceneGraph:
         return len(self.paths)
 
     def load(self) -> tuple[Graph, np.ndarray]:
-        """The graph (memory-mapped, placeholder features) and the active columns (N, G) int64."""
+        """The graph (read-only, placeholder features) and the active columns (N, G) int64."""
         graph, bins, offsets = self.load_bins()
         return graph, bins.astype(np.int64) + offsets[:-1]
 
     def load_bins(self) -> tuple[Graph, np.ndarray, np.ndarray]:
-        """The graph (memory-mapped, placeholder features), the bins (N, G) uint8 (memory-mapped)
+        """The graph (read-only, placeholder features), the bins (N, G) uint8 (read-only)
         and the groups' first columns (G + 1,) int64: the column of group ``j`` at node ``i`` is
         ``offsets[j] + bins[i, j]`` (what :meth:`load` widens into a column matrix).
 
@@ -270,8 +270,8 @@ _REVERSE = ("rev_indptr", "rev_edges", "rev_tails")
 def _read(path: Path) -> np.ndarray:
     """A scene array read whole into memory, read-only (so a Graph shares it without a copy).
 
-    Read, not memory-mapped: the kernels of one gradient reach the layout and in-edge arrays in
-    a scattered order, and on a file mapping every 4 KiB page costs a fault and a TLB entry of
+    Read, not memory-mapped: the kernels of one gradient reach the layout's arrays in a
+    scattered order, and on a file mapping every 4 KiB page costs a fault and a TLB entry of
     its own, where numpy's large allocations get 2 MiB pages. One 210,000-node scene's gradient
     (8 scenes, 3 rounds, page cache warm, one thread; 2026-12-22): 268-288 ms mapped, 249-256 ms
     read (the read included), 237 ms with the arrays already in memory."""
