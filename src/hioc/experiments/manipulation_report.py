@@ -174,7 +174,8 @@ def figures(result: Any, out_dir: Path) -> list[Path]:
             lo += g.n_bins
             ax.axvline(lo - 0.5, color="0.85", lw=0.6)
         ax.set_xticks(ticks)
-        ax.set_xticklabels([g.quantity for g in groups], fontsize=7, rotation=30, ha="right")
+        ax.set_xticklabels([g.quantity for g in groups], fontsize=7, rotation=45, ha="right",
+                           rotation_mode="anchor")  # fmt: skip
         ax.set_ylabel("weight")
         ax.set_title(f"{t['task']}: learned weights, bins of each histogram group left to right "
                      "(low to high value)", fontsize=9)  # fmt: skip
