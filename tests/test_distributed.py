@@ -201,3 +201,25 @@ def test_the_distributed_guide_runs(client, tmp_path, monkeypatch, capsys):
     assert "share" in capsys.readouterr().out
     assert len(opened) == 1 and "Dask scheduler tcp://" in opened[0].description
     assert client.status == "running"  # closing the guide's executor left the module's cluster
+
+
+def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path):
+    """Scene graphs, fits and test scenes on two worker processes (``--scheduler``) give the
+    results of one process: the same graphs, weights, held-out likelihoods and Table 1 rows."""
+    from dataclasses import replace
+
+    from hioc.experiments import manipulation_learning as ml
+
+    base = replace(ml.Config.quick(), local_ioc_tasks="", l2_grid="")
+    serial = ml.run(replace(base, folder=str(tmp_path / "a")), progress=False).tasks[0]
+    address = client.scheduler.address
+    pooled = ml.run(replace(base, folder=str(tmp_path / "b"), scheduler=address), progress=False)
+    pooled = pooled.tasks[0]
+    assert pooled["workers"]  # the fits ran on the cluster
+    np.testing.assert_allclose(pooled["weights"], serial["weights"], rtol=0, atol=1e-10)
+    for key in ("metrics", "accepted_samples", "cost_per_point", "mean_edges"):
+        np.testing.assert_equal(pooled[key], serial[key], err_msg=key)  # NaN s.e. of one scene
+    np.testing.assert_equal(pooled["table1"]["per_scene"], serial["table1"]["per_scene"])
+    np.testing.assert_allclose(
+        pooled["heldout"]["per_scene"], serial["heldout"]["per_scene"], atol=1e-9
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from hioc.estimators.manipulation import (
     scene_objective,
 )
 from hioc.estimators.selection import select_l2
+from hioc.experiments.manipulation_learning import build_scene_graphs
 from hioc.planning.layout import GoalLayout, goal_layout
 from hioc.worlds.arm import DEFAULT_GROUPS, ArmFeatures, Box, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import (
@@ -25,7 +27,13 @@ from hioc.worlds.arm.demonstrators import (
     demonstrate,
     expert_cost,
 )
-from hioc.worlds.arm.learning import check_demonstration, cost_along, plan_paths, scene_graph
+from hioc.worlds.arm.learning import (
+    check_demonstration,
+    cost_along,
+    plan_paths,
+    scene_graph,
+    skip_scene_graph,
+)
 from hioc.worlds.arm.learning_scenes import make_learning_scene
 
 
@@ -223,6 +231,36 @@ def test_scene_graph_cache_reopens_and_moves_the_rng_on(laptop_scenes, tmp_path)
     # Another random state (or scene, demonstration, size) builds anew.
     other = scene_graph(ts, [demo], tmp_path / "c", rng=np.random.default_rng(12), **kw)
     assert not np.array_equal(np.array(other.positions()), positions)
+
+
+def test_skip_scene_graph_moves_the_rng_as_a_build_does(laptop_scenes, tmp_path):
+    ts, demo, _ = laptop_scenes[0]
+    for eps in (0.0, 0.5):
+        built, skipped = np.random.default_rng(3), np.random.default_rng(3)
+        scene_graph(ts, [demo], tmp_path / "b", n_nodes=400, k=6, knn_eps=eps, rng=built)
+        skip_scene_graph(ts, n_nodes=400, k=6, knn_eps=eps, rng=skipped)
+        assert skipped.bit_generator.state == built.bit_generator.state
+        assert skipped.random() == built.random()
+
+
+@pytest.mark.parametrize("cache", [False, True])
+def test_scene_graphs_built_on_an_executor_are_the_serial_ones(laptop_scenes, tmp_path, cache):
+    scenes = [ts for ts, _, _ in laptop_scenes]
+    demos = [d for _, d, _ in laptop_scenes]
+    kw = {"n_nodes": 300, "k": 6, "cache": cache}
+    serial_rng, pooled_rng = np.random.default_rng(8), np.random.default_rng(8)
+    serial = build_scene_graphs("laptop", scenes, demos, tmp_path / "a", serial_rng, **kw)
+    with ThreadPoolExecutor(2) as pool:
+        pooled = build_scene_graphs("laptop", scenes, demos, tmp_path / "b", pooled_rng,
+                                    executor=pool, **kw)  # fmt: skip
+    assert pooled_rng.bit_generator.state == serial_rng.bit_generator.state
+    for a, b in zip(serial, pooled, strict=True):
+        ga, _ = a.load()
+        gb, _ = b.load()
+        np.testing.assert_array_equal(ga.indptr, gb.indptr)
+        np.testing.assert_array_equal(ga.heads, gb.heads)
+        np.testing.assert_array_equal(np.asarray(a.positions()), np.asarray(b.positions()))
+        assert [p.tolist() for p in a.paths] == [p.tolist() for p in b.paths]
 
 
 def test_loaded_scene_has_the_graphs_own_reverse(laptop_scenes):

@@ -26,6 +26,7 @@ from hioc.roadmap import (
     project_demonstration,
     projection_objective,
     sample_roadmap,
+    skip_roadmap,
     symmetric_csr,
     waypoint_counts,
     waypoint_scales,
@@ -219,6 +220,48 @@ def test_knn_csr_matches_networkx_reference():
     np.testing.assert_array_equal(heads, a.indices)
     tails = np.repeat(np.arange(len(pts)), np.diff(indptr))
     np.testing.assert_allclose(lengths, np.sqrt(d2[tails, heads]))
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(20, 300),
+    d=st.integers(1, 7),
+    k=st.integers(1, 12),
+    eps=st.sampled_from([0.1, 0.5, 1.0, 3.0]),
+)
+def test_approximate_knn_keeps_its_distance_bound(seed, n, d, k, eps):
+    # cKDTree's guarantee: the j-th neighbour returned is within (1 + eps) of the true j-th.
+    pts = np.random.default_rng(seed).normal(size=(n, d))
+    k = min(k, n - 1)
+    nbr, dist = knn_query(pts, k, eps=eps)
+    d2 = np.sum((pts[:, None] - pts[None]) ** 2, axis=-1)
+    np.fill_diagonal(d2, np.inf)
+    true = np.sqrt(np.sort(d2, axis=1)[:, :k])
+    rows = np.arange(n)[:, None]
+    assert np.all(nbr != rows)  # never a point itself
+    assert all(len(set(r)) == k for r in nbr.tolist())  # k distinct neighbours
+    np.testing.assert_allclose(dist, np.sqrt(d2[rows, nbr]), rtol=1e-12, atol=1e-12)
+    assert np.all(dist <= (1 + eps) * true * (1 + 1e-12) + 1e-12)
+    assert np.all(dist >= true * (1 - 1e-12) - 1e-12)  # none nearer than the exact ones
+
+
+def test_approximate_roadmap_draws_the_same_nodes_and_nearly_the_same_edges():
+    exact = sample_roadmap(*ARGS, n_nodes=3000, k=8, rng=np.random.default_rng(6))
+    approx = sample_roadmap(*ARGS, n_nodes=3000, k=8, knn_eps=0.5, rng=np.random.default_rng(6))
+    np.testing.assert_array_equal(exact.positions, approx.positions)
+    pairs = [set(zip(np.repeat(np.arange(r.n_nodes), np.diff(r.graph.indptr)).tolist(),
+                     r.graph.heads.tolist(), strict=True)) for r in (exact, approx)]  # fmt: skip
+    assert len(pairs[0] & pairs[1]) / len(pairs[0]) > 0.9
+    with pytest.raises(InvalidParameterError, match="'knn_eps' parameter of sample_roadmap"):
+        sample_roadmap(*ARGS, n_nodes=300, k=4, knn_eps=-0.1, rng=np.random.default_rng(0))
+
+
+def test_skip_roadmap_moves_the_rng_as_sample_roadmap_does():
+    built, skipped = np.random.default_rng(9), np.random.default_rng(9)
+    sample_roadmap(*ARGS, n_nodes=500, k=5, rng=built)
+    skip_roadmap(*ARGS, n_nodes=500, k=5, rng=skipped)
+    assert skipped.bit_generator.state == built.bit_generator.state
 
 
 def test_with_node_features_shares_the_structure():

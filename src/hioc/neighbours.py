@@ -2,6 +2,12 @@
 
 Every point is joined to its ``k`` nearest other points (Euclidean distance, a KD-tree on all cores)
 and the union of those edges and their reverses is stored as a directed graph without parallel edges.
+
+The search is exact by default. ``eps > 0`` asks the KD-tree for an approximate search with a
+guarantee (scipy's ``cKDTree.query(..., eps=)``): the ``j``-th neighbour returned is no farther
+than ``(1 + eps)`` times the true ``j``-th nearest distance, for every ``j``. On a 210,000-node
+7-D roadmap of paper 002, ``eps = 0.5`` costs 0.38 times the exact search's CPU and keeps 97.7 %
+of the exact neighbours, the mean edge 0.14 % longer (docs/benchmarks.md, "Approximate k-NN").
 """
 
 from __future__ import annotations
@@ -21,12 +27,13 @@ __all__ = ["knn_csr", "knn_query", "symmetric_csr"]
 
 
 def knn_csr(
-    points: np.ndarray, k: int, *, progress: bool = False
+    points: np.ndarray, k: int, *, eps: float = 0.0, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Symmetrised k-nearest-neighbour graph of ``points`` (N, D) in CSR form.
 
     Node ``u`` gets an edge to each of its ``k`` nearest other points and from each of them, once:
     the undirected k-NN graph stored as directed edges both ways, without parallel edges.
+    ``eps`` is :func:`knn_query`'s (0: exact).
 
     Returns
     -------
@@ -36,12 +43,12 @@ def knn_csr(
     lengths : array of float64, shape (E,)
         Euclidean length of every edge.
     """
-    nbr, dist = knn_query(points, k, progress=progress)
+    nbr, dist = knn_query(points, k, eps=eps, progress=progress)
     return symmetric_csr(nbr, dist)
 
 
 def knn_query(
-    points: np.ndarray, k: int, *, progress: bool = False
+    points: np.ndarray, k: int, *, eps: float = 0.0, progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` nearest other points of every point, by a KD-tree on all cores.
 
@@ -50,6 +57,10 @@ def knn_query(
     points : array of float, shape (N, D)
     k : int
         In ``1 .. N - 1``.
+    eps : float
+        0 for the exact neighbours; ``eps > 0`` for an approximate search in which the ``j``-th
+        neighbour returned is at most ``(1 + eps)`` times as far as the true ``j``-th nearest
+        point (fewer tree nodes visited: see the module docstring for what it saves).
     progress : bool
         Show a progress bar over the queries (on a terminal only, never in CI).
 
@@ -68,6 +79,7 @@ def knn_query(
         raise InvalidParameterError(
             f"{exc} A point's neighbours are the other points: points has N = {n} rows."
         ) from None
+    eps = float(check_param("knn_query", "eps", eps, float, 0, None, closed="left"))
     # Squared distances must not overflow: beyond that the tree reports no neighbour (id N, inf).
     extent = float(np.max(np.ptp(points, axis=0))) if n else 0.0
     if not extent * math.sqrt(points.shape[1]) < _MAX_EXTENT:
@@ -86,7 +98,7 @@ def knn_query(
     with progress_bar(total=n, desc="k-NN search", enabled=progress and n > block) as bar:
         for lo in range(0, n, block):
             hi = min(lo + block, n)
-            dist[lo:hi], nbr[lo:hi] = tree.query(points[order[lo:hi]], k=k + 1, workers=-1)
+            dist[lo:hi], nbr[lo:hi] = tree.query(points[order[lo:hi]], k=k + 1, eps=eps, workers=-1)
             bar.update(hi - lo)
     inv = np.empty(n, dtype=np.int64)
     inv[order] = np.arange(n)

@@ -64,6 +64,7 @@ __all__ = [
     "projection_objective",
     "roadmap_bytes",
     "sample_roadmap",
+    "skip_roadmap",
     "symmetric_csr",
     "waypoint_counts",
     "waypoint_scales",
@@ -431,6 +432,71 @@ def _sample_nodes(
     return positions, np.concatenate(labels), waypoints, variances, scales, counts
 
 
+def _roadmap_inputs(
+    start: Any, goal: Any, lower: Any, upper: Any, n_nodes: Any, k: Any, n_waypoints: Any,
+    sigma: Any, knn_eps: Any, rng: Any, progress: Any,
+) -> tuple[Any, ...]:  # fmt: skip
+    """:func:`sample_roadmap`'s arguments validated (its Raises), in its order."""
+    k = check_param(_OWNER, "k", k, int, 1, None, closed="left")
+    n_waypoints = check_param(_OWNER, "n_waypoints", n_waypoints, int, 2, None, closed="left")
+    # One rule for n_nodes: more than k (every node needs k other nodes to join), and the start, the
+    # goal and on average one sample per waypoint Gaussian (Algorithm 1 draws M - 2 >= m samples).
+    min_nodes = max(k + 1, n_waypoints + 2)
+    try:
+        n_nodes = check_param(_OWNER, "n_nodes", n_nodes, int, min_nodes, None, closed="left")
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(
+            f"{exc} A roadmap needs max(k + 1, n_waypoints + 2) = max({k + 1}, "
+            f"{n_waypoints + 2}) = {min_nodes} nodes: more than k for the k nearest neighbours, "
+            "and the start, the goal and one sample per waypoint. Raise n_nodes or lower k or "
+            "n_waypoints."
+        ) from None
+    if sigma is None:
+        sigma = default_sigma(n_waypoints)
+    sigma = float(check_param(_OWNER, "sigma", sigma, float, 0, None))
+    knn_eps = float(check_param(_OWNER, "knn_eps", knn_eps, float, 0, None, closed="left"))
+    if not isinstance(rng, np.random.Generator):
+        raise param_error(
+            _OWNER, "rng", "a numpy.random.Generator (numpy.random.default_rng(seed))", rng
+        )
+    if not isinstance(progress, (bool, np.bool_)):
+        raise param_error(_OWNER, "progress", "a bool", progress)
+    start, goal, lower, upper = _check_limits(start, goal, lower, upper)
+    k, n_waypoints, n_nodes = int(k), int(n_waypoints), int(n_nodes)
+    check_memory(
+        roadmap_bytes(n_nodes, k, start.size),
+        f"n_nodes = {n_nodes:,}: a roadmap of that many nodes with k = {k} in {start.size}-D",
+        "Lower n_nodes or k.",
+    )
+    return start, goal, lower, upper, n_nodes, k, n_waypoints, sigma, knn_eps
+
+
+def skip_roadmap(
+    start: Any,
+    goal: Any,
+    lower: Any,
+    upper: Any,
+    *,
+    n_nodes: int = DEFAULT_N_NODES,
+    k: int = DEFAULT_K,
+    n_waypoints: int = DEFAULT_N_WAYPOINTS,
+    sigma: float | None = None,
+    knn_eps: float = 0.0,
+    rng: np.random.Generator,
+) -> None:
+    """Move ``rng`` on exactly as :func:`sample_roadmap` with these arguments would.
+
+    Only the nodes are drawn (a few milliseconds for 210,000 of them), not the k-NN graph: a
+    caller can hand a copy of ``rng`` to another process that builds the roadmap while it goes
+    on drawing the next scene's from ``rng`` itself, and gets the same graphs as one process
+    building them in turn. Raises what :func:`sample_roadmap` raises on bad arguments.
+    """
+    start, goal, lower, upper, n_nodes, k, n_waypoints, sigma, _ = _roadmap_inputs(
+        start, goal, lower, upper, n_nodes, k, n_waypoints, sigma, knn_eps, rng, False
+    )
+    _sample_nodes(start, goal, lower, upper, n_nodes, n_waypoints, sigma, rng)
+
+
 def sample_roadmap(
     start: Any,
     goal: Any,
@@ -441,6 +507,7 @@ def sample_roadmap(
     k: int = DEFAULT_K,
     n_waypoints: int = DEFAULT_N_WAYPOINTS,
     sigma: float | None = None,
+    knn_eps: float = 0.0,
     rng: np.random.Generator,
     progress: bool = True,
 ) -> Roadmap:
@@ -461,8 +528,13 @@ def sample_roadmap(
         m, the number of waypoints on the straight line (paper: 21).
     sigma : float, optional
         Variance of the kernel over waypoint indices; ``None`` for ``((m - 1) / 4)^2``.
+    knn_eps : float
+        0 (the default) joins every node to its exact k nearest neighbours; ``knn_eps > 0`` to
+        ones found by an approximate search, the ``j``-th at most ``1 + knn_eps`` times as far as
+        the true ``j``-th (:func:`hioc.neighbours.knn_query`; 0.5 takes 0.38 of the exact search's
+        CPU on a 210,000-node 7-D roadmap and keeps 97.7 % of its edges). Draws the same nodes.
     rng : numpy.random.Generator
-        Source of randomness.
+        Source of randomness (only the nodes are drawn from it).
     progress : bool
         Show progress of the k-NN search on a terminal (never in CI or a pipe).
 
@@ -480,41 +552,13 @@ def sample_roadmap(
         The start and goal ended in different connected parts of the graph: raise ``k`` or
         ``n_nodes``.
     """
-    k = check_param(_OWNER, "k", k, int, 1, None, closed="left")
-    n_waypoints = check_param(_OWNER, "n_waypoints", n_waypoints, int, 2, None, closed="left")
-    # One rule for n_nodes: more than k (every node needs k other nodes to join), and the start, the
-    # goal and on average one sample per waypoint Gaussian (Algorithm 1 draws M - 2 >= m samples).
-    min_nodes = max(k + 1, n_waypoints + 2)
-    try:
-        n_nodes = check_param(_OWNER, "n_nodes", n_nodes, int, min_nodes, None, closed="left")
-    except InvalidParameterError as exc:
-        raise InvalidParameterError(
-            f"{exc} A roadmap needs max(k + 1, n_waypoints + 2) = max({k + 1}, "
-            f"{n_waypoints + 2}) = {min_nodes} nodes: more than k for the k nearest neighbours, "
-            "and the start, the goal and one sample per waypoint. Raise n_nodes or lower k or "
-            "n_waypoints."
-        ) from None
-    if sigma is None:
-        sigma = default_sigma(n_waypoints)
-    sigma = float(check_param(_OWNER, "sigma", sigma, float, 0, None))
-    if not isinstance(rng, np.random.Generator):
-        raise param_error(
-            _OWNER, "rng", "a numpy.random.Generator (numpy.random.default_rng(seed))", rng
-        )
-    if not isinstance(progress, (bool, np.bool_)):
-        raise param_error(_OWNER, "progress", "a bool", progress)
-    start, goal, lower, upper = _check_limits(start, goal, lower, upper)
-    k, n_waypoints, n_nodes = int(k), int(n_waypoints), int(n_nodes)
-    check_memory(
-        roadmap_bytes(n_nodes, k, start.size),
-        f"n_nodes = {n_nodes:,}: a roadmap of that many nodes with k = {k} in {start.size}-D",
-        "Lower n_nodes or k.",
+    start, goal, lower, upper, n_nodes, k, n_waypoints, sigma, knn_eps = _roadmap_inputs(
+        start, goal, lower, upper, n_nodes, k, n_waypoints, sigma, knn_eps, rng, progress
     )
-
     positions, waypoint_index, waypoints, variances, scales, counts = _sample_nodes(
         start, goal, lower, upper, n_nodes, n_waypoints, sigma, rng
     )
-    indptr, heads, lengths = knn_csr(positions, k, progress=progress)
+    indptr, heads, lengths = knn_csr(positions, k, eps=knn_eps, progress=progress)
     graph = Graph(indptr, heads, node_features=np.ones((n_nodes, 1)), positions=positions)
     start_node, goal_node = 0, n_nodes - 1
     _check_connected(graph, start_node, goal_node, k, n_nodes)

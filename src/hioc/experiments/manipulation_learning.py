@@ -24,6 +24,7 @@ for CI. See docs/manipulation.md for what the full run costs on a 2-core machine
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -38,7 +39,7 @@ import numpy as np
 
 from hioc._progress import progress_bar
 from hioc._validation import check_param
-from hioc.errors import InvalidParameterError
+from hioc.errors import HiocError, InvalidParameterError
 from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.estimators.selection import select_l2
 from hioc.experiments.manipulation_local_ioc import local_ioc_task
@@ -54,7 +55,7 @@ from hioc.worlds.arm.demonstrators import (
     demonstrate,
 )
 from hioc.worlds.arm.features import DEFAULT_GROUPS
-from hioc.worlds.arm.learning import cost_along, plan_paths, scene_graph
+from hioc.worlds.arm.learning import cost_along, plan_paths, scene_graph, skip_scene_graph
 from hioc.worlds.arm.learning_scenes import make_learning_scene
 
 __all__ = [
@@ -120,6 +121,11 @@ class Config:
         Scenes (one demonstration each) per task; 70 % train, 30 % test (paper: about 50).
     n_nodes, k : int
         Roadmap size of every scene (paper 002: 210,000 and 15).
+    knn_eps : float
+        0: every node joined to its exact k nearest neighbours (the paper's). ``> 0``: an
+        approximate k-NN search whose j-th neighbour is at most ``1 + knn_eps`` times as far as
+        the true j-th (:func:`hioc.neighbours.knn_query`); 0.5 takes 0.38 of the exact search's CPU
+        at 210,000 nodes and keeps 97.7 % of its edges (docs/benchmarks.md).
     n_samples : int
         Paths sampled from the learned distribution on every test scene (paper 002: 25).
     max_iter : int
@@ -156,8 +162,9 @@ class Config:
         instead of building it again (``scene_graph(..., cache=True)``,
         ``make_demonstrations(..., folder=)``).
     workers : int
-        Fit on a Dask LocalCluster of this many worker processes (0: in this process); each
-        worker loads the scenes from ``folder`` itself (docs/distributed.md).
+        Build the scene graphs and fit on a Dask LocalCluster of this many worker processes (0:
+        in this process); each worker loads the scenes from ``folder`` itself
+        (docs/distributed.md). The results are those of a serial run.
     scheduler : str or None
         Address of a running Dask scheduler to fit on instead; its workers must read ``folder``
         at the same path (a shared file system).
@@ -168,6 +175,7 @@ class Config:
     n_scenes: int = 50
     n_nodes: int = 210_000
     k: int = 15
+    knn_eps: float = 0.0
     n_samples: int = 25
     max_iter: int = 200
     l2: float = 0.1
@@ -206,6 +214,7 @@ class Config:
         check_param(owner, "n_scenes", self.n_scenes, int, 3, None, closed="left")
         check_param(owner, "n_samples", self.n_samples, int, 0, None, closed="left")
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
+        check_param(owner, "knn_eps", self.knn_eps, float, 0.0, None, closed="left")
         check_param(owner, "cv_folds", self.cv_folds, int, 2, None, closed="left")
         check_l2_grid(owner, self.l2_grid)
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
@@ -308,24 +317,66 @@ def build_scene_graphs(
     *,
     n_nodes: int,
     k: int,
+    knn_eps: float = 0.0,
     progress: bool = False,
     prefix: str = "scene",
     cache: bool = False,
+    executor: Any = None,
 ) -> list[SceneGraph]:
     """Every scene's graph (:func:`~hioc.worlds.arm.learning.scene_graph`) under ``root / task``.
 
     ``demos[i]`` (when given) is projected onto scene ``i``'s graph; scene ``i`` goes to the
     folder ``f"{prefix}{i:03d}"``. ``cache=True`` reuses a folder an earlier call built from the
     same inputs and random state (``scene_graph(..., cache=True)``).
+
+    With an ``executor`` (any ``concurrent.futures.Executor`` whose workers see ``root``) the
+    scenes are built there, one task a scene: each task gets a copy of ``rng`` as it stands before
+    its scene, and this process moves ``rng`` on past the scene's nodes
+    (:func:`~hioc.worlds.arm.learning.skip_scene_graph`). The graphs, and ``rng`` afterwards, are
+    then those of the serial build, bit for bit.
     """
-    graphs, tag = [], "" if prefix == "scene" else prefix
+    sizes = {"n_nodes": n_nodes, "k": k, "knn_eps": knn_eps}
+    tag = "" if prefix == "scene" else prefix
+    jobs = [
+        (ts, [] if demos is None else [demos[i]], root / task / f"{prefix}{i:03d}",
+         f"{task}-{tag}{i}")
+        for i, ts in enumerate(scenes)
+    ]  # fmt: skip
     with progress_bar(total=len(scenes), desc=f"{task}: scene graphs", enabled=progress) as bar:
-        for i, ts in enumerate(scenes):
-            shown = [] if demos is None else [demos[i]]
-            graphs.append(scene_graph(ts, shown, root / task / f"{prefix}{i:03d}", n_nodes=n_nodes,
-                                      k=k, rng=rng, name=f"{task}-{tag}{i}", cache=cache))  # fmt: skip
+        if executor is None or len(jobs) < 2:
+            graphs = []
+            for ts, shown, folder, name in jobs:
+                graphs.append(scene_graph(ts, shown, folder, rng=rng, name=name, cache=cache,
+                                          **sizes))  # fmt: skip
+                bar.update(1)
+            return graphs
+        futures, states = [], []
+        for ts, shown, folder, name in jobs:
+            futures.append(executor.submit(_build_scene, ts, shown, str(folder), copy.deepcopy(rng),
+                                           name, cache, sizes))  # fmt: skip
+            skip_scene_graph(ts, rng=rng, **sizes)
+            states.append(rng.bit_generator.state)
+        graphs = []
+        for future, state, (_, _, folder, _) in zip(futures, states, jobs, strict=True):
+            built = future.result()
+            if built != state:
+                raise HiocError(
+                    f"the scene graph in {folder} was drawn from another random state than the "
+                    "serial build would use (skip_scene_graph and scene_graph disagree); "
+                    "build without an executor."
+                )
+            graphs.append(SceneGraph.open(folder))
             bar.update(1)
     return graphs
+
+
+def _build_scene(
+    ts: TaskScene, shown: list, folder: str, rng: np.random.Generator, name: str, cache: bool,
+    sizes: dict[str, Any],
+) -> dict[str, Any]:  # fmt: skip
+    """One scene graph built on a worker; returns the state ``rng`` was left in."""
+    scene_graph(ts, shown, folder, rng=rng, name=name, cache=cache, **sizes)
+    return rng.bit_generator.state
 
 
 CONSTANT_L2_EXTRA = (0.0, 0.001, 0.01)
@@ -447,7 +498,8 @@ def run_task(
     n_train = max(1, min(n - 1, round(0.7 * n)))
     train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())
     graphs = build_scene_graphs(task, scenes, demos, root, rng, n_nodes=config.n_nodes,
-                                k=config.k, progress=progress, cache=bool(config.folder))  # fmt: skip
+                                k=config.k, knn_eps=config.knn_eps, progress=progress,
+                                cache=bool(config.folder), executor=executor)  # fmt: skip
     seen = len(getattr(executor, "iterations", []))
     held = heldout_likelihood([graphs[i] for i in train], [graphs[i] for i in test], config,
                               progress=progress, executor=executor)  # fmt: skip
@@ -455,29 +507,22 @@ def run_task(
     held.pop("_const")
     workers = getattr(executor, "iterations", [])[seen:]
 
-    # Task metrics on the test scenes.
-    rows: dict[str, list] = {k: [] for k in ("human", "straight line", "collision-only planner",
-                                             "least-cost graph path", "graph samples + rejection")}  # fmt: skip
-    cost_demo, cost_line, accepted = [], [], []
-    # Table 1 (issue 15) on its own random stream, so the rows above keep theirs.
-    table1 = Table1Collector(task, config.table1_settings,
-                             np.random.default_rng([config.seed, list(TASKS).index(task), 15]))  # fmt: skip
-    for i in test:
-        ts, q = scenes[i], demos[i].q
-        line = ts.straight_line(q.shape[0])
-        rows["human"].append(evaluate_trajectory(ts, q))
-        rows["straight line"].append(evaluate_trajectory(ts, line))
-        rows["collision-only planner"].append(
-            evaluate_trajectory(ts, collision_only_trajectory(ts, max_iter=config.demo_iter))
-        )
-        plan = plan_paths(model.weights_, graphs[i], ts, n_samples=config.n_samples, rng=rng,
-                          reject=True)  # fmt: skip
-        rows["least-cost graph path"].append(plan.least_cost_metrics)
-        rows["graph samples + rejection"].append(evaluate_trajectory(ts, plan.best))
-        table1.add(ts, model.weights_, plan, q)
-        accepted.append(len(plan.accepted))
-        cost_demo.append(float(cost_along(model.weights_, ts, q).mean()))
-        cost_line.append(float(cost_along(model.weights_, ts, line).mean()))
+    # Task metrics and Table 1 on the test scenes: one task per scene on the executor, each on its
+    # own random streams (so that the results do not depend on how many workers share them).
+    t = list(TASKS).index(task)
+    jobs = [(scenes[i], demos[i].q, graphs[i], model.weights_, config, [config.seed, t, 15, i])
+            for i in test]  # fmt: skip
+    if executor is None:
+        done = [_test_scene(*job) for job in jobs]
+    else:
+        done = [f.result() for f in [executor.submit(_test_scene, *job) for job in jobs]]
+    rows: dict[str, list] = {k: [d["rows"][k] for d in done] for k in done[0]["rows"]}
+    table1 = done[0]["table1"]
+    for d in done[1:]:
+        table1.extend(d["table1"])
+    accepted = [d["accepted"] for d in done]
+    cost_demo = [d["cost_demo"] for d in done]
+    cost_line = [d["cost_line"] for d in done]
     local = None
     if task in config.local_ioc_list:
         local = local_ioc_task(scenes, [dm.q for dm in demos], train, test, model.weights_,
@@ -513,6 +558,39 @@ def run_task(
         "table1": table1.result(),
         "local_ioc": local,
         **({"workers": workers} if executor is not None else {}),
+    }
+
+
+def _test_scene(
+    ts: TaskScene, q: np.ndarray, graph: SceneGraph, weights: np.ndarray, config: Config,
+    seed: list[int],
+) -> dict[str, Any]:  # fmt: skip
+    """Every method of the task metrics and of Table 1 on one test scene (a worker's task).
+
+    ``seed`` names the scene's random streams: the graph paths sampled from the learned
+    distribution draw from ``seed + [0]``, Table 1's random starts from ``seed + [1]``.
+    """
+    line = ts.straight_line(q.shape[0])
+    plan = plan_paths(weights, graph, ts, n_samples=config.n_samples,
+                      rng=np.random.default_rng([*seed, 0]), reject=True)  # fmt: skip
+    rows = {
+        "human": evaluate_trajectory(ts, q),
+        "straight line": evaluate_trajectory(ts, line),
+        "collision-only planner": evaluate_trajectory(
+            ts, collision_only_trajectory(ts, max_iter=config.demo_iter)
+        ),
+        "least-cost graph path": plan.least_cost_metrics,
+        "graph samples + rejection": evaluate_trajectory(ts, plan.best),
+    }
+    table1 = Table1Collector(ts.task.name, config.table1_settings,
+                             np.random.default_rng([*seed, 1]))  # fmt: skip
+    table1.add(ts, weights, plan, q)
+    return {
+        "rows": rows,
+        "table1": table1,
+        "accepted": len(plan.accepted),
+        "cost_demo": float(cost_along(weights, ts, q).mean()),
+        "cost_line": float(cost_along(weights, ts, line).mean()),
     }
 
 

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from hioc.errors import InvalidParameterError
 from hioc.trajopt import (
     CHOMP_DURATION,
     DEFAULT_DURATION,
@@ -189,6 +190,20 @@ class Table1Collector:
             self.seconds[name] = self.seconds.get(name, 0.0) + s
         if self.example is None:
             self.example = scene_record(ts, paths)
+
+    def extend(self, other: Table1Collector) -> None:
+        """Append the scenes ``other`` collected (same task and settings) after this one's."""
+        if other.task != self.task or other.settings != self.settings:
+            raise InvalidParameterError(
+                f"Table1Collector.extend needs the same task and settings; got {other.task!r} "
+                f"after {self.task!r}."
+            )
+        for name, ms in other.metrics.items():
+            self.metrics[name].extend(ms)
+        for name, sec in other.seconds.items():
+            self.seconds[name] = self.seconds.get(name, 0.0) + sec
+        if self.example is None:
+            self.example = other.example
 
     def result(self) -> dict[str, Any]:
         """The JSON-able summary (class docstring)."""

@@ -33,12 +33,19 @@ from hioc.errors import HiocError, InvalidDemonstrationError, InvalidParameterEr
 from hioc.estimators.manipulation import SceneGraph
 from hioc.planning import most_likely_path, sample_paths, soft_cost_to_go
 from hioc.projection import project_demonstration
-from hioc.roadmap import sample_roadmap
+from hioc.roadmap import sample_roadmap, skip_roadmap
 from hioc.worlds.arm.demonstrators import ArmDemonstration
 from hioc.worlds.arm.features import DEFAULT_GROUPS, HistogramGroup
 from hioc.worlds.arm.tasks import TaskScene, TrajectoryMetrics, evaluate_trajectory, interpolate
 
-__all__ = ["PlannedPaths", "check_demonstration", "cost_along", "plan_paths", "scene_graph"]
+__all__ = [
+    "PlannedPaths",
+    "check_demonstration",
+    "cost_along",
+    "plan_paths",
+    "scene_graph",
+    "skip_scene_graph",
+]
 
 
 def check_demonstration(demo: Any, task_scene: TaskScene, index: int = 0) -> np.ndarray:
@@ -101,6 +108,7 @@ def scene_graph(
     n_nodes: int = 210_000,
     k: int = 15,
     n_waypoints: int = 21,
+    knn_eps: float = 0.0,
     rng: np.random.Generator,
     groups: tuple[HistogramGroup, ...] = DEFAULT_GROUPS,
     gamma: float = 1.0,
@@ -120,7 +128,12 @@ def scene_graph(
         Where the scene is written (replaced if it exists).
     n_nodes, k, n_waypoints : int
         Algorithm 1's M, k and m (paper 002: 210,000, 15, 21).
+    knn_eps : float
+        0 for the exact k nearest neighbours, else the bound of an approximate search
+        (:func:`hioc.roadmap.sample_roadmap`).
     rng : numpy.random.Generator
+        Only the roadmap's nodes are drawn from it (:func:`skip_scene_graph` moves a generator on
+        as this function does, without building anything).
     groups : tuple of HistogramGroup
         The feature layout (default: the 100 features of paper 002).
     gamma : float
@@ -151,15 +164,14 @@ def scene_graph(
     arm = task_scene.arm
     key = None
     if cache:
-        key = _cache_key(
-            task_scene, trajectories, rng, (n_nodes, k, n_waypoints, gamma, name), groups
-        )
+        sizes = (n_nodes, k, n_waypoints, gamma, name) + ((knn_eps,) if knn_eps else ())
+        key = _cache_key(task_scene, trajectories, rng, sizes, groups)
         found = _cached(Path(folder), key, rng)
         if found is not None:
             return found
     roadmap = sample_roadmap(
         task_scene.start, task_scene.goal, arm.lower, arm.upper, n_nodes=n_nodes, k=k,
-        n_waypoints=n_waypoints, rng=rng, progress=progress,
+        n_waypoints=n_waypoints, knn_eps=knn_eps, rng=rng, progress=progress,
     )  # fmt: skip
     feats = task_scene.features(roadmap.positions, groups=groups)
     paths = [project_demonstration(roadmap, q, gamma=gamma).nodes for q in trajectories]
@@ -171,6 +183,33 @@ def scene_graph(
         record = {"key": key, "rng_after": rng.bit_generator.state}
         (Path(folder) / "cache_key.json").write_text(json.dumps(record, default=int))
     return out
+
+
+def skip_scene_graph(
+    task_scene: TaskScene,
+    *,
+    n_nodes: int = 210_000,
+    k: int = 15,
+    n_waypoints: int = 21,
+    knn_eps: float = 0.0,
+    rng: np.random.Generator,
+) -> None:
+    """Move ``rng`` on as :func:`scene_graph` with these sizes would, building nothing.
+
+    :func:`scene_graph` draws only its roadmap's nodes from ``rng``; this draws them and throws
+    them away (milliseconds). Scene graphs built by other processes from copies of ``rng`` taken
+    before each call are then those of one process building them in turn
+    (:func:`hioc.experiments.manipulation_learning.build_scene_graphs` with an executor).
+    """
+    if not isinstance(task_scene, TaskScene):
+        raise InvalidParameterError(
+            f"skip_scene_graph needs a TaskScene; got {type(task_scene).__name__}."
+        )
+    arm = task_scene.arm
+    skip_roadmap(
+        task_scene.start, task_scene.goal, arm.lower, arm.upper, n_nodes=n_nodes, k=k,
+        n_waypoints=n_waypoints, knn_eps=knn_eps, rng=rng,
+    )  # fmt: skip
 
 
 def _cache_key(
