@@ -17,7 +17,7 @@ from hioc.estimators.manipulation import (
     scene_objective,
 )
 from hioc.estimators.selection import select_l2
-from hioc.experiments.manipulation_learning import build_scene_graphs
+from hioc.experiments.manipulation_learning import build_scene_graphs, make_demonstrations
 from hioc.planning.layout import GoalLayout, goal_layout
 from hioc.worlds.arm import DEFAULT_GROUPS, ArmFeatures, Box, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import (
@@ -25,6 +25,7 @@ from hioc.worlds.arm.demonstrators import (
     ArmDemonstration,
     collision_only_trajectory,
     demonstrate,
+    demonstrate_from,
     expert_cost,
 )
 from hioc.worlds.arm.learning import (
@@ -261,6 +262,19 @@ def test_scene_graphs_built_on_an_executor_are_the_serial_ones(laptop_scenes, tm
         np.testing.assert_array_equal(ga.heads, gb.heads)
         np.testing.assert_array_equal(np.asarray(a.positions()), np.asarray(b.positions()))
         assert [p.tolist() for p in a.paths] == [p.tolist() for p in b.paths]
+
+
+def test_demonstrations_made_on_an_executor_are_the_serial_ones():
+    serial_rng, pooled_rng = np.random.default_rng(4), np.random.default_rng(4)
+    scenes, serial = make_demonstrations("move_can", 3, serial_rng, demo_iter=3)
+    with ThreadPoolExecutor(2) as pool:
+        own, pooled = make_demonstrations("move_can", 3, pooled_rng, demo_iter=3, executor=pool)
+    assert pooled_rng.bit_generator.state == serial_rng.bit_generator.state
+    for a, b, ts in zip(serial, pooled, own, strict=True):
+        np.testing.assert_array_equal(a.q, b.q)
+        assert a.user == b.user and b.task_scene is ts  # tied to the caller's scene, not a copy
+    with pytest.raises(InvalidParameterError, match=r"two \(n_modes, 7\) draws"):
+        demonstrate_from(scenes[0], USERS[0], (np.zeros((4, 7)), np.zeros((3, 7))))
 
 
 def test_loaded_scene_has_the_graphs_own_reverse(laptop_scenes):

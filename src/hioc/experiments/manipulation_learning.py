@@ -53,9 +53,17 @@ from hioc.worlds.arm.demonstrators import (
     ArmDemonstration,
     collision_only_trajectory,
     demonstrate,
+    demonstrate_from,
+    demonstration_draws,
 )
 from hioc.worlds.arm.features import DEFAULT_GROUPS
-from hioc.worlds.arm.learning import cost_along, plan_paths, scene_graph, skip_scene_graph
+from hioc.worlds.arm.learning import (
+    check_demonstration,
+    cost_along,
+    plan_paths,
+    scene_graph,
+    skip_scene_graph,
+)
 from hioc.worlds.arm.learning_scenes import make_learning_scene
 
 __all__ = [
@@ -162,9 +170,10 @@ class Config:
         instead of building it again (``scene_graph(..., cache=True)``,
         ``make_demonstrations(..., folder=)``).
     workers : int
-        Build the scene graphs and fit on a Dask LocalCluster of this many worker processes (0:
-        in this process); each worker loads the scenes from ``folder`` itself
-        (docs/distributed.md). The results are those of a serial run.
+        Run the demonstrations, the scene graphs, the fits and the test scenes on a Dask
+        LocalCluster of this many worker processes (0: in this process); each worker loads the
+        scenes from ``folder`` itself (docs/distributed.md). The results are those of a serial
+        run.
     scheduler : str or None
         Address of a running Dask scheduler to fit on instead; its workers must read ``folder``
         at the same path (a shared file system).
@@ -252,6 +261,7 @@ def make_demonstrations(
     demo_iter: int = 80,
     progress: bool = False,
     folder: Path | None = None,
+    executor: Any = None,
 ) -> tuple[list[TaskScene], list[ArmDemonstration]]:
     """``n_scenes`` learning scenes of ``task`` and one demonstration in each.
 
@@ -260,6 +270,9 @@ def make_demonstrations(
     (a pickle named by a digest of the task, ``n_scenes``, ``demo_iter``, the state of ``rng`` and
     the source of the scene and demonstrator modules); a later call with the same inputs reopens
     it and moves ``rng`` on as the drawing did, so everything drawn afterwards is the same.
+    With an ``executor``, the demonstrations' optimisations run there, one task a scene, on draws
+    taken from ``rng`` here in turn (:func:`~hioc.worlds.arm.demonstrators.demonstration_draws`):
+    the same demonstrations as without it.
     """
     key = _demos_key(task, n_scenes, demo_iter, rng) if folder is not None else ""
     if folder is not None:
@@ -273,9 +286,21 @@ def make_demonstrations(
     scenes = [make_learning_scene(task, rng=rng) for _ in range(n_scenes)]
     demos = []
     with progress_bar(total=n_scenes, desc=f"{task}: demonstrations", enabled=progress) as bar:
-        for i, ts in enumerate(scenes):
-            demos.append(demonstrate(ts, USERS[i % len(USERS)], rng, max_iter=demo_iter))
-            bar.update(1)
+        if executor is None:
+            for i, ts in enumerate(scenes):
+                demos.append(demonstrate(ts, USERS[i % len(USERS)], rng, max_iter=demo_iter))
+                bar.update(1)
+        else:
+            futures = []
+            for i, ts in enumerate(scenes):
+                user = USERS[i % len(USERS)]
+                draws = demonstration_draws(ts, user, rng)
+                futures.append(executor.submit(demonstrate_from, ts, user, draws,
+                                               max_iter=demo_iter))  # fmt: skip
+            for ts, future in zip(scenes, futures, strict=True):
+                done = future.result()  # recorded in a copy of ts: tie it to ts itself
+                demos.append(ArmDemonstration(ts, done.q, done.user))
+                bar.update(1)
     if folder is not None:
         Path(folder).mkdir(parents=True, exist_ok=True)
         record = {"key": key, "rng_after": rng.bit_generator.state, "scenes": scenes,
@@ -352,6 +377,8 @@ def build_scene_graphs(
             return graphs
         futures, states = [], []
         for ts, shown, folder, name in jobs:
+            for j, d in enumerate(shown):  # here: a worker gets copies of the scene and demos
+                check_demonstration(d, ts, j)
             futures.append(executor.submit(_build_scene, ts, shown, str(folder), copy.deepcopy(rng),
                                            name, cache, sizes))  # fmt: skip
             skip_scene_graph(ts, rng=rng, **sizes)
@@ -374,7 +401,11 @@ def _build_scene(
     ts: TaskScene, shown: list, folder: str, rng: np.random.Generator, name: str, cache: bool,
     sizes: dict[str, Any],
 ) -> dict[str, Any]:  # fmt: skip
-    """One scene graph built on a worker; returns the state ``rng`` was left in."""
+    """One scene graph built on a worker; returns the state ``rng`` was left in.
+
+    The demonstrations were checked against ``ts`` by the caller; they arrive here with copies of
+    it (the executor serialises every argument apart), so they are tied to this copy again."""
+    shown = [ArmDemonstration(ts, d.q, d.user) for d in shown]
     scene_graph(ts, shown, folder, rng=rng, name=name, cache=cache, **sizes)
     return rng.bit_generator.state
 
@@ -493,7 +524,8 @@ def run_task(
     rng = np.random.default_rng([config.seed, list(TASKS).index(task)])
     n = config.n_scenes
     scenes, demos = make_demonstrations(task, n, rng, demo_iter=config.demo_iter, progress=progress,
-                                        folder=root if config.folder else None)  # fmt: skip
+                                        folder=root if config.folder else None,
+                                        executor=executor)  # fmt: skip
     order = rng.permutation(n)
     n_train = max(1, min(n - 1, round(0.7 * n)))
     train, test = sorted(order[:n_train].tolist()), sorted(order[n_train:].tolist())

@@ -45,6 +45,8 @@ __all__ = [
     "User",
     "collision_only_trajectory",
     "demonstrate",
+    "demonstrate_from",
+    "demonstration_draws",
     "expert_cost",
 ]
 
@@ -254,12 +256,44 @@ def demonstrate(
     check_param("demonstrate", "n_points", n_points, int, 3, None, closed="left")
     check_param("demonstrate", "n_modes", n_modes, int, 1, None, closed="left")
     check_param("demonstrate", "max_iter", max_iter, int, 1, None, closed="left")
+    draws = demonstration_draws(task_scene, user, rng, n_modes=n_modes)
+    return demonstrate_from(task_scene, user, draws, n_points=n_points, max_iter=max_iter)
+
+
+def demonstration_draws(
+    task_scene: TaskScene, user: User, rng: np.random.Generator, *, n_modes: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
+    """All that :func:`demonstrate` draws from ``rng``, drawn in its order.
+
+    A demonstration takes two fixed-size draws and nothing that depends on its optimisation:
+    the initial sine coefficients and the user's noise on the optimum, both ``(n_modes, n)``. A
+    caller can draw them here in turn and run :func:`demonstrate_from` elsewhere (another
+    process): the demonstrations and ``rng`` afterwards are those of :func:`demonstrate` in turn.
+    """
     n = task_scene.arm.n_joints
     c0 = rng.normal(0.0, 0.05, size=(n_modes, n))
+    noise = rng.normal(0.0, user.noise, size=(n_modes, n))
+    return c0, noise
+
+
+def demonstrate_from(
+    task_scene: TaskScene,
+    user: User,
+    draws: tuple[np.ndarray, np.ndarray],
+    *,
+    n_points: int = 30,
+    max_iter: int = 80,
+) -> ArmDemonstration:
+    """:func:`demonstrate` with its random draws given (:func:`demonstration_draws`)."""
+    c0, noise = (np.asarray(a, dtype=float) for a in draws)
+    n_modes = c0.shape[0]
+    if c0.shape != (n_modes, task_scene.arm.n_joints) or noise.shape != c0.shape:
+        raise InvalidParameterError(
+            f"demonstrate_from needs two (n_modes, {task_scene.arm.n_joints}) draws; got "
+            f"{c0.shape} and {noise.shape} (use demonstration_draws)."
+        )
     coeffs = _optimise(task_scene, user, n_points, n_modes, max_iter, c0)
-    coeffs = (
-        coeffs + rng.normal(0.0, user.noise, size=coeffs.shape) / np.arange(1, n_modes + 1)[:, None]
-    )
+    coeffs = coeffs + noise / np.arange(1, n_modes + 1)[:, None]
     return ArmDemonstration(task_scene, _finish(task_scene, coeffs, n_points, n_modes), user.name)
 
 
