@@ -13,6 +13,11 @@ Rows:
   ratio to ours (both must give the same graph);
 * ``networkx_baseline``: a networkx ``Graph`` of the same k-NN pairs on a subsample, converted with
   ``Graph.from_networkx``, against our CSR build of that subsample;
+* ``approximate_knn``: the k-NN query with scipy's approximate search (``eps`` of every value in
+  ``knn_eps``), timed after the exact query of ``phases`` on the same nodes: its CPU seconds
+  against the exact query's, the share of the exact neighbour pairs it keeps, the largest ratio
+  of a returned j-th distance to the exact j-th (at most ``1 + eps``) and the mean edge length
+  against the exact one;
 * ``projection``: projecting a 100-point demonstration onto the full graph (Eq. 3).
 
 Wall seconds depend on what else runs on the machine (the 1-minute load average is recorded); the
@@ -35,7 +40,7 @@ import numpy as np
 
 from hioc._validation import check_param
 from hioc.bench.common import BenchResult, load_average, peak_rss_mb, timed
-from hioc.errors import HiocError
+from hioc.errors import HiocError, InvalidParameterError
 from hioc.graph import Graph
 from hioc.roadmap import knn_query, project_demonstration, sample_roadmap, symmetric_csr
 
@@ -61,6 +66,8 @@ class Config:
         Timed builds (best and median reported).
     subsample : int
         Nodes of the networkx baseline.
+    knn_eps : str
+        Comma-separated ``eps`` of the approximate k-NN rows ("" for none).
     seed : int
     """
 
@@ -68,6 +75,7 @@ class Config:
     k: int = 15
     repeats: int = 3
     subsample: int = 20_000
+    knn_eps: str = "0.25,0.5,1"
     seed: int = 0
 
     @classmethod
@@ -80,6 +88,21 @@ class Config:
         for name in ("n_nodes", "k", "repeats", "subsample"):
             check_param(owner, name, getattr(self, name), int, 1, None, closed="left")
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
+        self.eps_values  # noqa: B018 (validates)
+
+    @property
+    def eps_values(self) -> list[float]:
+        """The values of ``knn_eps``."""
+        try:
+            values = [float(v) for v in self.knn_eps.split(",") if v.strip()]
+        except (AttributeError, ValueError):
+            values = None
+        if values is None or any(not np.isfinite(v) or v <= 0 for v in values):
+            raise InvalidParameterError(
+                f'roadmap.Config.knn_eps must be comma-separated numbers > 0 (or ""); got '
+                f"{self.knn_eps!r}."
+            )
+        return values
 
 
 def _baseline_csr(nbr: np.ndarray) -> Graph:
@@ -89,6 +112,14 @@ def _baseline_csr(nbr: np.ndarray) -> Graph:
     hd = nbr.ravel().astype(np.int64)
     keys = np.unique(np.concatenate([tails * m + hd, hd * m + tails]))
     return Graph.from_edges(m, keys // m, keys % m, node_features=np.ones((m, 1)))
+
+
+def _shared_per_row(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """How many ids every row of ``a`` shares with the same row of ``b`` (ids distinct within a
+    row): the repeats in the two rows sorted together."""
+    both = np.concatenate([a, b], axis=1)
+    both.sort(axis=1)
+    return np.sum(both[:, 1:] == both[:, :-1], axis=1)
 
 
 def _networkx_build(nbr: np.ndarray) -> Graph:
@@ -166,6 +197,25 @@ def run(config: Config, *, progress: bool = True) -> BenchResult:
         load_avg_1min=load_average(),
         peak_rss_mb=peak_rss_mb(),
     )
+
+    # The approximate search on the same nodes, after the exact one.
+    for eps in config.eps_values:
+        approx = timed(lambda eps=eps: knn_query(points, k, eps=eps))
+        anbr, adist = approx.result
+        kept = _shared_per_row(nbr, anbr)
+        result.add(
+            "approximate_knn",
+            **common,
+            eps=eps,
+            knn_s=approx.seconds,
+            cpu_knn_s=approx.cpu_seconds,
+            cpu_ratio_to_exact=approx.cpu_seconds / knn.cpu_seconds,
+            exact_pairs_kept=float(kept.sum() / nbr.size),
+            max_distance_ratio=float(np.max(adist / np.maximum(dist, 1e-300))),
+            mean_length_ratio=float(adist.mean() / dist.mean()),
+            load_avg_1min=load_average(),
+        )
+        del approx, anbr, adist
 
     # Baseline CSR build on the same k-NN lists.
     base = timed(lambda: _baseline_csr(nbr))
