@@ -223,3 +223,23 @@ def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path)
     np.testing.assert_allclose(
         pooled["heldout"]["per_scene"], serial["heldout"]["per_scene"], atol=1e-9
     )
+
+
+def test_the_layered_run_on_the_cluster_is_the_serial_run(client, tmp_path):
+    """Paper 001's pipeline on two worker processes: the same graphs, fits and scene scores."""
+    from dataclasses import replace
+
+    from hioc.experiments import layered
+
+    base = replace(layered.Config.quick(), n_trials=2)
+    serial = layered.run(replace(base, folder=str(tmp_path / "a")), progress=False).to_dict()
+    pooled = layered.run(
+        replace(base, folder=str(tmp_path / "b"), scheduler=client.scheduler.address),
+        progress=False,
+    ).to_dict()
+    np.testing.assert_equal(pooled["rows"], serial["rows"])
+    for a, b in zip(serial["tasks"], pooled["tasks"], strict=True):
+        for ta, tb in zip(a["trials"], b["trials"], strict=True):
+            np.testing.assert_equal(tb["test"], ta["test"])
+            np.testing.assert_equal(tb["random"], ta["random"])
+            assert tb["graph_fit"]["n_iter"] == ta["graph_fit"]["n_iter"]

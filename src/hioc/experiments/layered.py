@@ -48,6 +48,7 @@ from hioc.errors import InvalidParameterError
 from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.experiments.manipulation_learning import build_scene_graphs, make_demonstrations
 from hioc.lqr import WaypointLQR
+from hioc.parallel import check_cluster_fields, open_executor
 from hioc.runs.protocol import RunResult
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory, make_task_scene, summarize
 from hioc.worlds.arm.layered import (
@@ -103,6 +104,10 @@ class Config:
         Roadmap nodes of every scene (paper: 210,000).
     k : int
         Neighbours of every roadmap node (paper: 15).
+    knn_eps : float
+        0: the exact k nearest neighbours (the paper's); ``> 0``: an approximate k-NN search whose
+        j-th neighbour is at most ``1 + knn_eps`` times as far as the true j-th
+        (:func:`hioc.neighbours.knn_query`).
     n_paths : int
         Graph paths sampled from the learned distribution on every scene, besides the least-cost
         path.
@@ -133,6 +138,13 @@ class Config:
     folder : str
         Where scenes, graphs and graph-layer fits are kept ("" for a temporary folder, removed
         afterwards). A folder from an earlier run with the same settings is reused.
+    workers : int
+        Run the demonstrations, the scene graphs, the graph-layer fits and the scenes' evaluation
+        on a Dask LocalCluster of this many worker processes (0: in this process); the results
+        are those of a serial run (docs/distributed.md).
+    scheduler : str or None
+        Address of a running Dask scheduler to run on instead; its workers must read ``folder``
+        at the same path.
     seed : int
     """
 
@@ -142,6 +154,7 @@ class Config:
     n_random: int = 20
     n_nodes: int = 210_000
     k: int = 15
+    knn_eps: float = 0.0
     n_paths: int = 10
     n_lqr_samples: int = 10
     horizon: int = 29
@@ -154,6 +167,8 @@ class Config:
     l2: float = 0.1
     demo_iter: int = 80
     folder: str = ""
+    workers: int = 0
+    scheduler: str | None = None
     seed: int = 0
 
     @classmethod
@@ -174,6 +189,8 @@ class Config:
             check_param(owner, name, getattr(self, name), int, 0, None, closed="left")
         check_param(owner, "duration", self.duration, float, 0.0, None)
         check_param(owner, "l2", self.l2, float, 0.0, None, closed="left")
+        check_param(owner, "knn_eps", self.knn_eps, float, 0.0, None, closed="left")
+        check_cluster_fields(owner, self.scheduler, self.workers)
         check_param(owner, "lqr_l2", self.lqr_l2, float, 0.0, None, closed="left")
         check_param(owner, "collision_step", self.collision_step, float, 0.0, None, closed="left")
         check_param(owner, "seed", self.seed, int, 0, None, closed="left")
@@ -227,8 +244,11 @@ def _demo_key(config: Config, task: str) -> dict[str, Any]:
 
 
 def _data_key(config: Config, task: str) -> dict[str, Any]:
-    return {"task": task, "seed": config.seed, "n_scenes": config.n_scenes,
-            "n_nodes": config.n_nodes, "k": config.k, "demo_iter": config.demo_iter}  # fmt: skip
+    key = {"task": task, "seed": config.seed, "n_scenes": config.n_scenes,
+           "n_nodes": config.n_nodes, "k": config.k, "demo_iter": config.demo_iter}  # fmt: skip
+    if config.knn_eps:  # exact graphs keep the keys they had before the option
+        key["knn_eps"] = config.knn_eps
+    return key
 
 
 # ------------------------------------------------------------------------------------ one scene
@@ -369,6 +389,11 @@ def fit_lqr_layer(
     return WaypointLQR(max_iter=config.lqr_max_iter, l2=config.lqr_l2, progress=False).fit(data)
 
 
+def _evaluate(call: tuple) -> dict[str, Any]:
+    """:func:`evaluate_scene` of one scene on a worker (``call``: its arguments, ``keep`` last)."""
+    return evaluate_scene(*call[:-1], keep=call[-1])
+
+
 def _trial(
     task: str,
     t: int,
@@ -376,6 +401,7 @@ def _trial(
     root: Path,
     data: tuple[list[TaskScene], list[Any], list[SceneGraph]],
     progress: bool,
+    executor: Any = None,
 ) -> dict[str, Any]:
     scenes, demos, graphs = data
     tid = list(TASKS).index(task)
@@ -385,8 +411,8 @@ def _trial(
 
     def fit_graph_layer() -> dict[str, Any]:
         model = MultiSceneMaxEntIOC(l2=config.l2, max_iter=config.max_iter,
-                                    random_state=config.seed * 1000 + t,
-                                    progress=progress).fit([graphs[i] for i in train])  # fmt: skip
+                                    random_state=config.seed * 1000 + t, progress=progress,
+                                    executor=executor).fit([graphs[i] for i in train])  # fmt: skip
         return {"weights": model.weights_, "loss": model.loss_, "n_iter": model.n_iter_,
                 "converged": model.converged_}  # fmt: skip
 
@@ -394,7 +420,7 @@ def _trial(
     weights = np.asarray(fit["weights"])
     t_graph = time.perf_counter() - clock
 
-    rscenes, rgraphs = _random_scenes(task, t, config, root, progress)
+    rscenes, rgraphs = _random_scenes(task, t, config, root, progress, executor)
     clock = time.perf_counter()
     lqr = fit_lqr_layer(config, train, scenes, demos, graphs, weights)
     t_lqr = time.perf_counter() - clock
@@ -404,12 +430,26 @@ def _trial(
     jobs += [
         ("random", rs, rg, None, j) for j, (rs, rg) in enumerate(zip(rscenes, rgraphs, strict=True))
     ]
+    # Every scene on its own random stream: the same results whatever runs them, and in what order.
+    calls = [
+        (ts, g, weights, lqr, config, np.random.default_rng([config.seed, tid, 4, t, kind == "random", j]),
+         ref, t == 0 and kind == "test" and j == test[0])
+        for kind, ts, g, ref, j in jobs
+    ]  # fmt: skip
     with progress_bar(total=len(jobs), desc=f"{task} trial {t}: scenes", enabled=progress) as bar:
-        for kind, ts, g, ref, j in jobs:
-            rng = np.random.default_rng([config.seed, tid, 4, t, kind == "random", j])
-            keep = t == 0 and kind == "test" and not results["test"]
-            results[kind].append(evaluate_scene(ts, g, weights, lqr, config, rng, ref, keep=keep))
-            bar.update(1)
+        if executor is None:
+            done = []
+            for call in calls:
+                done.append(evaluate_scene(*call[:-1], keep=call[-1]))
+                bar.update(1)
+        else:
+            futures = [executor.submit(_evaluate, call) for call in calls]
+            done = []
+            for future in futures:
+                done.append(future.result())
+                bar.update(1)
+    for (kind, *_), result in zip(jobs, done, strict=True):
+        results[kind].append(result)
     example = results["test"][0].pop("example", None)
     if example is not None:
         example["scene"] = scenes[test[0]]
@@ -454,7 +494,7 @@ def _lqr_summary(lqr: WaypointLQR) -> dict[str, Any]:
 
 
 def scene_data(
-    task: str, config: Config, root: Path, progress: bool = False
+    task: str, config: Config, root: Path, progress: bool = False, executor: Any = None
 ) -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
     """The task's learning scenes, demonstrations and graphs, cached under ``root``.
 
@@ -466,14 +506,15 @@ def scene_data(
     def demonstrate() -> tuple[list[TaskScene], list[Any]]:
         return make_demonstrations(
             task, config.n_scenes, np.random.default_rng([config.seed, tid, 0]),
-            demo_iter=config.demo_iter, progress=progress,
+            demo_iter=config.demo_iter, progress=progress, executor=executor,
         )  # fmt: skip
 
     def build() -> tuple[list[TaskScene], list[Any], list[SceneGraph]]:
         # The demonstrations do not depend on the roadmap: kept apart, reused at any graph size.
         scenes, demos = _cached(root / task / "demos.pkl", _demo_key(config, task), demonstrate)
         graphs = build_scene_graphs(task, scenes, demos, root, np.random.default_rng(
-            [config.seed, tid, 1]), n_nodes=config.n_nodes, k=config.k, progress=progress)  # fmt: skip
+            [config.seed, tid, 1]), n_nodes=config.n_nodes, k=config.k, knn_eps=config.knn_eps,
+            progress=progress, executor=executor)  # fmt: skip
         return scenes, demos, graphs
 
     return _cached(root / task / "data.pkl", _data_key(config, task), build)
@@ -485,7 +526,7 @@ def _trial_key(config: Config, task: str, t: int) -> dict[str, Any]:
 
 
 def _random_scenes(
-    task: str, t: int, config: Config, root: Path, progress: bool
+    task: str, t: int, config: Config, root: Path, progress: bool, executor: Any = None
 ) -> tuple[list[TaskScene], list[SceneGraph]]:
     """Trial ``t``'s random scenes and their graphs (cached under ``root``)."""
     tid = list(TASKS).index(task)
@@ -494,8 +535,9 @@ def _random_scenes(
         rng = np.random.default_rng([config.seed, tid, 3, t])
         rs = [make_task_scene(task, rng=rng) for _ in range(config.n_random)]
         return rs, build_scene_graphs(task, rs, None, root / task / f"trial{t}", rng,
-                                      n_nodes=config.n_nodes, k=config.k, progress=progress,
-                                      prefix="random")  # fmt: skip
+                                      n_nodes=config.n_nodes, k=config.k,
+                                      knn_eps=config.knn_eps, progress=progress,
+                                      prefix="random", executor=executor)  # fmt: skip
 
     path = root / task / f"trial{t}" / "random.pkl"
     return _cached(path, _trial_key(config, task, t), build)
@@ -511,18 +553,26 @@ def prepare(config: Config, *, progress: bool = True) -> None:
             "layered.prepare needs Config.folder (where the scenes are kept); got ''."
         )
     root = Path(config.folder)
-    for task in config.task_list:
-        scene_data(task, config, root, progress)
-        for t in range(config.n_trials):
-            _random_scenes(task, t, config, root, progress)
+    executor = open_executor(scheduler=config.scheduler, workers=config.workers)
+    try:
+        for task in config.task_list:
+            scene_data(task, config, root, progress, executor)
+            for t in range(config.n_trials):
+                _random_scenes(task, t, config, root, progress, executor)
+    finally:
+        if executor is not None:
+            executor.shutdown()
 
 
-def run_task(task: str, config: Config, root: Path, *, progress: bool = False) -> dict[str, Any]:
+def run_task(
+    task: str, config: Config, root: Path, *, progress: bool = False, executor: Any = None
+) -> dict[str, Any]:
     """Every trial of one task (see the module docstring); returns a dict."""
     clock = time.perf_counter()
-    data = scene_data(task, config, root, progress)
+    data = scene_data(task, config, root, progress, executor)
     t_data = time.perf_counter() - clock
-    trials = [_trial(task, t, config, root, data, progress) for t in range(config.n_trials)]
+    trials = [_trial(task, t, config, root, data, progress, executor)
+              for t in range(config.n_trials)]  # fmt: skip
     return {
         "task": task,
         "n_scenes": config.n_scenes,
@@ -570,12 +620,15 @@ def run(config: Config, *, progress: bool = True) -> LayeredResult:
     own = not config.folder
     root = Path(tempfile.mkdtemp(prefix="hioc-layered-")) if own else Path(config.folder)
     clock = time.perf_counter()
+    executor = open_executor(scheduler=config.scheduler, workers=config.workers)
     try:
         out = LayeredResult(config)
         for task in config.task_list:
-            out.tasks.append(run_task(task, config, root, progress=progress))
+            out.tasks.append(run_task(task, config, root, progress=progress, executor=executor))
         out.seconds = time.perf_counter() - clock
         return out
     finally:
+        if executor is not None:
+            executor.shutdown()
         if own:
             shutil.rmtree(root, ignore_errors=True)
