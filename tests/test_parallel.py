@@ -250,3 +250,23 @@ def test_terms_cross_packed_into_one_array_and_come_back_bit_for_bit():
         assert g.tobytes() == h.tobytes()
     for other in (None, [], [(1.0, np.zeros(2)), (1.0, np.zeros(3))], [(1, np.zeros(2))], "x"):
         assert _unpack(_pack(other)) is other
+
+
+def test_map_in_order_gives_the_serial_results_in_call_order():
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from hioc.parallel import map_in_order
+
+    def slow_square(x, delay):
+        time.sleep(delay)  # the first calls finish last
+        return x * x
+
+    calls = [(i, 0.02 * (5 - i)) for i in range(6)]
+    ticks = []
+    with ThreadPoolExecutor(3) as pool:
+        got = map_in_order(slow_square, calls, pool, done=lambda: ticks.append(1))
+    assert got == map_in_order(slow_square, calls) == [i * i for i in range(6)]
+    assert len(ticks) == 6
+    with ThreadPoolExecutor(2) as pool, pytest.raises(ZeroDivisionError):
+        map_in_order(lambda x: 1 / x, [(1,), (0,)], pool)

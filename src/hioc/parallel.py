@@ -48,6 +48,7 @@ __all__ = [
     "fit_callback",
     "limit_threads",
     "local_cluster",
+    "map_in_order",
     "open_executor",
     "process_pool",
     "split_contiguous",
@@ -259,6 +260,34 @@ def summed_terms(task: ChunkedTask, w: np.ndarray, *args: Any) -> tuple[float, n
             loss += part_loss
             grad += part_grad
     return loss, grad
+
+
+def map_in_order(
+    fn: Callable[..., Any],
+    calls: Sequence[tuple[Any, ...]],
+    executor: Executor | None = None,
+    *,
+    done: Callable[[], Any] | None = None,
+) -> list[Any]:
+    """``[fn(*call) for call in calls]``, one task a call on ``executor`` (None: here, in turn).
+
+    Every call is submitted before the first result is awaited; the results come back in the
+    order of ``calls`` whatever order the workers finish in. ``done()`` runs after each result
+    (a progress bar's update). A task's exception is raised here, as the serial loop would.
+    """
+    out = []
+    if executor is None:
+        for call in calls:
+            out.append(fn(*call))
+            if done is not None:
+                done()
+        return out
+    futures = [executor.submit(fn, *call) for call in calls]
+    for future in futures:
+        out.append(future.result())
+        if done is not None:
+            done()
+    return out
 
 
 def split_contiguous(sizes: Sequence[float], n_chunks: int) -> list[range]:

@@ -48,7 +48,7 @@ from hioc.errors import InvalidParameterError
 from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.experiments.manipulation_learning import build_scene_graphs, make_demonstrations
 from hioc.lqr import WaypointLQR
-from hioc.parallel import check_cluster_fields, open_executor
+from hioc.parallel import check_cluster_fields, map_in_order, open_executor
 from hioc.runs.protocol import RunResult
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory, make_task_scene, summarize
 from hioc.worlds.arm.layered import (
@@ -389,8 +389,8 @@ def fit_lqr_layer(
     return WaypointLQR(max_iter=config.lqr_max_iter, l2=config.lqr_l2, progress=False).fit(data)
 
 
-def _evaluate(call: tuple) -> dict[str, Any]:
-    """:func:`evaluate_scene` of one scene on a worker (``call``: its arguments, ``keep`` last)."""
+def _evaluate(*call: Any) -> dict[str, Any]:
+    """:func:`evaluate_scene` of one scene (``call``: its arguments, ``keep`` last)."""
     return evaluate_scene(*call[:-1], keep=call[-1])
 
 
@@ -437,17 +437,7 @@ def _trial(
         for kind, ts, g, ref, j in jobs
     ]  # fmt: skip
     with progress_bar(total=len(jobs), desc=f"{task} trial {t}: scenes", enabled=progress) as bar:
-        if executor is None:
-            done = []
-            for call in calls:
-                done.append(evaluate_scene(*call[:-1], keep=call[-1]))
-                bar.update(1)
-        else:
-            futures = [executor.submit(_evaluate, call) for call in calls]
-            done = []
-            for future in futures:
-                done.append(future.result())
-                bar.update(1)
+        done = map_in_order(_evaluate, calls, executor, done=lambda: bar.update(1))
     for (kind, *_), result in zip(jobs, done, strict=True):
         results[kind].append(result)
     example = results["test"][0].pop("example", None)

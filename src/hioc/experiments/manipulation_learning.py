@@ -44,7 +44,7 @@ from hioc.estimators.manipulation import MultiSceneMaxEntIOC, SceneGraph
 from hioc.estimators.selection import select_l2
 from hioc.experiments.manipulation_local_ioc import local_ioc_task
 from hioc.experiments.manipulation_table1 import Table1Collector, Table1Settings
-from hioc.parallel import check_cluster_fields, fit_callback, open_executor
+from hioc.parallel import check_cluster_fields, fit_callback, map_in_order, open_executor
 from hioc.runs.protocol import RunResult
 from hioc.verdicts import best_of, mean_se
 from hioc.worlds.arm import TASKS, TaskScene, evaluate_trajectory, summarize
@@ -52,7 +52,6 @@ from hioc.worlds.arm.demonstrators import (
     USERS,
     ArmDemonstration,
     collision_only_trajectory,
-    demonstrate,
     demonstrate_from,
     demonstration_draws,
 )
@@ -284,23 +283,14 @@ def make_demonstrations(
                 rng.bit_generator.state = record["rng_after"]
                 return record["scenes"], record["demos"]
     scenes = [make_learning_scene(task, rng=rng) for _ in range(n_scenes)]
-    demos = []
+    # The random draws here in turn, the optimisations anywhere (the same as demonstrate in turn).
+    users = [USERS[i % len(USERS)] for i in range(n_scenes)]
+    calls = [(ts, u, demonstration_draws(ts, u, rng), demo_iter)
+             for ts, u in zip(scenes, users, strict=True)]  # fmt: skip
     with progress_bar(total=n_scenes, desc=f"{task}: demonstrations", enabled=progress) as bar:
-        if executor is None:
-            for i, ts in enumerate(scenes):
-                demos.append(demonstrate(ts, USERS[i % len(USERS)], rng, max_iter=demo_iter))
-                bar.update(1)
-        else:
-            futures = []
-            for i, ts in enumerate(scenes):
-                user = USERS[i % len(USERS)]
-                draws = demonstration_draws(ts, user, rng)
-                futures.append(executor.submit(demonstrate_from, ts, user, draws,
-                                               max_iter=demo_iter))  # fmt: skip
-            for ts, future in zip(scenes, futures, strict=True):
-                done = future.result()  # recorded in a copy of ts: tie it to ts itself
-                demos.append(ArmDemonstration(ts, done.q, done.user))
-                bar.update(1)
+        made = map_in_order(_demonstrate, calls, executor, done=lambda: bar.update(1))
+    # A worker recorded each in a copy of its scene: tie it to the scene itself.
+    demos = [ArmDemonstration(ts, d.q, d.user) for ts, d in zip(scenes, made, strict=True)]
     if folder is not None:
         Path(folder).mkdir(parents=True, exist_ok=True)
         record = {"key": key, "rng_after": rng.bit_generator.state, "scenes": scenes,
@@ -310,6 +300,10 @@ def make_demonstrations(
             pickle.dump(record, fh)
         tmp.replace(kept)
     return scenes, demos
+
+
+def _demonstrate(ts: TaskScene, user: Any, draws: Any, demo_iter: int) -> ArmDemonstration:
+    return demonstrate_from(ts, user, draws, max_iter=demo_iter)
 
 
 def _demos_key(task: str, n_scenes: int, demo_iter: int, rng: np.random.Generator) -> str:
@@ -368,33 +362,29 @@ def build_scene_graphs(
         for i, ts in enumerate(scenes)
     ]  # fmt: skip
     with progress_bar(total=len(scenes), desc=f"{task}: scene graphs", enabled=progress) as bar:
-        if executor is None or len(jobs) < 2:
+        if executor is None:
             graphs = []
             for ts, shown, folder, name in jobs:
                 graphs.append(scene_graph(ts, shown, folder, rng=rng, name=name, cache=cache,
                                           **sizes))  # fmt: skip
                 bar.update(1)
             return graphs
-        futures, states = [], []
+        calls, states = [], []
         for ts, shown, folder, name in jobs:
             for j, d in enumerate(shown):  # here: a worker gets copies of the scene and demos
                 check_demonstration(d, ts, j)
-            futures.append(executor.submit(_build_scene, ts, shown, str(folder), copy.deepcopy(rng),
-                                           name, cache, sizes))  # fmt: skip
+            calls.append((ts, shown, str(folder), copy.deepcopy(rng), name, cache, sizes))
             skip_scene_graph(ts, rng=rng, **sizes)
             states.append(rng.bit_generator.state)
-        graphs = []
-        for future, state, (_, _, folder, _) in zip(futures, states, jobs, strict=True):
-            built = future.result()
-            if built != state:
-                raise HiocError(
-                    f"the scene graph in {folder} was drawn from another random state than the "
-                    "serial build would use (skip_scene_graph and scene_graph disagree); "
-                    "build without an executor."
-                )
-            graphs.append(SceneGraph.open(folder))
-            bar.update(1)
-    return graphs
+        built = map_in_order(_build_scene, calls, executor, done=lambda: bar.update(1))
+    for state, after, (_, _, folder, _) in zip(states, built, jobs, strict=True):
+        if after != state:
+            raise HiocError(
+                f"the scene graph in {folder} was drawn from another random state than the serial "
+                "build would use (skip_scene_graph and scene_graph disagree); build without an "
+                "executor."
+            )
+    return [SceneGraph.open(folder) for _, _, folder, _ in jobs]
 
 
 def _build_scene(
@@ -544,10 +534,7 @@ def run_task(
     t = list(TASKS).index(task)
     jobs = [(scenes[i], demos[i].q, graphs[i], model.weights_, config, [config.seed, t, 15, i])
             for i in test]  # fmt: skip
-    if executor is None:
-        done = [_test_scene(*job) for job in jobs]
-    else:
-        done = [f.result() for f in [executor.submit(_test_scene, *job) for job in jobs]]
+    done = map_in_order(_test_scene, jobs, executor)
     rows: dict[str, list] = {k: [d["rows"][k] for d in done] for k in done[0]["rows"]}
     table1 = done[0]["table1"]
     for d in done[1:]:
