@@ -205,12 +205,13 @@ def test_the_distributed_guide_runs(client, tmp_path, monkeypatch, capsys):
 
 def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path):
     """Scene graphs, fits and test scenes on two worker processes (``--scheduler``) give the
-    results of one process: the same graphs, weights, held-out likelihoods and Table 1 rows."""
+    results of one process: the same graphs, weights, held-out likelihoods, Table 1 rows and
+    locally-optimal IOC runs."""
     from dataclasses import replace
 
     from hioc.experiments import manipulation_learning as ml
 
-    base = replace(ml.Config.quick(), local_ioc_tasks="", l2_grid="")
+    base = replace(ml.Config.quick(), l2_grid="")
     serial = ml.run(replace(base, folder=str(tmp_path / "a")), progress=False).tasks[0]
     address = client.scheduler.address
     pooled = ml.run(replace(base, folder=str(tmp_path / "b"), scheduler=address), progress=False)
@@ -223,6 +224,9 @@ def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path)
     np.testing.assert_allclose(
         pooled["heldout"]["per_scene"], serial["heldout"]["per_scene"], atol=1e-9
     )
+    for a, b in zip(serial["local_ioc"]["versions"], pooled["local_ioc"]["versions"], strict=True):
+        np.testing.assert_allclose(b["weights"], a["weights"], rtol=0, atol=1e-10)
+        np.testing.assert_equal(b["test_per_scene"], a["test_per_scene"])
 
 
 def test_the_layered_run_on_the_cluster_is_the_serial_run(client, tmp_path):

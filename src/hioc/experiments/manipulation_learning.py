@@ -547,7 +547,8 @@ def run_task(
         local = local_ioc_task(scenes, [dm.q for dm in demos], train, test, model.weights_,
                                config.table1_settings, n_scenes=config.local_ioc_scenes,
                                max_iter=config.local_ioc_iter, n_random=config.local_ioc_starts,
-                               seed=config.seed, progress=progress)  # fmt: skip
+                               seed=config.seed, progress=progress,
+                               executor=executor)  # fmt: skip
     example = test[0]
     ts = scenes[example]
     profile = {

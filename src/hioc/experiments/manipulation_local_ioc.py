@@ -25,6 +25,7 @@ from hioc.experiments.manipulation_table1 import (
     lto_from,
     random_starts,
 )
+from hioc.parallel import map_in_order
 from hioc.trajopt.local_ioc import locally_optimal_ioc
 from hioc.verdicts import describe_curve, levels_off
 from hioc.worlds.arm.tasks import TaskScene, evaluate_trajectory, summarize
@@ -41,6 +42,11 @@ VERSIONS = (
 )
 
 
+def _lto_scored(ts: TaskScene, weights: np.ndarray, starts: Any, settings: Table1Settings) -> Any:
+    """The task metrics of LTO's executed trajectory from ``starts`` in one scene."""
+    return evaluate_trajectory(ts, lto_from(ts, weights, starts, settings))
+
+
 def local_ioc_task(
     scenes: list[TaskScene],
     demos: list[np.ndarray],
@@ -54,8 +60,12 @@ def local_ioc_task(
     n_random: int,
     seed: int,
     progress: bool = False,
+    executor: Any = None,
 ) -> dict[str, Any]:
-    """Run the three versions on one task; a JSON-able dict for the report."""
+    """Run the three versions on one task; a JSON-able dict for the report.
+
+    With an ``executor``, every LTO run of the fits and of the test scores is a task there, one a
+    scene (the same results: nothing random is drawn on a worker)."""
     d = graph_weights.size
     random_init = np.random.default_rng(seed).uniform(0.5, 1.5, d)  # MultiSceneMaxEntIOC's draw
     use = train[:n_scenes]
@@ -65,8 +75,8 @@ def local_ioc_task(
     starts = {i: random_starts(scenes[i], settings, eval_rng) for i in test}
 
     def scores(weights: np.ndarray) -> tuple[dict[str, float], dict[str, list[float]]]:
-        ms = [evaluate_trajectory(scenes[i], lto_from(scenes[i], weights, starts[i], settings))
-              for i in test]  # fmt: skip
+        calls = [(scenes[i], weights, starts[i], settings) for i in test]
+        ms = map_in_order(_lto_scored, calls, executor)
         return summarize(ms), {f: [float(getattr(m, f)) for m in ms] for f in FIELDS}
 
     summary, per_scene = scores(graph_weights)
@@ -79,6 +89,7 @@ def local_ioc_task(
             n_random=n_random, parameters=TASK_PARAMETERS[task],
             lto_iterations=settings.lto_iterations, n_waypoints=settings.n_waypoints,
             duration=settings.lto_duration, max_iter=max_iter, seed=seed, progress=progress,
+            executor=executor,
         )  # fmt: skip
         seconds = time.perf_counter() - t0
         summary, per_scene = scores(res.weights)

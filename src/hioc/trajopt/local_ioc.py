@@ -26,12 +26,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from hioc._progress import progress_bar
 from hioc._validation import check_choice, check_param
 from hioc.errors import InvalidParameterError
+from hioc.parallel import map_in_order
 from hioc.trajopt.core import DEFAULT_DURATION, smooth_perturbations, straight_line
 from hioc.trajopt.learned import LTO_PARAMETERS, LearnedCost, lto
 from hioc.worlds.arm.features import DEFAULT_GROUPS
@@ -83,6 +85,17 @@ def _starts(ts: TaskScene, n_waypoints: int, n_random: int, rng: np.random.Gener
     return np.concatenate([line, rand])
 
 
+def _lto_features(
+    ts: TaskScene, theta: np.ndarray, x0: np.ndarray, parameters: str, lto_iterations: int,
+    duration: float,
+) -> np.ndarray:  # fmt: skip
+    """Mean features of LTO's refined trajectories from the starts ``x0`` in one scene."""
+    cost = LearnedCost(ts.scene, theta, ts.start, upright=ts.upright)
+    out = lto(cost, x0, ts.goal, parameters=parameters, n_iterations=lto_iterations,
+              duration=duration)  # fmt: skip
+    return np.mean([mean_features(ts, q) for q in out.refined.full()], axis=0)
+
+
 def locally_optimal_ioc(
     task_scenes: Sequence[TaskScene],
     demonstrations: Sequence[np.ndarray],
@@ -100,6 +113,7 @@ def locally_optimal_ioc(
     tol: float = 1e-3,
     seed: int = 0,
     progress: bool = False,
+    executor: Any = None,
 ) -> LocalIOCResult:
     """Projected subgradient descent on the feature-matching loss of LTO outputs (module docstring).
 
@@ -128,6 +142,9 @@ def locally_optimal_ioc(
         Stop when ``||theta_new - theta|| <= tol * max(1, ||theta||)``.
     seed : int
         Seed of the random starts.
+    executor : concurrent.futures.Executor, optional
+        Runs each iteration's LTO one task a scene (:func:`hioc.parallel.map_in_order`); the
+        same result as without it.
 
     Returns
     -------
@@ -161,13 +178,9 @@ def locally_optimal_ioc(
     converged = False
     with progress_bar(total=max_iter, desc=f"local IOC ({starts})", enabled=progress) as bar:
         for k in range(max_iter + 1):
-            f_pred = np.empty_like(f_demo)
-            for s, ts in enumerate(scenes):
-                cost = LearnedCost(ts.scene, theta, ts.start, upright=ts.upright)
-                out = lto(cost, x0[s], ts.goal, parameters=parameters,
-                          n_iterations=lto_iterations, duration=duration)  # fmt: skip
-                full = out.refined.full()
-                f_pred[s] = np.mean([mean_features(ts, q) for q in full], axis=0)
+            calls = [(ts, theta, x0[s], parameters, lto_iterations, duration)
+                     for s, ts in enumerate(scenes)]  # fmt: skip
+            f_pred = np.stack(map_in_order(_lto_features, calls, executor))
             diff = (f_demo - f_pred).mean(axis=0)
             history["loss"].append(float(theta @ diff + 0.5 * l2 * theta @ theta))
             history["gap"].append(float(np.abs(diff).sum()))
