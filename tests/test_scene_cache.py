@@ -69,3 +69,19 @@ def test_eviction_keeps_the_bytes_within_the_budget_least_recently_used_first(tm
     assert cache.get(tmp_path / "a", stamps["a"]) is None and cache.nbytes == 100
     (tmp_path / "c" / "meta.json").write_text("changed")  # a rewritten folder: stale, dropped
     assert cache.get(tmp_path / "c", cache.stamp(tmp_path / "c")) is None and len(cache) == 0
+
+
+def test_the_default_budget_comes_from_the_environment(monkeypatch):
+    from hioc.errors import InvalidParameterError
+    from hioc.estimators.scene_cache import ENV_BUDGET, default_budget
+
+    monkeypatch.delenv(ENV_BUDGET, raising=False)
+    assert default_budget() == 256 * 2**20 == SceneCache().budget
+    monkeypatch.setenv(ENV_BUDGET, "4096")
+    assert SceneCache().budget == 4096 * 2**20 and SceneCache(budget=7).budget == 7
+    monkeypatch.setenv(ENV_BUDGET, "0")
+    assert default_budget() == 0
+    for bad in ("-1", "2.5", "lots"):
+        monkeypatch.setenv(ENV_BUDGET, bad)
+        with pytest.raises(InvalidParameterError, match=f"{ENV_BUDGET} must be a whole number"):
+            default_budget()

@@ -11,7 +11,11 @@ where every evaluation streams each scene from disk as before. Memory stays boun
 budget, not by the number of scenes. A fit visits its scenes in the same order at every
 evaluation, so when they do not all fit, least-recently-used eviction drops each scene just before
 its turn comes again and nothing is gained (at M = 20,000, about 10 MB a scene, 35 scenes do not
-fit the default budget): raise ``scene_cache.budget`` where memory allows.
+fit the default budget): raise ``scene_cache.budget`` where memory allows, or set the environment
+variable ``HIOC_SCENE_CACHE_MB`` (read when this module is imported: the default budget of every
+process started with it, Dask and pool workers included). At the paper's size a worker keeping
+its share of 35 scenes needs ~150 MB a scene; on 8 such scenes an evaluation took 1.64 s kept
+against 1.87 s streamed (one thread; docs/manipulation_table1.md, the full run).
 
 An entry is keyed by the folder and the identity of its ``meta.json`` (inode, modification time
 and a hash of its bytes, which hold a token drawn at every write):
@@ -30,14 +34,39 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SceneCache", "scene_cache"]
+__all__ = ["ENV_BUDGET", "SceneCache", "default_budget", "scene_cache"]
+
+
+ENV_BUDGET = "HIOC_SCENE_CACHE_MB"
+"""Environment variable: the default budget of :data:`scene_cache`, in MiB (256 without it)."""
+
+
+def default_budget() -> int:
+    """The default budget in bytes: ``HIOC_SCENE_CACHE_MB`` MiB when set, else 256 MiB.
+
+    Raises
+    ------
+    InvalidParameterError
+        The variable is set to something other than a non-negative whole number.
+    """
+    text = os.environ.get(ENV_BUDGET, "").strip()
+    if not text:
+        return 256 * 2**20
+    if not text.isdigit():
+        from hioc.errors import InvalidParameterError
+
+        raise InvalidParameterError(
+            f"{ENV_BUDGET} must be a whole number of MiB >= 0 (0 turns the scene cache off); got "
+            f"{text!r}. Unset it for the default 256."
+        )
+    return int(text) * 2**20
 
 
 class SceneCache:
     """Opened scenes by folder, least recently used evicted first, at most ``budget`` bytes of files."""
 
-    def __init__(self, budget: int = 256 * 2**20) -> None:
-        self.budget = budget
+    def __init__(self, budget: int | None = None) -> None:
+        self.budget = default_budget() if budget is None else budget
         self._entries: OrderedDict[str, tuple[tuple[int, int, int], Any, int]] = OrderedDict()
         self._bytes = 0
         self._lock = threading.Lock()
