@@ -17,7 +17,7 @@ from hioc.estimators.manipulation import (
     scene_objective,
 )
 from hioc.estimators.selection import select_l2
-from hioc.experiments.manipulation_learning import build_scene_graphs, make_demonstrations
+from hioc.experiments.manipulation_data import build_scene_graphs, make_demonstrations
 from hioc.planning.layout import GoalLayout, goal_layout
 from hioc.worlds.arm import DEFAULT_GROUPS, ArmFeatures, Box, TaskScene, evaluate_trajectory
 from hioc.worlds.arm.demonstrators import (

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 
 from hioc.errors import InvalidParameterError
 from hioc.estimators.manipulation import scene_objective
+from hioc.experiments.manipulation_data import make_demonstrations
 from hioc.experiments.manipulation_heldout import Config, HeldoutResult, markdown, run
 from hioc.experiments.manipulation_heldout_checks import expected_mean, node_measure
-from hioc.experiments.manipulation_learning import make_demonstrations
 from hioc.worlds.arm import evaluate_trajectory
 from hioc.worlds.arm.demonstrators import USERS, demonstrate
 from hioc.worlds.arm.learning import scene_graph

@@ -45,14 +45,9 @@ import numpy as np
 
 from hioc._validation import check_param
 from hioc.estimators.manipulation import SceneGraph, multi_scene_objective
+from hioc.experiments.manipulation_data import build_scene_graphs, make_demonstrations
 from hioc.experiments.manipulation_heldout_checks import preference_check
-from hioc.experiments.manipulation_learning import (
-    build_scene_graphs,
-    check_l2_grid,
-    check_tasks,
-    heldout_likelihood,
-    make_demonstrations,
-)
+from hioc.experiments.manipulation_learning import check_l2_grid, check_tasks, heldout_likelihood
 from hioc.planning import sample_paths, soft_cost_to_go
 from hioc.runs.protocol import RunResult, markdown_table
 from hioc.verdicts import mean_se, plus_minus

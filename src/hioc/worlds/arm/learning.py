@@ -199,7 +199,7 @@ def skip_scene_graph(
     :func:`scene_graph` draws only its roadmap's nodes from ``rng``; this draws them and throws
     them away (milliseconds). Scene graphs built by other processes from copies of ``rng`` taken
     before each call are then those of one process building them in turn
-    (:func:`hioc.experiments.manipulation_learning.build_scene_graphs` with an executor).
+    (:func:`hioc.experiments.manipulation_data.build_scene_graphs` with an executor).
     """
     if not isinstance(task_scene, TaskScene):
         raise InvalidParameterError(
