@@ -211,7 +211,8 @@ def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path)
 
     from hioc.experiments import manipulation_learning as ml
 
-    base = replace(ml.Config.quick(), l2_grid="")
+    base = replace(ml.Config.quick(), l2_grid="", n_nodes=300, k=6, n_samples=2, lto_iter=4,
+                   chomp_iter=4, local_ioc_iter=1)  # fmt: skip
     serial = ml.run(replace(base, folder=str(tmp_path / "a")), progress=False).tasks[0]
     address = client.scheduler.address
     pooled = ml.run(replace(base, folder=str(tmp_path / "b"), scheduler=address), progress=False)
@@ -227,23 +228,3 @@ def test_the_manipulation_run_on_the_cluster_is_the_serial_run(client, tmp_path)
     for a, b in zip(serial["local_ioc"]["versions"], pooled["local_ioc"]["versions"], strict=True):
         np.testing.assert_allclose(b["weights"], a["weights"], rtol=0, atol=1e-10)
         np.testing.assert_equal(b["test_per_scene"], a["test_per_scene"])
-
-
-def test_the_layered_run_on_the_cluster_is_the_serial_run(client, tmp_path):
-    """Paper 001's pipeline on two worker processes: the same graphs, fits and scene scores."""
-    from dataclasses import replace
-
-    from hioc.experiments import layered
-
-    base = replace(layered.Config.quick(), n_trials=2)
-    serial = layered.run(replace(base, folder=str(tmp_path / "a")), progress=False).to_dict()
-    pooled = layered.run(
-        replace(base, folder=str(tmp_path / "b"), scheduler=client.scheduler.address),
-        progress=False,
-    ).to_dict()
-    np.testing.assert_equal(pooled["rows"], serial["rows"])
-    for a, b in zip(serial["tasks"], pooled["tasks"], strict=True):
-        for ta, tb in zip(a["trials"], b["trials"], strict=True):
-            np.testing.assert_equal(tb["test"], ta["test"])
-            np.testing.assert_equal(tb["random"], ta["random"])
-            assert tb["graph_fit"]["n_iter"] == ta["graph_fit"]["n_iter"]

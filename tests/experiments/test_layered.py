@@ -122,3 +122,21 @@ def test_prepare_builds_everything_a_run_then_reuses(tmp_path, monkeypatch):
 def test_prepare_needs_a_folder():
     with pytest.raises(InvalidParameterError, match="folder"):
         layered.prepare(layered.Config(tasks="move_can"))
+
+
+def test_the_layered_run_on_an_executor_is_the_serial_run(tmp_path):
+    """Paper 001's pipeline with every scene a task on an executor (demonstrations, graphs, the
+    graph-layer fit, the evaluations): the same graphs, fits and scene scores. Threads here; the
+    manipulation run's test in tests/test_distributed.py ships the same kinds of task to worker
+    processes."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = dataclasses.replace(layered.Config.quick(), n_scenes=4, n_trials=2, n_random=2,
+                               n_nodes=300, k=6, n_paths=2, n_lqr_samples=3)  # fmt: skip
+    serial = layered.run_task("move_can", base, tmp_path / "a")
+    with ThreadPoolExecutor(2) as pool:
+        pooled = layered.run_task("move_can", base, tmp_path / "b", executor=pool)
+    for a, b in zip(serial["trials"], pooled["trials"], strict=True):
+        np.testing.assert_equal(b["test"], a["test"])
+        np.testing.assert_equal(b["random"], a["random"])
+        assert b["graph_fit"] == a["graph_fit"]
